@@ -1,0 +1,16 @@
+"""The physical predator-prey world of Bayes-Lab; importing it registers the Gymnasium env."""
+
+from gymnasium.envs.registration import register, registry
+
+from sim.config import DEFAULT_CONFIG, WorldConfig
+from sim.env import PredatorPreyEnv, Snapshot
+from sim.opponents import OPPONENT_NAMES, OPPONENTS
+
+ENV_ID = "BayesLab/PredatorPrey-v0"
+
+if ENV_ID not in registry:
+    register(id=ENV_ID, entry_point="sim.env:PredatorPreyEnv",
+             max_episode_steps=DEFAULT_CONFIG.episode_steps)
+
+__all__ = ["DEFAULT_CONFIG", "ENV_ID", "OPPONENTS", "OPPONENT_NAMES", "PredatorPreyEnv",
+           "Snapshot", "WorldConfig"]

@@ -1,0 +1,174 @@
+"""The Gymnasium adapter: one predator-prey world, the prey as the controlled agent."""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from sim import scenario
+from sim.actions import N_ACTIONS
+from sim.config import DEFAULT_CONFIG, WorldConfig
+from sim.opponents import OPPONENT_NAMES, opponent_index
+from sim.physics import PhysicsWorld
+from sim.worlds import StepResult, WorldBatch, WorldState
+
+
+def step_info(result: StepResult, i: int) -> dict[str, np.ndarray]:
+    """The info dict of world i after a step."""
+    return {
+        "predator_actions": result.predator_actions[i].copy(),
+        "collisions": result.collisions[i].copy(),
+        "vision": result.vision[i].copy(),
+    }
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """An immutable record of one env's complete state: bodies, velocities, contact state, the
+    episode's predator noise, the generator, the step count and the opponent.
+
+    `fork()` builds a new, independent env in exactly this state; every fork of one snapshot, and
+    the env it was taken from, step bit-identically under the same actions.
+    """
+
+    config: WorldConfig
+    world: WorldState
+    rng_state: bytes = field(repr=False)
+    """The pickled state of the env's generator (bytes, so that it cannot be changed)."""
+
+    @property
+    def opponent(self) -> str:
+        """Name of the predators' policy."""
+        return OPPONENT_NAMES[self.world.opponent]
+
+    @property
+    def step(self) -> int:
+        """Steps taken in the episode so far."""
+        return self.world.step
+
+    def fork(self) -> PredatorPreyEnv:
+        """A new unwrapped env in exactly this state."""
+        env = PredatorPreyEnv(config=self.config, opponent=self.opponent)
+        env.restore(self)
+        return env
+
+
+class PredatorPreyEnv(gym.Env):
+    """A prey evades three predators among two obstacles in a walled 2-D arena (Pymunk physics).
+
+    The paper's predator-prey game (Wang et al., Appl. Sci. 2022, section 4.1). All bodies are
+    circles; the prey and the predators are dynamic, the obstacles and the four walls static. An
+    action sets a body's target velocity; Pymunk's solver handles every contact (frictionless,
+    perfectly inelastic), so bodies push each other and stop at walls and obstacles. The three
+    predators share one scripted policy from `sim.opponents` (the opponent).
+
+    ## Action space
+    `Discrete(5)`: 0 up, 1 right, 2 down, 3 left, 4 standby. A move sets the prey's velocity to
+    `prey_speed` along that axis; standby sets it to zero.
+
+    ## Observation space
+    `Box(14,)` float32, in metres and m/s, arena centre at the origin, y up:
+
+    | index | observation                  | range                                  |
+    |-------|------------------------------|----------------------------------------|
+    | 0-1   | prey position x, y           | [-half_size, half_size]                |
+    | 2-3   | prey velocity x, y           | [-max_speed, max_speed]                |
+    | 4-9   | predators 0-2 position x, y  | [-half_size, half_size] or mask_value  |
+    | 10-13 | obstacles 0-1 position x, y  | [-half_size, half_size]                |
+
+    A predator whose centre is farther than `vision_radius` from the prey's is masked: both of its
+    coordinates are `mask_value` (-4 m by default, outside the arena). Obstacles are static and
+    always given. Predators see everything (their view is not part of this env's observation).
+
+    ## Rewards
+    Per step, from a collision handler that records which predators touch the prey during the
+    step: 0 predators +0.1, 1 predator -1, 2 predators -5, 3 predators -10.
+
+    ## Starting state
+    Obstacles, prey and predators at uniformly random, non-overlapping positions (rejection
+    sampling from the env's generator; predators at least `spawn_prey_clearance` from the prey),
+    all at rest. The whole episode's predator noise is drawn from the generator right after.
+
+    ## Episode end
+    No termination; truncation after `episode_steps` (100) steps.
+
+    ## Info
+    Every step: `predator_actions` (3,) int, `collisions` (3,) bool (predators in contact with
+    the prey during the step), `vision` (3,) bool (predators the prey sees after the step). Reset:
+    `vision` and `opponent` (the policy's name).
+
+    ## Arguments
+    - `opponent`: the predators' policy: `vertical`, `horizontal`, `clockwise` or
+      `counterclockwise` (tau_1..tau_4); `reset(options={"opponent": name})` changes it for the
+      next episode.
+    - `config`: a `sim.config.WorldConfig` with the world's constants (documented with units).
+
+    ## Physics state
+    `env.unwrapped.world` is the live `sim.physics.PhysicsWorld` (`positions()`, `velocities()`,
+    `radii()`). `snapshot()` returns an immutable `Snapshot`; `snapshot.fork()` a new env in
+    exactly that state. Taking a snapshot rebuilds this env's Pymunk space from the snapshot (so
+    the solver's contact cache is dropped here as in every fork): from then on this env and every
+    fork agree bit for bit.
+
+    ## Version history
+    - v0: first release.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, opponent: str = "vertical", config: WorldConfig = DEFAULT_CONFIG) -> None:
+        self.config = config
+        self._opponent = opponent_index(opponent)
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        self.observation_space = scenario.observation_space(config)
+        self._batch = WorldBatch(config, 1)
+
+    @property
+    def world(self) -> PhysicsWorld:
+        """The live physics world (available after `reset`)."""
+        world = self._batch.worlds[0]
+        if world is None:
+            raise RuntimeError("call reset() before using the world")
+        return world
+
+    @property
+    def opponent(self) -> str:
+        """Name of the predators' policy in the current (or next) episode."""
+        return OPPONENT_NAMES[self._opponent]
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if options and "opponent" in options:
+            self._opponent = opponent_index(options["opponent"])
+        self._batch.reset_world(0, self.np_random, self._opponent)
+        obs, seen = self._batch.observe()
+        return obs[0], {"vision": seen[0], "opponent": self.opponent}
+
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._batch.worlds[0] is None:
+            raise RuntimeError("call reset() before step()")
+        result = self._batch.step(np.array([action], dtype=np.int64))
+        return (result.obs[0], float(result.rewards[0]), False, bool(result.truncated[0]),
+                step_info(result, 0))
+
+    def snapshot(self) -> Snapshot:
+        """An immutable snapshot of the complete state; see the class docstring."""
+        snap = Snapshot(self.config, self._batch.state(0), pickle.dumps(self.np_random.bit_generator.state))
+        self.restore(snap)
+        return snap
+
+    def restore(self, snapshot: Snapshot) -> None:
+        """Put this env in exactly the state of `snapshot` (same config required)."""
+        if snapshot.config != self.config:
+            raise ValueError("the snapshot was taken in a world with other constants")
+        self._batch.load(0, snapshot.world)
+        self._opponent = snapshot.world.opponent
+        self.np_random = np.random.Generator(np.random.PCG64())
+        self.np_random.bit_generator.state = pickle.loads(snapshot.rng_state)

@@ -1,0 +1,162 @@
+"""The physical layer: one Pymunk space with the six round bodies and the four walls.
+
+Nothing here knows about rewards, observations or policies (those are `sim.scenario` and
+`sim.opponents`); it only moves bodies to their target velocities and reports contacts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+from pymunk._chipmunk_cffi import lib
+
+
+from sim.config import WorldConfig
+
+N_AGENTS = 4  # the prey, then predators 0-2
+N_PREDATORS = 3
+N_OBSTACLES = 2
+N_BODIES = N_AGENTS + N_OBSTACLES
+
+_PREY_TYPE = 1
+_PREDATOR_TYPE = 2
+
+
+class PhysicsWorld:
+    """A Pymunk space holding the prey, three predators, two static obstacles and four walls.
+
+    Rows of every array are ordered prey, predators 0-2, obstacles 0-1. Agents are frictionless,
+    perfectly inelastic, non-rotating circles of equal mass; each step sets their velocities to the
+    commanded targets and lets the contact solver resolve every overlap over `config.substeps`
+    substeps. A collision handler records which predators touch the prey during the step.
+
+    A world is always built from plain arrays (never copied from another space), so two worlds
+    built from the same arrays hold identical Pymunk state and step bit-identically.
+
+    Args:
+        config: the world's constants.
+        agent_positions: (4, 2) positions of the prey and predators (m).
+        agent_velocities: (4, 2) velocities (m/s).
+        obstacle_positions: (2, 2) centres of the obstacles (m).
+        touching: (3,) which predators are in contact with the prey (the contact state that the
+            collision handler carries from one step to the next).
+    """
+
+    def __init__(
+        self,
+        config: WorldConfig,
+        agent_positions: np.ndarray,
+        agent_velocities: np.ndarray,
+        obstacle_positions: np.ndarray,
+        touching: np.ndarray,
+    ) -> None:
+        self.config = config
+        self._substep_dt = config.dt / config.substeps
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.iterations = config.solver_iterations
+        space.collision_slop = config.collision_slop
+        self.space = space
+
+        self._bodies: list[pymunk.Body] = []
+        for i in range(N_AGENTS):
+            body = pymunk.Body(config.agent_mass, math.inf)
+            body.position = (float(agent_positions[i, 0]), float(agent_positions[i, 1]))
+            body.velocity = (float(agent_velocities[i, 0]), float(agent_velocities[i, 1]))
+            shape = pymunk.Circle(body, config.agent_radius)
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            shape.collision_type = _PREY_TYPE if i == 0 else _PREDATOR_TYPE
+            shape.predator_index = i - 1  # read by the collision handler
+            space.add(body, shape)
+            self._bodies.append(body)
+
+        self._obstacles = np.array(obstacle_positions, dtype=np.float64).reshape(N_OBSTACLES, 2)
+        for x, y in self._obstacles:
+            shape = pymunk.Circle(space.static_body, config.obstacle_radius, (float(x), float(y)))
+            shape.friction = 0.0
+            shape.elasticity = 0.0
+            space.add(shape)
+
+        # Thick walls whose inner faces lie exactly at +-half_size.
+        h, w = config.half_size, 1.0
+        for a, b in (((-h - w, -h - w), (h + w, -h - w)), ((h + w, -h - w), (h + w, h + w)),
+                     ((h + w, h + w), (-h - w, h + w)), ((-h - w, h + w), (-h - w, -h - w))):
+            wall = pymunk.Segment(space.static_body, a, b, w)
+            wall.friction = 0.0
+            wall.elasticity = 0.0
+            space.add(wall)
+
+        self.touching = [bool(x) for x in np.asarray(touching).reshape(N_PREDATORS)]
+        self._hits = list(self.touching)
+        space.on_collision(_PREY_TYPE, _PREDATOR_TYPE, begin=self._begin, separate=self._separate)
+        # Hot path: Chipmunk's C calls directly. Pymunk's Python wrappers (`Space.step`, the
+        # `Body.velocity` property) cost ~5x the physics here; nothing is added or removed during
+        # a step, which is all that `Space.step`'s extra bookkeeping handles.
+        self._c_space = space._space
+        self._c_bodies = [body._body for body in self._bodies]
+
+    def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        i = arbiter.shapes[1].predator_index
+        self.touching[i] = True
+        self._hits[i] = True
+
+    def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        self.touching[arbiter.shapes[1].predator_index] = False
+
+    def step(self, targets: list[list[float]]) -> tuple[list[bool], list[float]]:
+        """Advance one environment step, then scale back any speed above `config.max_speed`.
+
+        Args:
+            targets: 4 target velocities [vx, vy] of the prey and predators (m/s).
+
+        Returns:
+            Which of the 3 predators were in contact with the prey at any substep, and the
+            agents' new positions flattened as [x_prey, y_prey, x_0, y_0, ...] (m).
+        """
+        self._hits[:] = self.touching
+        set_velocity = lib.cpBodySetVelocity
+        for body, target in zip(self._c_bodies, targets, strict=True):
+            set_velocity(body, target)
+        space, h = self._c_space, self._substep_dt
+        for _ in range(self.config.substeps):
+            lib.cpSpaceStep(space, h)
+        flat: list[float] = []
+        cap = self.config.max_speed
+        for body in self._c_bodies:
+            p = lib.cpBodyGetPosition(body)
+            flat += (p.x, p.y)
+            v = lib.cpBodyGetVelocity(body)
+            speed2 = v.x * v.x + v.y * v.y
+            if speed2 > cap * cap:  # contacts can push a body past its own command
+                scale = cap / math.sqrt(speed2)
+                set_velocity(body, (v.x * scale, v.y * scale))
+        return list(self._hits), flat
+
+    def agent_positions(self) -> np.ndarray:
+        """(4, 2) float64 positions of the prey and predators (m)."""
+        return np.array([tuple(b.position) for b in self._bodies], dtype=np.float64)
+
+    def agent_velocities(self) -> np.ndarray:
+        """(4, 2) float64 velocities of the prey and predators (m/s)."""
+        return np.array([tuple(b.velocity) for b in self._bodies], dtype=np.float64)
+
+    def prey_velocity(self) -> tuple[float, float]:
+        """The prey's velocity (m/s)."""
+        v = lib.cpBodyGetVelocity(self._c_bodies[0])
+        return v.x, v.y
+
+    def positions(self) -> np.ndarray:
+        """(6, 2) float64 positions, rows prey, predators 0-2, obstacles 0-1 (m)."""
+        return np.concatenate([self.agent_positions(), self._obstacles])
+
+    def velocities(self) -> np.ndarray:
+        """(6, 2) float64 velocities, rows as in `positions` (obstacles are static: zero) (m/s)."""
+        return np.concatenate([self.agent_velocities(), np.zeros((N_OBSTACLES, 2))])
+
+    def radii(self) -> np.ndarray:
+        """(6,) float64 radii, rows as in `positions` (m)."""
+        c = self.config
+        return np.array([c.agent_radius] * N_AGENTS + [c.obstacle_radius] * N_OBSTACLES)

@@ -1,0 +1,96 @@
+"""The scenario rules on top of the physics: start layout, commands, reward and what the prey sees.
+
+Pure functions over arrays with a leading world axis N, so one env and many share every line.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from sim.actions import DIRECTIONS
+from sim.config import WorldConfig
+from sim.physics import N_AGENTS, N_OBSTACLES, N_PREDATORS
+
+OBS_DIM = 14
+REWARD_TABLE = np.array([0.1, -1.0, -5.0, -10.0])
+"""Prey reward for 0, 1, 2 and 3 predators in contact during the step (paper, section 4.1)."""
+
+
+def observation_space(config: WorldConfig) -> spaces.Box:
+    """The prey's 14 observation numbers (see `sim.env.PredatorPreyEnv` for the table)."""
+    bound = max(config.half_size, abs(config.mask_value))
+    high = np.full(OBS_DIM, bound, dtype=np.float32)
+    high[2:4] = config.max_speed
+    return spaces.Box(-high, high, dtype=np.float32)
+
+
+def sample_layout(rng: np.random.Generator, config: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Random non-overlapping start positions, by rejection from uniform draws of `rng`.
+
+    Obstacles come first, then the prey, then the predators, each at least `spawn_gap` from every
+    body already placed and from the walls, and predators at least `spawn_prey_clearance` from
+    the prey.
+
+    Returns:
+        (4, 2) agent positions (prey, predators 0-2) and (2, 2) obstacle positions (m).
+    """
+    radii = [config.obstacle_radius] * N_OBSTACLES + [config.agent_radius] * N_AGENTS
+    placed: list[np.ndarray] = []
+    for k, r in enumerate(radii):
+        limit = config.half_size - r - config.spawn_gap
+        while True:
+            p = rng.uniform(-limit, limit, size=2)
+            ok = True
+            for j, q in enumerate(placed):
+                gap = config.spawn_gap
+                if j == N_OBSTACLES and k > N_OBSTACLES:  # a predator against the prey
+                    gap = config.spawn_prey_clearance
+                d = p - q
+                if d @ d < (r + radii[j] + gap) ** 2:
+                    ok = False
+                    break
+            if ok:
+                placed.append(p)
+                break
+    layout = np.array(placed)
+    return layout[N_OBSTACLES:], layout[:N_OBSTACLES]
+
+
+def target_velocities(
+    prey_action: np.ndarray, predator_action: np.ndarray, config: WorldConfig
+) -> np.ndarray:
+    """(N, 4, 2) commanded velocities from (N,) prey and (N, 3) predator actions (m/s)."""
+    targets = np.empty((len(prey_action), N_AGENTS, 2))
+    targets[:, 0] = DIRECTIONS[prey_action] * config.prey_speed
+    targets[:, 1:] = DIRECTIONS[predator_action] * config.predator_speed
+    return targets
+
+
+def rewards(collisions: np.ndarray) -> np.ndarray:
+    """(N,) prey rewards from (N, 3) bool: which predators touched the prey this step."""
+    return REWARD_TABLE[collisions.sum(axis=1)]
+
+
+def vision(agent_positions: np.ndarray, config: WorldConfig) -> np.ndarray:
+    """(N, 3) bool: which predators lie within the prey's vision radius (centre to centre)."""
+    d = agent_positions[:, 1:] - agent_positions[:, :1]
+    return (d * d).sum(axis=2) <= config.vision_radius**2
+
+
+def observe(
+    agent_positions: np.ndarray,
+    prey_velocity: np.ndarray,
+    obstacle_positions: np.ndarray,
+    seen: np.ndarray,
+    config: WorldConfig,
+) -> np.ndarray:
+    """(N, 14) float32 prey observations; unseen predators' coordinates become `mask_value`."""
+    n = len(agent_positions)
+    obs = np.empty((n, OBS_DIM), dtype=np.float32)
+    obs[:, 0:2] = agent_positions[:, 0]
+    obs[:, 2:4] = prey_velocity
+    predators = np.where(seen[:, :, None], agent_positions[:, 1:], config.mask_value)
+    obs[:, 4:10] = predators.reshape(n, 2 * N_PREDATORS)
+    obs[:, 10:14] = obstacle_positions.reshape(n, 2 * N_OBSTACLES)
+    return obs

@@ -1,0 +1,100 @@
+"""Many predator-prey worlds stepped together, as a Gymnasium vector env.
+
+Each world has its own generator (seeded like a single env) and its own opponent; the predators'
+policies, rewards and observations are computed for all worlds at once. World i of a vector
+seeded with seeds[i] follows exactly the trajectory of a single `PredatorPreyEnv` reset with
+seed=seeds[i] and given the same actions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from sim import scenario
+from sim.actions import N_ACTIONS
+from sim.config import DEFAULT_CONFIG, WorldConfig
+from sim.opponents import OPPONENT_NAMES, opponent_index
+from sim.worlds import WorldBatch
+
+
+class VectorPredatorPrey(VectorEnv):
+    """`num_envs` predator-prey worlds advanced in lock step.
+
+    Episodes all last `episode_steps`, so every world truncates at the same step; autoreset is
+    disabled: call `reset()` to start the next episodes.
+
+    Args:
+        num_envs: number of worlds.
+        opponent: one policy name for every world, or one per world.
+        config: the world's constants.
+
+    `reset(seed=..., options={"opponent": ...})`: `seed` is an int (world i gets seed + i) or a
+    list of one seed per world; `opponent` a name or a list of names. `step` returns infos with
+    `predator_actions` (N, 3), `collisions` (N, 3) and `vision` (N, 3).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.DISABLED}
+
+    def __init__(
+        self,
+        num_envs: int,
+        opponent: str | Sequence[str] = "vertical",
+        config: WorldConfig = DEFAULT_CONFIG,
+    ) -> None:
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        self.num_envs = num_envs
+        self.config = config
+        self.single_action_space = spaces.Discrete(N_ACTIONS)
+        self.single_observation_space = scenario.observation_space(config)
+        self.action_space = batch_space(self.single_action_space, num_envs)
+        self.observation_space = batch_space(self.single_observation_space, num_envs)
+        self._opponents = self._opponent_indices(opponent)
+        self._rngs = [seeding.np_random()[0] for _ in range(num_envs)]
+        self.batch = WorldBatch(config, num_envs)
+        self._started = False
+
+    def _opponent_indices(self, opponent: str | Sequence[str]) -> np.ndarray:
+        names = [opponent] * self.num_envs if isinstance(opponent, str) else list(opponent)
+        if len(names) != self.num_envs:
+            raise ValueError(f"expected {self.num_envs} opponent names, got {len(names)}")
+        return np.array([opponent_index(n) for n in names], dtype=np.int64)
+
+    @property
+    def opponents(self) -> list[str]:
+        """Each world's opponent policy."""
+        return [OPPONENT_NAMES[k] for k in self._opponents]
+
+    def reset(
+        self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        if seed is not None:
+            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"expected {self.num_envs} seeds, got {len(seeds)}")
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        if options and "opponent" in options:
+            self._opponents = self._opponent_indices(options["opponent"])
+        for i, rng in enumerate(self._rngs):
+            self.batch.reset_world(i, rng, int(self._opponents[i]))
+        self._started = True
+        obs, seen = self.batch.observe()
+        return obs, {"vision": seen, "opponent": np.array(self.opponents)}
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        result = self.batch.step(np.asarray(actions, dtype=np.int64))
+        infos = {"predator_actions": result.predator_actions, "collisions": result.collisions,
+                 "vision": result.vision}
+        return (result.obs, result.rewards, np.zeros(self.num_envs, dtype=bool), result.truncated,
+                infos)

@@ -1,0 +1,126 @@
+"""Many predator-prey worlds advanced together: the core shared by the single env and `sim.vector`.
+
+The physics of each world is its own Pymunk space (stepped one after another); the predators'
+policies, rewards and observations are computed for all worlds at once with NumPy. A single env
+is a batch of one, so a world's trajectory does not depend on how many worlds share its batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim import scenario
+from sim.config import WorldConfig
+from sim.opponents import NOISE_PER_PREDATOR, predator_actions
+from sim.physics import N_PREDATORS, PhysicsWorld
+
+
+@dataclass(frozen=True)
+class WorldState:
+    """The complete state of one world between two steps; arrays are read-only copies."""
+
+    agent_positions: np.ndarray
+    agent_velocities: np.ndarray
+    obstacle_positions: np.ndarray
+    touching: np.ndarray
+    noise: np.ndarray
+    """(episode_steps, 3, NOISE_PER_PREDATOR) the predators' uniforms for the whole episode."""
+    opponent: int
+    step: int
+
+    def __post_init__(self) -> None:
+        for name in ("agent_positions", "agent_velocities", "obstacle_positions", "touching",
+                     "noise"):
+            array = np.array(getattr(self, name))
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+
+
+@dataclass
+class StepResult:
+    """What one batched step returns; arrays have a leading world axis N."""
+
+    obs: np.ndarray
+    rewards: np.ndarray
+    truncated: np.ndarray
+    predator_actions: np.ndarray
+    collisions: np.ndarray
+    vision: np.ndarray
+
+
+class WorldBatch:
+    """N worlds sharing one `WorldConfig`, each with its own layout, noise and opponent.
+
+    Args:
+        config: the world's constants.
+        n: number of worlds.
+    """
+
+    def __init__(self, config: WorldConfig, n: int) -> None:
+        self.config = config
+        self.n = n
+        self.worlds: list[PhysicsWorld | None] = [None] * n
+        self.agent_positions = np.zeros((n, 4, 2))
+        self.prey_velocity = np.zeros((n, 2))
+        self.obstacle_positions = np.zeros((n, 2, 2))
+        self.noise = np.zeros((n, config.episode_steps, N_PREDATORS, NOISE_PER_PREDATOR))
+        self.opponent = np.zeros(n, dtype=np.int64)
+        self.t = np.zeros(n, dtype=np.int64)
+
+    def reset_world(self, i: int, rng: np.random.Generator, opponent: int) -> None:
+        """Start a new episode in world i with draws from `rng`: the layout, then the noise."""
+        agents, obstacles = scenario.sample_layout(rng, self.config)
+        noise = rng.random(self.noise.shape[1:])
+        self.load(i, WorldState(agents, np.zeros_like(agents), obstacles,
+                                np.zeros(N_PREDATORS, dtype=bool), noise, opponent, 0))
+
+    def load(self, i: int, state: WorldState) -> None:
+        """Rebuild world i from a state (a fresh Pymunk space: no cached contacts)."""
+        self.worlds[i] = PhysicsWorld(self.config, state.agent_positions, state.agent_velocities,
+                                      state.obstacle_positions, state.touching)
+        self.agent_positions[i] = state.agent_positions
+        self.prey_velocity[i] = state.agent_velocities[0]
+        self.obstacle_positions[i] = state.obstacle_positions
+        self.noise[i] = state.noise
+        self.opponent[i] = state.opponent
+        self.t[i] = state.step
+
+    def state(self, i: int) -> WorldState:
+        """The complete state of world i, read exactly from its Pymunk space."""
+        world = self.worlds[i]
+        return WorldState(world.agent_positions(), world.agent_velocities(),
+                          self.obstacle_positions[i], world.touching, self.noise[i],
+                          int(self.opponent[i]), int(self.t[i]))
+
+    def observe(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 14) prey observations and (N, 3) vision of the current positions."""
+        seen = scenario.vision(self.agent_positions, self.config)
+        obs = scenario.observe(self.agent_positions, self.prey_velocity, self.obstacle_positions,
+                               seen, self.config)
+        return obs, seen
+
+    def step(self, prey_actions: np.ndarray) -> StepResult:
+        """Advance every world by one step with the prey's (N,) actions."""
+        config = self.config
+        t = np.minimum(self.t, config.episode_steps - 1)
+        offsets = self.agent_positions[:, :1] - self.agent_positions[:, 1:]
+        noise = self.noise[np.arange(self.n), t]
+        actions = predator_actions(self.opponent, offsets, noise, config)
+        targets = scenario.target_velocities(prey_actions, actions, config)
+
+        hits, flat, prey_velocity = [], [], []
+        for world, target in zip(self.worlds, targets.tolist(), strict=True):
+            h, f = world.step(target)
+            hits.append(h)
+            flat.append(f)
+            prey_velocity.append(world.prey_velocity())
+        collisions = np.array(hits, dtype=bool)
+        self.agent_positions = np.array(flat).reshape(self.n, 4, 2)
+        self.prey_velocity = np.array(prey_velocity)
+        self.t += 1
+
+        obs, seen = self.observe()
+        return StepResult(obs, scenario.rewards(collisions), self.t >= config.episode_steps,
+                          actions, collisions, seen)
