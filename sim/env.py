@@ -158,6 +158,10 @@ class PredatorPreyEnv(gym.Env):
         return (result.obs[0], float(result.rewards[0]), False, bool(result.truncated[0]),
                 step_info(result, 0))
 
+    def predator_observations(self) -> np.ndarray:
+        """(3, 14) float32: what each predator observes now (see `sim.scenario`)."""
+        return self._batch.predator_observations()[0]
+
     def snapshot(self) -> Snapshot:
         """An immutable snapshot of the complete state; see the class docstring."""
         snap = Snapshot(self.config, self._batch.state(0), pickle.dumps(self.np_random.bit_generator.state))

@@ -94,3 +94,27 @@ def observe(
     obs[:, 4:10] = predators.reshape(n, 2 * N_PREDATORS)
     obs[:, 10:14] = obstacle_positions.reshape(n, 2 * N_OBSTACLES)
     return obs
+
+
+PREDATOR_OBS_DIM = 14
+
+
+def predator_observations(
+    agent_positions: np.ndarray, agent_velocities: np.ndarray, obstacle_positions: np.ndarray
+) -> np.ndarray:
+    """(N, 3, 14) float32 observations of the predators, who see everything (no mask).
+
+    Predator k's row: its own position (2) and velocity (2), the prey's position (2), the other
+    two predators' positions in index order (4), the obstacles' positions (4). Used only as the
+    training signal of the opponent models (centralised training); the prey never sees them.
+    """
+    n = len(agent_positions)
+    obs = np.empty((n, 3, PREDATOR_OBS_DIM), dtype=np.float32)
+    for k in range(3):
+        others = [j for j in range(3) if j != k]
+        obs[:, k, 0:2] = agent_positions[:, 1 + k]
+        obs[:, k, 2:4] = agent_velocities[:, 1 + k]
+        obs[:, k, 4:6] = agent_positions[:, 0]
+        obs[:, k, 6:10] = agent_positions[:, [1 + j for j in others]].reshape(n, 4)
+        obs[:, k, 10:14] = obstacle_positions.reshape(n, 4)
+    return obs

@@ -98,3 +98,8 @@ class VectorPredatorPrey(VectorEnv):
                  "vision": result.vision}
         return (result.obs, result.rewards, np.zeros(self.num_envs, dtype=bool), result.truncated,
                 infos)
+
+    def predator_observations(self) -> np.ndarray:
+        """(N, 3, 14) float32: what each predator observes now (the opponent models' training
+        signal; a detector must never use it online)."""
+        return self.batch.predator_observations()

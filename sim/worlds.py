@@ -101,6 +101,12 @@ class WorldBatch:
                                seen, self.config)
         return obs, seen
 
+    def predator_observations(self) -> np.ndarray:
+        """(N, 3, 14) the predators' own observations now (see `scenario.predator_observations`)."""
+        velocities = np.array([w.agent_velocities() for w in self.worlds])
+        return scenario.predator_observations(self.agent_positions, velocities,
+                                              self.obstacle_positions)
+
     def step(self, prey_actions: np.ndarray) -> StepResult:
         """Advance every world by one step with the prey's (N,) actions."""
         config = self.config
