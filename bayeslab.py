@@ -13,7 +13,7 @@ def _demo(args: argparse.Namespace) -> int:
     from sim import OPPONENT_NAMES, PredatorPreyEnv
 
     rng = np.random.default_rng(args.seed)
-    print(f"demo: {args.episodes} episodes per opponent of a uniformly random prey, seed {args.seed}")
+    print(f"demo: {args.episodes} episodes per opponent, uniformly random prey, seed {args.seed}")
     for name in OPPONENT_NAMES:
         env = PredatorPreyEnv(opponent=name)
         returns = []
@@ -35,7 +35,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="seeded demo rollouts of the world")
     demo.add_argument("--episodes", type=int, default=5, help="episodes per opponent policy")
-    demo.add_argument("--seed", type=int, default=0, help="seed of the layouts and the prey's actions")
+    demo.add_argument("--seed", type=int, default=0, help="seed of layouts and prey actions")
     demo.set_defaults(run=_demo)
     return parser
 

@@ -52,15 +52,15 @@ class WorldConfig:
     align_threshold: float = 0.3
     """`vertical` / `horizontal`: the priority axis counts as closed below this distance (m)."""
     greedy_noise: float = 0.1
-    """`vertical` / `horizontal`: probability that a predator takes a uniformly random action."""
+    """`vertical` / `horizontal`: probability of a uniformly random action instead."""
     circling_noise: float = 0.5
-    """`clockwise` / `counterclockwise`: probability that a predator takes a uniformly random action."""
+    """`clockwise` / `counterclockwise`: probability of a uniformly random action instead."""
     circling_angle_deg: float = 60.0
     """`clockwise` / `counterclockwise`: angle (degrees) between the heading and the line to the
     prey; 0 is straight pursuit, 90 a pure orbit."""
 
     def to_dict(self) -> dict[str, float | int]:
-        """The constants as a JSON-ready dict (stored in policy libraries to check compatibility)."""
+        """The constants as a JSON-ready dict (libraries store it to check compatibility)."""
         return asdict(self)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pickle
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -119,7 +119,7 @@ class PredatorPreyEnv(gym.Env):
     - v0: first release.
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
 
     def __init__(self, opponent: str = "vertical", config: WorldConfig = DEFAULT_CONFIG) -> None:
         self.config = config
@@ -164,7 +164,8 @@ class PredatorPreyEnv(gym.Env):
 
     def snapshot(self) -> Snapshot:
         """An immutable snapshot of the complete state; see the class docstring."""
-        snap = Snapshot(self.config, self._batch.state(0), pickle.dumps(self.np_random.bit_generator.state))
+        rng_state = pickle.dumps(self.np_random.bit_generator.state)
+        snap = Snapshot(self.config, self._batch.state(0), rng_state)
         self.restore(snap)
         return snap
 

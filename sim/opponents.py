@@ -17,14 +17,14 @@ import numpy as np
 from sim.actions import DOWN, LEFT, N_ACTIONS, RIGHT, UP
 from sim.config import WorldConfig
 
-# (offsets (..., 2) from each predator to the prey, noise (..., 2), config) -> actions (...)
+# (offsets (..., 2) from each predator to the prey, noise (..., 2), config) -> actions
 OpponentPolicy = Callable[[np.ndarray, np.ndarray, WorldConfig], np.ndarray]
 
-NOISE_PER_PREDATOR = 2  # uniforms per predator per step: [0] whether to act randomly, [1] which action
+NOISE_PER_PREDATOR = 2  # uniforms per predator per step: [0] act randomly?, [1] which action
 
 
 def _with_noise(actions: np.ndarray, noise: np.ndarray, p_random: float) -> np.ndarray:
-    """Replace each action by a uniformly random one (standby included) with probability p_random."""
+    """Replace each action by a uniformly random one (standby included) with prob. p_random."""
     random_action = (noise[..., 1] * N_ACTIONS).astype(np.int64)
     return np.where(noise[..., 0] < p_random, random_action, actions)
 
@@ -50,7 +50,9 @@ def horizontal(offsets: np.ndarray, noise: np.ndarray, config: WorldConfig) -> n
     return _with_noise(actions, noise, config.greedy_noise)
 
 
-def _circling(offsets: np.ndarray, noise: np.ndarray, config: WorldConfig, sign: float) -> np.ndarray:
+def _circling(
+    offsets: np.ndarray, noise: np.ndarray, config: WorldConfig, sign: float
+) -> np.ndarray:
     # Heading: the line to the prey turned by the circling angle; the closest of the four moves.
     angle = sign * math.radians(config.circling_angle_deg)
     c, s = math.cos(angle), math.sin(angle)

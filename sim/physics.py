@@ -12,7 +12,6 @@ import numpy as np
 import pymunk
 from pymunk._chipmunk_cffi import lib
 
-
 from sim.config import WorldConfig
 
 N_AGENTS = 4  # the prey, then predators 0-2

@@ -1,0 +1,28 @@
+import numpy as np
+import pytest
+
+import sim
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+def rollout(env: sim.PredatorPreyEnv, actions: np.ndarray) -> list[tuple]:
+    """Step `env` through `actions`; every step's (obs, reward, truncated, info)."""
+    out = []
+    for a in actions:
+        obs, reward, _, truncated, info = env.step(int(a))
+        out.append((obs, reward, truncated, info))
+    return out
+
+
+def assert_same_rollouts(a: list[tuple], b: list[tuple]) -> None:
+    assert len(a) == len(b)
+    for (obs_a, r_a, t_a, info_a), (obs_b, r_b, t_b, info_b) in zip(a, b, strict=True):
+        assert obs_a.tobytes() == obs_b.tobytes()
+        assert r_a == r_b and t_a == t_b
+        assert info_a.keys() == info_b.keys()
+        for key in info_a:
+            assert np.array_equal(info_a[key], info_b[key])

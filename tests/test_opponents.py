@@ -1,0 +1,98 @@
+"""Each scripted predator policy does what its name says."""
+
+import numpy as np
+import pytest
+
+import sim
+from sim.actions import DOWN, LEFT, RIGHT, UP
+from sim.opponents import OPPONENTS, predator_actions
+
+CONFIG = sim.DEFAULT_CONFIG
+QUIET = np.full((1, 3, 2), 0.999)  # noise that never triggers a random action
+
+
+def act(name: str, offsets) -> list[int]:
+    return OPPONENTS[name](np.array(offsets, dtype=float)[None], QUIET, CONFIG)[0].tolist()
+
+
+def test_vertical_closes_vertical_distance_first():
+    # Offsets are prey minus predator: prey above-right, below-left, then vertically aligned.
+    assert act("vertical", [[2.0, 1.0], [-2.0, -1.0], [2.0, 0.1]]) == [UP, DOWN, RIGHT]
+    assert act("vertical", [[-2.0, 0.1], [0.1, 2.0], [0.0, -0.5]]) == [LEFT, UP, DOWN]
+
+
+def test_horizontal_closes_horizontal_distance_first():
+    assert act("horizontal", [[2.0, 1.0], [-2.0, -1.0], [0.1, 2.0]]) == [RIGHT, LEFT, UP]
+    assert act("horizontal", [[0.1, -2.0], [2.0, 0.1], [-0.5, 0.0]]) == [DOWN, RIGHT, LEFT]
+
+
+def test_circling_policies_cycle_in_their_orders():
+    # A predator north, east, south and west of the prey (offsets point from it to the prey).
+    around = [[0.0, -1.0], [-1.0, 0.0], [0.0, 1.0], [1.0, 0.0]]
+    cw = OPPONENTS["clockwise"](np.array(around)[None], np.full((1, 4, 2), 0.999), CONFIG)
+    ccw = OPPONENTS["counterclockwise"](np.array(around)[None], np.full((1, 4, 2), 0.999), CONFIG)
+    # Clockwise: north -> right, east -> down, south -> left, west -> up.
+    assert cw[0].tolist() == [RIGHT, DOWN, LEFT, UP]
+    # Counterclockwise: north -> left, west -> down, south -> right, east -> up.
+    assert ccw[0].tolist() == [LEFT, UP, RIGHT, DOWN]
+
+
+def _orbit_and_randomness(name: str, episodes: int = 8) -> tuple[float, float]:
+    """Mean angular momentum of predators about a standing prey, and the fraction of their
+    actions that differ from the noiseless policy."""
+    env = sim.PredatorPreyEnv(opponent=name)
+    spin, random_moves, moves = [], 0, 0
+    for seed in range(episodes):
+        env.reset(seed=seed)
+        for _ in range(30):
+            p = env.world.positions()
+            offsets = p[:1] - p[1:4]
+            _, _, _, _, info = env.step(4)
+            quiet = OPPONENTS[name](offsets[None], np.full((1, 3, 2), 0.999), CONFIG)[0]
+            random_moves += int((quiet != info["predator_actions"]).sum())
+            moves += 3
+            r = env.world.positions()[1:4] - env.world.positions()[0]
+            v = env.world.velocities()[1:4]
+            spin.extend((r[:, 0] * v[:, 1] - r[:, 1] * v[:, 0]).tolist())
+    return float(np.mean(spin)), random_moves / moves
+
+
+def test_clockwise_orbits_clockwise_and_counterclockwise_the_other_way():
+    spin_cw, _ = _orbit_and_randomness("clockwise")
+    spin_ccw, _ = _orbit_and_randomness("counterclockwise")
+    assert spin_cw < -0.05 < 0.05 < spin_ccw
+
+
+def test_circling_policies_are_more_random_than_greedy_ones():
+    rates = {name: _orbit_and_randomness(name, episodes=4)[1] for name in OPPONENTS}
+    assert max(rates["vertical"], rates["horizontal"]) < 0.15
+    assert min(rates["clockwise"], rates["counterclockwise"]) > 0.3
+
+
+@pytest.mark.parametrize("name", ["vertical", "horizontal"])
+def test_greedy_pursuit_closes_its_priority_axis_first(name):
+    env = sim.PredatorPreyEnv(opponent=name)
+    axis = 1 if name == "vertical" else 0
+    closed_first = 0
+    for seed in range(6):
+        env.reset(seed=seed)
+        start = np.abs(env.world.positions()[1:4] - env.world.positions()[0])
+        for _ in range(8):
+            env.step(4)
+        now = np.abs(env.world.positions()[1:4] - env.world.positions()[0])
+        # The priority axis shrinks; the other barely moves while it is still open.
+        still_open = start[:, axis] > CONFIG.align_threshold + 8 * CONFIG.dt * CONFIG.predator_speed
+        closed_first += int((now[still_open, axis] < start[still_open, axis]).sum())
+        drift = np.abs(now[still_open, 1 - axis] - start[still_open, 1 - axis])
+        assert (drift < 0.5).all()
+    assert closed_first > 0
+
+
+def test_mixed_opponents_in_one_batch_match_separate_batches(rng):
+    offsets = rng.normal(size=(8, 3, 2))
+    noise = rng.random((8, 3, 2))
+    opponent = np.array([0, 1, 2, 3, 3, 2, 1, 0])
+    mixed = predator_actions(opponent, offsets, noise, CONFIG)
+    for i in range(8):
+        alone = predator_actions(opponent[i : i + 1], offsets[i : i + 1], noise[i : i + 1], CONFIG)
+        assert np.array_equal(mixed[i], alone[0])

@@ -1,0 +1,210 @@
+"""Physics-fidelity and API tests of the predator-prey world."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import sim
+from sim.opponents import OPPONENT_NAMES
+from sim.scenario import REWARD_TABLE, rewards
+from sim.vector import VectorPredatorPrey
+from tests.conftest import assert_same_rollouts, rollout
+
+
+def test_check_env_passes_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(sim.PredatorPreyEnv(), skip_render_check=True)
+
+
+def test_make_registers_env_and_opponent_changes_between_episodes():
+    env = gym.make(sim.ENV_ID, opponent="vertical")
+    _, info = env.reset(seed=0)
+    assert info["opponent"] == "vertical"
+    _, info = env.reset(options={"opponent": "clockwise"})
+    assert info["opponent"] == "clockwise" and env.unwrapped.opponent == "clockwise"
+    _, _, _, _, info = env.step(0)
+    assert set(info) == {"predator_actions", "collisions", "vision"}
+    assert info["predator_actions"].shape == (3,) and info["collisions"].dtype == bool
+    world = env.unwrapped.world
+    assert world.positions().shape == (6, 2) and world.positions().dtype == np.float64
+    assert world.velocities().shape == (6, 2) and world.velocities().dtype == np.float64
+    assert world.radii().shape == (6,)
+
+
+def test_unknown_opponent_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown opponent policy 'diagonal'"):
+        sim.PredatorPreyEnv(opponent="diagonal")
+    env = sim.PredatorPreyEnv()
+    with pytest.raises(ValueError, match="known: vertical"):
+        env.reset(seed=0, options={"opponent": "diagonal"})
+
+
+def test_episode_truncates_after_100_steps(rng):
+    env = sim.PredatorPreyEnv()
+    env.reset(seed=3)
+    steps = rollout(env, rng.integers(5, size=100))
+    assert [s[2] for s in steps] == [False] * 99 + [True]
+
+
+@pytest.mark.parametrize("opponent", OPPONENT_NAMES)
+def test_seeded_reset_and_rollout_are_deterministic(opponent, rng):
+    actions = rng.integers(5, size=100)
+    runs = []
+    for _ in range(2):
+        env = sim.PredatorPreyEnv(opponent=opponent)
+        obs, _ = env.reset(seed=7)
+        runs.append((obs, rollout(env, actions)))
+    assert runs[0][0].tobytes() == runs[1][0].tobytes()
+    assert_same_rollouts(runs[0][1], runs[1][1])
+    other = sim.PredatorPreyEnv(opponent=opponent)
+    assert other.reset(seed=8)[0].tobytes() != runs[0][0].tobytes()
+
+
+def _env_in_contact(opponent: str = "vertical") -> sim.PredatorPreyEnv:
+    """An env mid-episode with a predator touching the prey (a standing prey gets caught)."""
+    env = sim.PredatorPreyEnv(opponent=opponent)
+    for seed in range(50):
+        env.reset(seed=seed)
+        for _ in range(90):
+            env.step(4)
+            if any(env.world.touching):
+                return env
+    raise AssertionError("no contact found")
+
+
+def test_fork_mid_episode_in_contact_is_bit_identical(rng):
+    env = _env_in_contact()
+    snap = env.snapshot()
+    assert snap.step > 0 and snap.world.touching.any()
+    forks = [snap.fork(), snap.fork()]
+    actions = rng.integers(5, size=100 - snap.step)
+    reference = rollout(env, actions)
+    assert any(step[3]["collisions"].any() for step in reference)
+    for fork in forks:
+        assert_same_rollouts(reference, rollout(fork, actions))
+    # The generator travels with the snapshot: the next episodes agree too.
+    next_obs = [e.reset()[0].tobytes() for e in (env, *forks)]
+    assert len(set(next_obs)) == 1
+
+
+def test_snapshot_is_immutable_and_forks_are_independent(rng):
+    env = _env_in_contact()
+    snap = env.snapshot()
+    before = snap.world.agent_positions.copy(), snap.world.noise.copy()
+    with pytest.raises(ValueError):
+        snap.world.agent_positions[0, 0] = 0.0
+    with pytest.raises(AttributeError):
+        snap.world = None  # type: ignore[misc]
+    a, b = snap.fork(), snap.fork()
+    positions_b = b.world.positions()
+    rollout(a, rng.integers(5, size=10))
+    rollout(env, rng.integers(5, size=10))
+    assert np.array_equal(b.world.positions(), positions_b)
+    assert np.array_equal(snap.world.agent_positions, before[0])
+    assert np.array_equal(snap.world.noise, before[1])
+    # A fork of the same snapshot, taken after all that stepping, is still the same start.
+    assert np.array_equal(snap.fork().world.positions(), positions_b)
+
+
+def test_vector_matches_single_envs(rng):
+    opponents = list(OPPONENT_NAMES) * 2
+    seeds = list(range(40, 48))
+    vec = VectorPredatorPrey(8, opponent=opponents)
+    obs, _ = vec.reset(seed=seeds)
+    actions = rng.integers(5, size=(100, 8))
+    vec_steps = [vec.step(a) for a in actions]
+    for i in range(8):
+        env = sim.PredatorPreyEnv(opponent=opponents[i])
+        assert env.reset(seed=seeds[i])[0].tobytes() == obs[i].tobytes()
+        for (o, r, tr, info), (vo, vr, _, vtr, vinfo) in zip(
+            rollout(env, actions[:, i]), vec_steps, strict=True
+        ):
+            assert o.tobytes() == vo[i].tobytes() and r == vr[i] and tr == vtr[i]
+            assert np.array_equal(info["predator_actions"], vinfo["predator_actions"][i])
+            assert np.array_equal(info["collisions"], vinfo["collisions"][i])
+
+
+def _random_vector_steps(rng, n_worlds=64, episodes=1):
+    """Yield (batch, step result) over random-prey episodes of every opponent."""
+    vec = VectorPredatorPrey(n_worlds, opponent=[OPPONENT_NAMES[i % 4] for i in range(n_worlds)])
+    for episode in range(episodes):
+        vec.reset(seed=1000 * episode)
+        for _ in range(vec.config.episode_steps):
+            _, _, _, _, info = vec.step(rng.integers(5, size=n_worlds))
+            yield vec, info
+
+
+MAX_PENETRATION = 0.15
+"""Largest overlap of two bodies, as a fraction of the agent radius, ever allowed (8 substeps)."""
+
+
+def test_penetration_bounds_and_speed_over_thousands_of_steps(rng):
+    config = sim.DEFAULT_CONFIG
+    radii = np.array([config.agent_radius] * 4 + [config.obstacle_radius] * 2)
+    worst_overlap, worst_speed, steps = 0.0, 0.0, 0
+    for vec, _ in _random_vector_steps(rng, episodes=2):
+        for world in vec.batch.worlds:
+            p, v = world.positions(), world.velocities()
+            d = np.linalg.norm(p[:, None] - p[None], axis=2)
+            overlap = radii[:, None] + radii[None] - d
+            np.fill_diagonal(overlap, -np.inf)
+            overlap[4:, 4:] = -np.inf  # two static obstacles may not be placed touching anyway
+            worst_overlap = max(worst_overlap, overlap.max())
+            # Inside the arena: the agents' edges never cross a wall's inner face by more than
+            # the same tolerance.
+            assert (np.abs(p[:4]) + config.agent_radius <= config.half_size
+                    + MAX_PENETRATION * config.agent_radius).all()
+            worst_speed = max(worst_speed, np.linalg.norm(v, axis=1).max())
+            steps += 1
+    assert steps >= 10_000
+    assert worst_overlap < MAX_PENETRATION * config.agent_radius, worst_overlap
+    assert worst_speed <= config.max_speed + 1e-12
+
+
+def test_collisions_agree_with_geometric_contact(rng):
+    config = sim.DEFAULT_CONFIG
+    touch = 2 * config.agent_radius
+    counted = 0
+    for vec, info in _random_vector_steps(rng):
+        offsets = vec.batch.agent_positions[:, 1:] - vec.batch.agent_positions[:, :1]
+        d = np.linalg.norm(offsets, axis=2)
+        overlapping = d < touch - 1e-9
+        assert (info["collisions"] | ~overlapping).all(), "an overlap was not counted"
+        # A counted contact happened during this step: the bodies cannot be far apart now.
+        assert (d[info["collisions"]] < touch + 2 * config.max_speed * config.dt).all()
+        counted += info["collisions"].sum()
+    assert counted > 100
+
+
+def test_reward_table():
+    collisions = np.array([[0, 0, 0], [0, 1, 0], [1, 0, 1], [1, 1, 1]], dtype=bool)
+    assert rewards(collisions).tolist() == [0.1, -1.0, -5.0, -10.0]
+    assert REWARD_TABLE.tolist() == [0.1, -1.0, -5.0, -10.0]
+
+
+def test_rewards_in_rollouts_follow_the_collisions(rng):
+    env = _env_in_contact()
+    for _, reward, _, info in rollout(env, rng.integers(5, size=100 - int(env._batch.t[0]))):
+        assert reward == REWARD_TABLE[info["collisions"].sum()]
+
+
+def test_observation_masks_unseen_predators():
+    env = sim.PredatorPreyEnv()
+    config = env.config
+    seen_and_masked = [0, 0]
+    for seed in range(20):
+        obs, info = env.reset(seed=seed)
+        p = env.world.positions()
+        assert np.array_equal(obs[0:2], p[0].astype(np.float32))
+        assert np.array_equal(obs[10:14], p[4:6].reshape(-1).astype(np.float32))
+        for k in range(3):
+            near = np.linalg.norm(p[1 + k] - p[0]) <= config.vision_radius
+            assert info["vision"][k] == near
+            expected = p[1 + k] if near else [config.mask_value] * 2
+            assert np.array_equal(obs[4 + 2 * k: 6 + 2 * k], np.float32(expected))
+            seen_and_masked[0 if near else 1] += 1
+    assert min(seen_and_masked) > 0
