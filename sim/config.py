@@ -26,15 +26,14 @@ class WorldConfig:
     predator_speed: float = 1.0
     """Target speed of a predator when it moves (m/s)."""
     max_speed: float = 1.6
-    """Largest speed any body may have after a step (m/s): contacts (and Pymunk's warm-started
-    impulses) can push a body past its own command, and at the end of a step a speed above this
-    is scaled back to it."""
+    """Largest speed reported for a body after a step (m/s): contacts can push a body past its
+    own command, which the next step replaces anyway; a speed above this is scaled back to it."""
     dt: float = 0.1
     """Duration of one environment step (s)."""
     substeps: int = 8
     """Physics substeps per environment step; contact detection is discrete, so this bounds the
     first-contact overlap to about (closing speed * dt / substeps)."""
-    solver_iterations: int = 10
+    solver_iterations: int = 5
     """Iterations of Pymunk's contact solver per substep."""
     collision_slop: float = 0.002
     """Overlap (m) Pymunk tolerates before it pushes bodies apart."""

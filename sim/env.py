@@ -21,9 +21,9 @@ from sim.worlds import StepResult, WorldBatch, WorldState
 def step_info(result: StepResult, i: int) -> dict[str, np.ndarray]:
     """The info dict of world i after a step."""
     return {
-        "predator_actions": result.predator_actions[i].copy(),
-        "collisions": result.collisions[i].copy(),
-        "vision": result.vision[i].copy(),
+        "predator_actions": result.predator_actions[i],
+        "collisions": result.collisions[i],
+        "vision": result.vision[i],
     }
 
 
@@ -140,6 +140,11 @@ class PredatorPreyEnv(gym.Env):
     def opponent(self) -> str:
         """Name of the predators' policy in the current (or next) episode."""
         return OPPONENT_NAMES[self._opponent]
+
+    @property
+    def elapsed_steps(self) -> int:
+        """Steps taken in the current episode."""
+        return self._batch.t
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -29,9 +29,12 @@ def _with_noise(actions: np.ndarray, noise: np.ndarray, p_random: float) -> np.n
     return np.where(noise[..., 0] < p_random, random_action, actions)
 
 
+_AXIS_MOVES = np.array([DOWN, UP, LEFT, RIGHT])  # [2 * horizontal + towards positive]
+
+
 def _axis_action(dx: np.ndarray, dy: np.ndarray, horizontal: np.ndarray) -> np.ndarray:
     """Move along x (right/left by the sign of dx) where `horizontal`, else along y."""
-    return np.where(horizontal, np.where(dx > 0, RIGHT, LEFT), np.where(dy > 0, UP, DOWN))
+    return _AXIS_MOVES[horizontal * 2 + (np.where(horizontal, dx, dy) > 0)]
 
 
 def vertical(offsets: np.ndarray, noise: np.ndarray, config: WorldConfig) -> np.ndarray:
@@ -96,12 +99,12 @@ def opponent_index(name: str) -> int:
 
 
 def predator_actions(
-    opponent: np.ndarray, offsets: np.ndarray, noise: np.ndarray, config: WorldConfig
+    opponent: np.ndarray | int, offsets: np.ndarray, noise: np.ndarray, config: WorldConfig
 ) -> np.ndarray:
     """Actions of every predator of every world.
 
     Args:
-        opponent: (N,) index into `OPPONENT_NAMES` of each world's policy.
+        opponent: (N,) index into `OPPONENT_NAMES` of each world's policy, or one int for all.
         offsets: (N, 3, 2) prey position minus each predator's position (m).
         noise: (N, 3, NOISE_PER_PREDATOR) uniforms in [0, 1) for this step.
         config: the world's constants.
@@ -109,9 +112,8 @@ def predator_actions(
     Returns:
         (N, 3) int64 actions.
     """
-    first = int(opponent[0])
-    if (opponent == first).all():
-        return OPPONENTS[OPPONENT_NAMES[first]](offsets, noise, config)
+    if isinstance(opponent, int):
+        return OPPONENTS[OPPONENT_NAMES[opponent]](offsets, noise, config)
     actions = np.empty(offsets.shape[:2], dtype=np.int64)
     for k in np.unique(opponent).tolist():
         rows = opponent == k

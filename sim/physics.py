@@ -20,7 +20,7 @@ N_OBSTACLES = 2
 N_BODIES = N_AGENTS + N_OBSTACLES
 
 _PREY_TYPE = 1
-_PREDATOR_TYPE = 2
+_PREDATOR_TYPES = (2, 3, 4)  # one per predator, so a handler knows its predator without lookups
 
 
 class PhysicsWorld:
@@ -67,8 +67,7 @@ class PhysicsWorld:
             shape = pymunk.Circle(body, config.agent_radius)
             shape.friction = 0.0
             shape.elasticity = 0.0
-            shape.collision_type = _PREY_TYPE if i == 0 else _PREDATOR_TYPE
-            shape.predator_index = i - 1  # read by the collision handler
+            shape.collision_type = _PREY_TYPE if i == 0 else _PREDATOR_TYPES[i - 1]
             space.add(body, shape)
             self._bodies.append(body)
 
@@ -90,30 +89,32 @@ class PhysicsWorld:
 
         self.touching = [bool(x) for x in np.asarray(touching).reshape(N_PREDATORS)]
         self._hits = list(self.touching)
-        space.on_collision(_PREY_TYPE, _PREDATOR_TYPE, begin=self._begin, separate=self._separate)
+        for k, predator_type in enumerate(_PREDATOR_TYPES):
+            space.on_collision(_PREY_TYPE, predator_type, begin=self._begin,
+                               separate=self._separate, data=k)
         # Hot path: Chipmunk's C calls directly. Pymunk's Python wrappers (`Space.step`, the
         # `Body.velocity` property) cost ~5x the physics here; nothing is added or removed during
         # a step, which is all that `Space.step`'s extra bookkeeping handles.
         self._c_space = space._space
         self._c_bodies = [body._body for body in self._bodies]
 
-    def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        i = arbiter.shapes[1].predator_index
-        self.touching[i] = True
-        self._hits[i] = True
+    def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, k: int) -> None:
+        self.touching[k] = True
+        self._hits[k] = True
 
-    def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
-        self.touching[arbiter.shapes[1].predator_index] = False
+    def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, k: int) -> None:
+        self.touching[k] = False
 
     def step(self, targets: list[list[float]]) -> tuple[list[bool], list[float]]:
-        """Advance one environment step, then scale back any speed above `config.max_speed`.
+        """Advance one environment step.
 
         Args:
             targets: 4 target velocities [vx, vy] of the prey and predators (m/s).
 
         Returns:
             Which of the 3 predators were in contact with the prey at any substep, and the
-            agents' new positions flattened as [x_prey, y_prey, x_0, y_0, ...] (m).
+            agents' new positions flattened as [x_prey, y_prey, x_0, y_0, ...] (m) followed by
+            the prey's new velocity (m/s, capped at `max_speed`): 10 numbers.
         """
         self._hits[:] = self.touching
         set_velocity = lib.cpBodySetVelocity
@@ -123,29 +124,30 @@ class PhysicsWorld:
         for _ in range(self.config.substeps):
             lib.cpSpaceStep(space, h)
         flat: list[float] = []
-        cap = self.config.max_speed
         for body in self._c_bodies:
             p = lib.cpBodyGetPosition(body)
             flat += (p.x, p.y)
-            v = lib.cpBodyGetVelocity(body)
-            speed2 = v.x * v.x + v.y * v.y
-            if speed2 > cap * cap:  # contacts can push a body past its own command
-                scale = cap / math.sqrt(speed2)
-                set_velocity(body, (v.x * scale, v.y * scale))
+        flat += self._capped_velocity(self._c_bodies[0])
         return list(self._hits), flat
+
+    def _capped_velocity(self, body: object) -> tuple[float, float]:
+        # Every step commands each agent's velocity afresh, so the velocity a step leaves behind
+        # only matters as what is reported: contacts (and Pymunk's warm-started impulses) can
+        # push a body past its own command, and a reported speed above max_speed is scaled back.
+        v = lib.cpBodyGetVelocity(body)
+        speed2, cap2 = v.x * v.x + v.y * v.y, self.config.max_speed**2
+        if speed2 <= cap2:
+            return v.x, v.y
+        scale = math.sqrt(cap2 / speed2)
+        return v.x * scale, v.y * scale
 
     def agent_positions(self) -> np.ndarray:
         """(4, 2) float64 positions of the prey and predators (m)."""
         return np.array([tuple(b.position) for b in self._bodies], dtype=np.float64)
 
     def agent_velocities(self) -> np.ndarray:
-        """(4, 2) float64 velocities of the prey and predators (m/s)."""
-        return np.array([tuple(b.velocity) for b in self._bodies], dtype=np.float64)
-
-    def prey_velocity(self) -> tuple[float, float]:
-        """The prey's velocity (m/s)."""
-        v = lib.cpBodyGetVelocity(self._c_bodies[0])
-        return v.x, v.y
+        """(4, 2) float64 velocities of the prey and predators (m/s, capped at `max_speed`)."""
+        return np.array([self._capped_velocity(b) for b in self._c_bodies], dtype=np.float64)
 
     def positions(self) -> np.ndarray:
         """(6, 2) float64 positions, rows prey, predators 0-2, obstacles 0-1 (m)."""

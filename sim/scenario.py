@@ -61,10 +61,9 @@ def target_velocities(
     prey_action: np.ndarray, predator_action: np.ndarray, config: WorldConfig
 ) -> np.ndarray:
     """(N, 4, 2) commanded velocities from (N,) prey and (N, 3) predator actions (m/s)."""
-    targets = np.empty((len(prey_action), N_AGENTS, 2))
-    targets[:, 0] = DIRECTIONS[prey_action] * config.prey_speed
-    targets[:, 1:] = DIRECTIONS[predator_action] * config.predator_speed
-    return targets
+    speeds = np.array([config.prey_speed] + [config.predator_speed] * N_PREDATORS)
+    actions = np.concatenate([prey_action[:, None], predator_action], axis=1)
+    return DIRECTIONS[actions] * speeds[:, None]
 
 
 def rewards(collisions: np.ndarray) -> np.ndarray:

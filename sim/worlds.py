@@ -67,7 +67,9 @@ class WorldBatch:
         self.obstacle_positions = np.zeros((n, 2, 2))
         self.noise = np.zeros((n, config.episode_steps, N_PREDATORS, NOISE_PER_PREDATOR))
         self.opponent = np.zeros(n, dtype=np.int64)
-        self.t = np.zeros(n, dtype=np.int64)
+        self._shared_opponent: int | None = None
+        self.t = 0
+        """Steps taken in the current episode; all worlds of a batch share it."""
 
     def reset_world(self, i: int, rng: np.random.Generator, opponent: int) -> None:
         """Start a new episode in world i with draws from `rng`: the layout, then the noise."""
@@ -85,14 +87,15 @@ class WorldBatch:
         self.obstacle_positions[i] = state.obstacle_positions
         self.noise[i] = state.noise
         self.opponent[i] = state.opponent
-        self.t[i] = state.step
+        self._shared_opponent = None
+        self.t = state.step
 
     def state(self, i: int) -> WorldState:
         """The complete state of world i, read exactly from its Pymunk space."""
         world = self.worlds[i]
         return WorldState(world.agent_positions(), world.agent_velocities(),
                           self.obstacle_positions[i], world.touching, self.noise[i],
-                          int(self.opponent[i]), int(self.t[i]))
+                          int(self.opponent[i]), self.t)
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 14) prey observations and (N, 3) vision of the current positions."""
@@ -110,23 +113,27 @@ class WorldBatch:
     def step(self, prey_actions: np.ndarray) -> StepResult:
         """Advance every world by one step with the prey's (N,) actions."""
         config = self.config
-        t = np.minimum(self.t, config.episode_steps - 1)
+        t = min(self.t, config.episode_steps - 1)
         offsets = self.agent_positions[:, :1] - self.agent_positions[:, 1:]
-        noise = self.noise[np.arange(self.n), t]
-        actions = predator_actions(self.opponent, offsets, noise, config)
+        noise = self.noise[:, t]
+        if self._shared_opponent is None:  # one policy for all worlds is the common case
+            first = int(self.opponent[0])
+            self._shared_opponent = first if (self.opponent == first).all() else -1
+        opponent = self.opponent if self._shared_opponent < 0 else self._shared_opponent
+        actions = predator_actions(opponent, offsets, noise, config)
         targets = scenario.target_velocities(prey_actions, actions, config)
 
-        hits, flat, prey_velocity = [], [], []
+        hits, flat = [], []
         for world, target in zip(self.worlds, targets.tolist(), strict=True):
             h, f = world.step(target)
             hits.append(h)
             flat.append(f)
-            prey_velocity.append(world.prey_velocity())
         collisions = np.array(hits, dtype=bool)
-        self.agent_positions = np.array(flat).reshape(self.n, 4, 2)
-        self.prey_velocity = np.array(prey_velocity)
+        flat_array = np.array(flat)
+        self.agent_positions = flat_array[:, :8].reshape(self.n, 4, 2)
+        self.prey_velocity = flat_array[:, 8:]
         self.t += 1
 
         obs, seen = self.observe()
-        return StepResult(obs, scenario.rewards(collisions), self.t >= config.episode_steps,
-                          actions, collisions, seen)
+        truncated = np.full(self.n, self.t >= config.episode_steps)
+        return StepResult(obs, scenario.rewards(collisions), truncated, actions, collisions, seen)

@@ -188,7 +188,7 @@ def test_reward_table():
 
 def test_rewards_in_rollouts_follow_the_collisions(rng):
     env = _env_in_contact()
-    for _, reward, _, info in rollout(env, rng.integers(5, size=100 - int(env._batch.t[0]))):
+    for _, reward, _, info in rollout(env, rng.integers(5, size=100 - env.elapsed_steps)):
         assert reward == REWARD_TABLE[info["collisions"].sum()]
 
 
