@@ -1,0 +1,200 @@
+"""Choosing the response policy from a belief: BPR-EI (equation (8)) and a true EI variant.
+
+Both rules score every policy pi of the library against the performance models
+P(U | tau, pi) = N(mu[tau, pi], sigma[tau, pi]**2), given as (n_tau, n_pi) arrays of means and
+stds, and pick the best score, ties going to the lowest index. The improvement threshold is the
+optimal estimated utility under the belief,
+    U_bar = max_pi sum_tau beta(tau) mu[tau, pi],
+and U_max is the largest utility the task allows (math.inf when there is none).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from detection.gaussian import MIN_STD, normal_sf
+
+_INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
+
+
+def _check(
+    belief: ArrayLike, means: ArrayLike, stds: ArrayLike
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Validated float64 (belief normalised, means, stds floored at MIN_STD)."""
+    beta = np.asarray(belief, dtype=np.float64)
+    mu = np.asarray(means, dtype=np.float64)
+    sigma = np.asarray(stds, dtype=np.float64)
+    if mu.ndim != 2 or mu.size == 0:
+        raise ValueError(f"means must be a non-empty (n_tau, n_pi) array, got shape {mu.shape}")
+    if sigma.shape != mu.shape:
+        raise ValueError(f"stds must have the shape of means {mu.shape}, got {sigma.shape}")
+    if beta.shape != (mu.shape[0],):
+        raise ValueError(f"belief must have shape ({mu.shape[0]},), got {beta.shape}")
+    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(sigma))):
+        raise ValueError("means and stds must be finite")
+    if not np.all(np.isfinite(beta)) or np.any(beta < 0) or np.sum(beta) <= 0:
+        raise ValueError("belief must be finite, >= 0 and not all zero")
+    return beta / np.sum(beta), mu, np.maximum(sigma, MIN_STD)
+
+
+def optimal_estimated_utility(belief: ArrayLike, means: ArrayLike) -> float:
+    """U_bar = max_pi sum_tau beta(tau) E[U | tau, pi], the threshold of equation (8).
+
+    Args:
+        belief: (n_tau,) probabilities beta(tau).
+        means: (n_tau, n_pi) means mu[tau, pi] of the performance models.
+
+    Returns:
+        U_bar.
+    """
+    beta, mu, _ = _check(belief, means, np.ones_like(np.asarray(means, dtype=np.float64)))
+    return float(np.max(beta @ mu))
+
+
+def _normal_mass(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Phi(hi) - Phi(lo) for lo <= hi, from whichever tail keeps its precision."""
+    upper = normal_sf(lo) - normal_sf(hi)  # both in the upper tail
+    lower = normal_sf(-hi) - normal_sf(-lo)  # both in the lower tail
+    middle = 1.0 - normal_sf(hi) - normal_sf(-lo)
+    mass = np.where(lo >= 0, upper, np.where(hi <= 0, lower, middle))
+    return np.clip(mass, 0.0, 1.0)
+
+
+def _std_normal_pdf(z: np.ndarray) -> np.ndarray:
+    with np.errstate(over="ignore"):  # z**2 -> inf gives exp(-inf) = 0, the right limit
+        return _INV_SQRT_2PI * np.exp(-0.5 * z * z)
+
+
+def _standardised_bounds(
+    beta: np.ndarray, mu: np.ndarray, sigma: np.ndarray, u_max: float
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """(U_bar, (U_bar - mu) / sigma, (U_max - mu) / sigma)."""
+    if math.isnan(u_max):
+        raise ValueError("u_max must not be NaN")
+    u_bar = float(np.max(beta @ mu))
+    if u_max < u_bar:
+        raise ValueError(
+            f"u_max={u_max} is below U_bar={u_bar}: the improvement interval is empty "
+            "(u_max must bound the utilities from above)"
+        )
+    with np.errstate(over="ignore"):  # a huge z may become +-inf: the tails handle it exactly
+        return u_bar, (u_bar - mu) / sigma, (u_max - mu) / sigma
+
+
+def bpr_pi_scores(
+    belief: ArrayLike, means: ArrayLike, stds: ArrayLike, u_max: float = math.inf
+) -> np.ndarray:
+    """Scores of the BPR-EI rule, equation (8) of the paper, in closed form.
+
+    score(pi) = integral_{U_bar}^{U_max} sum_tau beta(tau) P(U+ | tau, pi) dU+
+              = sum_tau beta(tau) (Phi((U_max - mu[tau, pi]) / sigma[tau, pi])
+                                   - Phi((U_bar - mu[tau, pi]) / sigma[tau, pi])).
+
+    This is a probability of improvement, the probability that pi's utility lands in
+    (U_bar, U_max); the BPR literature calls the rule "expected improvement" (BPR-EI). With
+    U_max = inf it is sum_tau beta(tau) (1 - Phi((U_bar - mu) / sigma)), the shared selection
+    rule of every detector.
+
+    Args:
+        belief: (n_tau,) probabilities beta(tau) (normalised here if they do not sum to 1).
+        means: (n_tau, n_pi) means mu[tau, pi] of the performance models.
+        stds: (n_tau, n_pi) stds sigma[tau, pi]; below MIN_STD (zero included) raised to it.
+        u_max: the largest achievable utility, >= U_bar; math.inf for none.
+
+    Returns:
+        (n_pi,) float64 scores in [0, 1].
+
+    Raises:
+        ValueError: on bad shapes or values, or u_max < U_bar.
+    """
+    beta, mu, sigma = _check(belief, means, stds)
+    _, lo, hi = _standardised_bounds(beta, mu, sigma, u_max)
+    return beta @ _normal_mass(lo, hi)
+
+
+def bpr_ei_scores(
+    belief: ArrayLike, means: ArrayLike, stds: ArrayLike, u_max: float = math.inf
+) -> np.ndarray:
+    """Scores of a true expected-improvement rule, in closed form.
+
+    score(pi) = sum_tau beta(tau) E[(U - U_bar) 1{U_bar < U < U_max}],  U ~ N(mu, sigma**2),
+              = sum_tau beta(tau) ((mu - U_bar) (Phi(a) - Phi(b)) + sigma (phi(b) - phi(a))),
+    with mu = mu[tau, pi], sigma = sigma[tau, pi], b = (U_bar - mu) / sigma,
+    a = (U_max - mu) / sigma and phi the standard normal density. Like equation (8), it
+    integrates over (U_bar, U_max) only: utility above U_max counts for nothing. With
+    U_max = inf it is the classic EI, sum_tau beta(tau) ((mu - U_bar) (1 - Phi(b)) + sigma phi(b)).
+
+    Args:
+        belief: (n_tau,) probabilities beta(tau) (normalised here if they do not sum to 1).
+        means: (n_tau, n_pi) means mu[tau, pi] of the performance models.
+        stds: (n_tau, n_pi) stds sigma[tau, pi]; below MIN_STD (zero included) raised to it.
+        u_max: the largest achievable utility, >= U_bar; math.inf for none.
+
+    Returns:
+        (n_pi,) float64 scores, >= 0, in utility units.
+
+    Raises:
+        ValueError: on bad shapes or values, or u_max < U_bar.
+    """
+    beta, mu, sigma = _check(belief, means, stds)
+    u_bar, lo, hi = _standardised_bounds(beta, mu, sigma, u_max)
+    per_pair = (mu - u_bar) * _normal_mass(lo, hi) + sigma * (
+        _std_normal_pdf(lo) - _std_normal_pdf(hi)
+    )
+    # the two terms nearly cancel far in the upper tail; the true value is >= 0
+    return beta @ np.maximum(per_pair, 0.0)
+
+
+def select(scores: ArrayLike) -> int:
+    """argmax of the scores, ties going to the lowest index.
+
+    Args:
+        scores: (n_pi,) scores, no NaN.
+
+    Returns:
+        The chosen policy's index.
+    """
+    s = np.asarray(scores, dtype=np.float64)
+    if s.ndim != 1 or s.size == 0 or np.any(np.isnan(s)):
+        raise ValueError("scores must be a non-empty 1-D array without NaN")
+    return int(np.argmax(s))  # np.argmax returns the first maximum
+
+
+def bpr_pi(
+    belief: ArrayLike, means: ArrayLike, stds: ArrayLike, u_max: float = math.inf
+) -> tuple[int, np.ndarray]:
+    """The BPR-EI choice of equation (8): pi* = argmax_pi `bpr_pi_scores` (a probability of
+    improvement), ties to the lowest index.
+
+    Args:
+        belief: (n_tau,) probabilities beta(tau).
+        means: (n_tau, n_pi) means of the performance models.
+        stds: (n_tau, n_pi) stds of the performance models.
+        u_max: the largest achievable utility, >= U_bar; math.inf for none.
+
+    Returns:
+        (index of pi*, the (n_pi,) scores).
+    """
+    scores = bpr_pi_scores(belief, means, stds, u_max)
+    return select(scores), scores
+
+
+def bpr_ei(
+    belief: ArrayLike, means: ArrayLike, stds: ArrayLike, u_max: float = math.inf
+) -> tuple[int, np.ndarray]:
+    """The true-EI choice: pi* = argmax_pi `bpr_ei_scores`, ties to the lowest index.
+
+    Args:
+        belief: (n_tau,) probabilities beta(tau).
+        means: (n_tau, n_pi) means of the performance models.
+        stds: (n_tau, n_pi) stds of the performance models.
+        u_max: the largest achievable utility, >= U_bar; math.inf for none.
+
+    Returns:
+        (index of pi*, the (n_pi,) scores).
+    """
+    scores = bpr_ei_scores(belief, means, stds, u_max)
+    return select(scores), scores
