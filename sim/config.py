@@ -52,9 +52,9 @@ class WorldConfig:
     """`vertical` / `horizontal`: the priority axis counts as closed below this distance (m)."""
     greedy_noise: float = 0.1
     """`vertical` / `horizontal`: probability of a uniformly random action instead."""
-    circling_noise: float = 0.5
+    circling_noise: float = 0.3
     """`clockwise` / `counterclockwise`: probability of a uniformly random action instead."""
-    circling_angle_deg: float = 60.0
+    circling_angle_deg: float = 50.0
     """`clockwise` / `counterclockwise`: angle (degrees) between the heading and the line to the
     prey; 0 is straight pursuit, 90 a pure orbit."""
 

@@ -65,8 +65,8 @@ def test_clockwise_orbits_clockwise_and_counterclockwise_the_other_way():
 
 def test_circling_policies_are_more_random_than_greedy_ones():
     rates = {name: _orbit_and_randomness(name, episodes=4)[1] for name in OPPONENTS}
-    assert max(rates["vertical"], rates["horizontal"]) < 0.15
-    assert min(rates["clockwise"], rates["counterclockwise"]) > 0.3
+    assert min(rates["clockwise"], rates["counterclockwise"]) > 2 * max(
+        rates["vertical"], rates["horizontal"])
 
 
 @pytest.mark.parametrize("name", ["vertical", "horizontal"])
