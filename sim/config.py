@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 class WorldConfig:
     """Physical and scenario constants of the predator-prey world."""
 
-    half_size: float = 3.0
+    half_size: float = 4.0
     """Half the side of the square arena (m): the walls' inner faces lie at +-half_size."""
     agent_radius: float = 0.3
     """Radius of the prey and of each predator (m)."""
@@ -23,7 +23,7 @@ class WorldConfig:
     """Mass of the prey and of each predator (kg); equal masses share contact impulses evenly."""
     prey_speed: float = 1.2
     """Target speed of the prey when it moves (m/s)."""
-    predator_speed: float = 1.0
+    predator_speed: float = 0.7
     """Target speed of a predator when it moves (m/s)."""
     max_speed: float = 1.6
     """Largest speed reported for a body after a step (m/s): contacts can push a body past its
@@ -37,9 +37,9 @@ class WorldConfig:
     """Iterations of Pymunk's contact solver per substep."""
     collision_slop: float = 0.002
     """Overlap (m) Pymunk tolerates before it pushes bodies apart."""
-    vision_radius: float = 2.0
+    vision_radius: float = 2.5
     """The prey sees a predator whose centre lies within this distance of its own centre (m)."""
-    mask_value: float = -4.0
+    mask_value: float = -5.0
     """Both coordinates of a predator the prey cannot see are replaced by this value (m); it lies
     outside the arena, so it can never be confused with a real position."""
     spawn_gap: float = 0.1

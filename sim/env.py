@@ -82,7 +82,7 @@ class PredatorPreyEnv(gym.Env):
     | 10-13 | obstacles 0-1 position x, y  | [-half_size, half_size]                |
 
     A predator whose centre is farther than `vision_radius` from the prey's is masked: both of its
-    coordinates are `mask_value` (-4 m by default, outside the arena). Obstacles are static and
+    coordinates are `mask_value` (-5 m by default, outside the arena). Obstacles are static and
     always given. Predators see everything (their view is not part of this env's observation).
 
     ## Rewards
