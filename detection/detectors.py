@@ -1,0 +1,304 @@
+"""The detectors: one small interface, Bayes-Lab, its baselines and two references.
+
+A detector holds a belief over the opponent types tau (the predators' policies), chooses the
+response policy pi for the next episode, and updates its belief from the episode's signals. The
+response to type i is policy i. No detector ever reads the true type; the references `oracle` and
+`lag1-oracle` are told it explicitly through `reveal`, and only they have that method.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections import deque
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from detection.belief import belief_probs, uniform_log_belief, update_log_belief
+from detection.gaussian import log_pdf, normal_cdf
+from detection.models import OfflineModels
+from detection.selection import bpr_pi
+
+BELIEF_FLOOR = 0.01
+"""beta <- max(beta, floor) / sum after every update, as in the BPR literature ([J] uses 0.01):
+it bounds how long the belief takes to follow a switch."""
+
+
+@dataclass(frozen=True)
+class EpisodeSignals:
+    """What a detector may learn from one episode it played.
+
+    Only the signals a detector lists in its `needs` are computed; the others are NaN.
+    """
+
+    policy: int
+    """The response policy played."""
+    reward: float
+    """u: the prey's episodic reward."""
+    caught: bool
+    """Whether any predator touched the prey in the episode (a loss, for Bayes-ToMoP)."""
+    accuracy: float = math.nan
+    """w: fraction of the predators' actions that x_policy reconstructed (needs their actions)."""
+    similarity: float = math.nan
+    """q: mean squared error between the prey's observations in the parallel planning world and
+    in the real one."""
+    sighting_log_likelihood: np.ndarray | None = None
+    """(n_tau,) tempered log rho_tau of the predator moves the prey saw (Deep BPR+)."""
+
+
+class Detector(ABC):
+    """Chooses a response policy per episode and updates a belief over the opponent types."""
+
+    name: ClassVar[str]
+    needs: ClassVar[frozenset[str]] = frozenset()
+
+    def __init__(self, models: OfflineModels) -> None:
+        self.models = models
+        self.n_types = models.performance.mean.shape[0]
+        self.reset()
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Forget everything learned online (start of a run)."""
+
+    @abstractmethod
+    def choose(self) -> int:
+        """The response policy for the next episode."""
+
+    @abstractmethod
+    def update(self, signals: EpisodeSignals) -> None:
+        """Update the belief with the signals of the episode just played."""
+
+    @abstractmethod
+    def belief(self) -> np.ndarray:
+        """(n_tau,) current belief; its argmax is the detected type."""
+
+
+class _BPRFamily(Detector):
+    """Belief in log space, BPR-EI (equation (8), a probability of improvement) over P."""
+
+    def reset(self) -> None:
+        self._log_belief = uniform_log_belief(self.n_types)
+
+    def choose(self) -> int:
+        p = self.models.performance
+        return bpr_pi(self.belief(), p.mean, p.std, self.models.u_max)[0]
+
+    def belief(self) -> np.ndarray:
+        return belief_probs(self._log_belief)
+
+    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        return [self.models.performance.log_likelihood(signals.reward, signals.policy)]
+
+    def update(self, signals: EpisodeSignals) -> None:
+        self._log_belief = update_log_belief(self._log_belief, self._log_likelihoods(signals),
+                                             BELIEF_FLOOR)
+
+
+class BayesLab(_BPRFamily):
+    """Bayes-Lab: P with the planning similarity model Theta, equation (10). Uses neither the
+    predators' actions nor their observations online."""
+
+    name = "bayes-lab"
+    needs = frozenset({"similarity"})
+
+    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        theta = self.models.similarity.log_likelihood(signals.similarity, signals.policy)
+        return [*super()._log_likelihoods(signals), theta]
+
+
+class BayesLabA(_BPRFamily):
+    """Bayes-Lab (A): P with the reconstruction accuracy model Omega, equation (9). The
+    predators' actions are observed, their observations are not."""
+
+    name = "bayes-lab-a"
+    needs = frozenset({"accuracy"})
+
+    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        omega = self.models.accuracy.log_likelihood(signals.accuracy, signals.policy)
+        return [*super()._log_likelihoods(signals), omega]
+
+
+class BPRPlus(_BPRFamily):
+    """BPR+ (Hernandez-Leal et al., 2016): the performance model P alone.
+
+    Its switch handling declares a new opponent strategy when every model explains the recent
+    rewards poorly. All four policies are known here, so the test runs and is counted
+    (`novelty_events`) without adding policies: the reward lies outside every model's central
+    98% (|z| > 2.326 for all tau) for `novelty_window` episodes in a row.
+    """
+
+    name = "bpr-plus"
+    novelty_window: ClassVar[int] = 3
+    novelty_z: ClassVar[float] = 2.326
+
+    def reset(self) -> None:
+        super().reset()
+        self.novelty_events = 0
+        self._poorly_explained = 0
+
+    def update(self, signals: EpisodeSignals) -> None:
+        p = self.models.performance
+        z = np.abs(signals.reward - p.mean[:, signals.policy]) / p.std[:, signals.policy]
+        self._poorly_explained = self._poorly_explained + 1 if z.min() > self.novelty_z else 0
+        if self._poorly_explained == self.novelty_window:
+            self.novelty_events += 1
+            self._poorly_explained = 0
+        super().update(signals)
+
+
+class DeepBPRPlus(_BPRFamily):
+    """Deep BPR+ (Zheng et al., 2018): the rectified belief
+    beta_t(tau) ∝ L_t(tau) P(u_t | tau, pi_t) beta_{t-1}(tau), L_t = softmax_tau(l_t), with l_t
+    the (tempered) log-likelihood of the predator moves seen inside the vision radius under the
+    learned opponent models rho_tau. An episode with no sighting has l_t = 0: plain BPR+."""
+
+    name = "deep-bpr-plus"
+    needs = frozenset({"sightings"})
+
+    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        l_t = signals.sighting_log_likelihood
+        if l_t is None:
+            raise ValueError("deep-bpr-plus needs the sighting log-likelihoods")
+        top = l_t.max()
+        log_softmax = l_t - top - math.log(np.exp(l_t - top).sum())
+        return [*super()._log_likelihoods(signals), log_softmax]
+
+
+class BayesToMoP(Detector):
+    """Bayes-ToMoP (Yang et al., 2019), in the order of its authors' code (baselines.md).
+
+    Zero-order belief b0 over tau; first-order belief b1 over pi (what the opponent believes of
+    the prey); confidence c1; flag F ("the opponent reasons like BPR"); a window of the last
+    `window` outcomes. Zero-sum: the predators' return is V = -U. While F = 1 the predicted
+    opponent choice tau_hat pulls the belief used for selection; when the window's win rate drops
+    below delta, F flips. A win is an episode in which the prey is never caught. Constants from
+    [T]: c1 starts at 0.2, lambda 0.3, likelihood floor 1e-4, window 26 (its soccer value);
+    delta is 0.8 of the best responses' offline win rate (their own 0.65 assumes wins are
+    common). F starts at 1, as the method starts by assuming a reasoning opponent.
+    """
+
+    name = "bayes-tomop"
+    c1_start: ClassVar[float] = 0.2
+    rate: ClassVar[float] = 0.3
+    likelihood_floor: ClassVar[float] = 1e-4
+    window: ClassVar[int] = 26
+
+    def __init__(self, models: OfflineModels) -> None:
+        best_win = np.diag(models.win_rate).mean()
+        self.delta = 0.8 * float(best_win)
+        super().__init__(models)
+
+    def reset(self) -> None:
+        n = self.n_types
+        self.b0 = np.full(n, 1.0 / n)
+        self.b1 = np.full(n, 1.0 / n)
+        self.c1 = self.c1_start
+        self.reasoning = True
+        self.outcomes: deque[bool] = deque(maxlen=self.window)
+        self._tau_hat = 0
+        self._policy = 0
+
+    def _std(self) -> np.ndarray:
+        return np.maximum(self.models.performance.std, 0.1)  # [T]'s variance floor 0.01
+
+    def _predicted_opponent(self) -> int:
+        # The opponent's own BPR step over V = -U: argmin_tau sum_pi b1(pi) Phi_V(V_bar; tau, pi).
+        mean_v = -self.models.performance.mean
+        v_bar = (mean_v @ self.b1).max()
+        return int(np.argmin(normal_cdf((v_bar - mean_v) / self._std()) @ self.b1))
+
+    def choose(self) -> int:
+        self._tau_hat = self._predicted_opponent()
+        if len(self.outcomes) == self.window and np.mean(self.outcomes) < self.delta:
+            self.reasoning = not self.reasoning
+            self.outcomes.clear()
+        if self.reasoning:
+            integrated = (1 - self.c1) * self.b0
+            integrated[self._tau_hat] += self.c1
+        else:
+            integrated = self.b0
+        p = self.models.performance
+        self._policy = bpr_pi(integrated, p.mean, p.std, self.models.u_max)[0]
+        return self._policy
+
+    def update(self, signals: EpisodeSignals) -> None:
+        p, std = self.models.performance, self._std()
+        if self.reasoning:
+            v_t = -signals.reward
+            like_v = np.exp(log_pdf(v_t, -p.mean[self._tau_hat], std[self._tau_hat]))
+            self.b1 = np.maximum(like_v * self.b1, self.likelihood_floor)
+            self.b1 /= self.b1.sum()
+        like_u = np.exp(log_pdf(signals.reward, p.mean[:, signals.policy], std[:, signals.policy]))
+        self.b0 = np.maximum(like_u * self.b0, self.likelihood_floor)
+        self.b0 /= self.b0.sum()
+        if self.reasoning:
+            win = not signals.caught
+            self.c1 = (1 - self.rate) * self.c1 + self.rate * float(win)
+            self.outcomes.append(win)
+
+    def belief(self) -> np.ndarray:
+        return self.b0.copy()
+
+
+class Oracle(Detector):
+    """Reference: always plays the response to the true type (told through `reveal`)."""
+
+    name = "oracle"
+
+    def reset(self) -> None:
+        self._true = 0
+
+    def reveal(self, true_type: int) -> None:
+        """Tell the reference the type of the coming episode."""
+        self._true = true_type
+
+    def choose(self) -> int:
+        return self._true
+
+    def update(self, signals: EpisodeSignals) -> None:
+        pass
+
+    def belief(self) -> np.ndarray:
+        return np.eye(self.n_types)[self._true]
+
+
+class Lag1Oracle(Oracle):
+    """Reference: plays the response to the previous episode's true type; in a run's first
+    episode, the BPR-EI choice under a uniform belief."""
+
+    name = "lag1-oracle"
+
+    def reset(self) -> None:
+        self._true: int | None = None
+        self._previous: int | None = None
+
+    def reveal(self, true_type: int) -> None:
+        self._previous, self._true = self._true, true_type
+
+    def choose(self) -> int:
+        if self._previous is None:
+            p = self.models.performance
+            return bpr_pi(self.belief(), p.mean, p.std, self.models.u_max)[0]
+        return self._previous
+
+    def belief(self) -> np.ndarray:
+        if self._previous is None:
+            return np.full(self.n_types, 1.0 / self.n_types)
+        return np.eye(self.n_types)[self._previous]
+
+
+DETECTORS: dict[str, type[Detector]] = {
+    cls.name: cls
+    for cls in (BayesLab, BayesLabA, BPRPlus, DeepBPRPlus, BayesToMoP, Oracle, Lag1Oracle)
+}
+"""Every detector and reference, by its command-line name."""
+
+
+def make_detector(name: str, models: OfflineModels) -> Detector:
+    """A fresh detector by name; a clear ValueError for an unknown one."""
+    if name not in DETECTORS:
+        raise ValueError(f"unknown detector {name!r}; known: {', '.join(DETECTORS)}")
+    return DETECTORS[name](models)

@@ -1,0 +1,126 @@
+"""Detectors on synthetic offline models with hand-chosen Gaussians."""
+
+import numpy as np
+import pytest
+
+from detection.detectors import (
+    DETECTORS,
+    BayesToMoP,
+    EpisodeSignals,
+    make_detector,
+)
+from detection.models import OfflineModels, SignalModel
+
+N = 4
+
+
+def _model(diag_mean, off_mean, diag_std, off_std) -> SignalModel:
+    eye = np.eye(N, dtype=bool)
+    return SignalModel(np.where(eye, diag_mean, off_mean), np.where(eye, diag_std, off_std))
+
+
+@pytest.fixture
+def models() -> OfflineModels:
+    # Rewards barely tell the off-diagonal pairs apart; w and q do.
+    return OfflineModels(
+        performance=_model(9.5, -20.0, 1.0, 15.0),
+        accuracy=_model(0.8, 0.4, 0.05, 0.08),
+        similarity=_model(0.05, 0.8, 0.03, 0.3),
+        win_rate=np.where(np.eye(N, dtype=bool), 0.8, 0.1),
+        u_max=10.0,
+    )
+
+
+def _signals(models: OfflineModels, tau: int, policy: int, rng) -> EpisodeSignals:
+    draw = lambda m: rng.normal(m.mean[tau, policy], m.std[tau, policy])  # noqa: E731
+    reward = draw(models.performance)
+    return EpisodeSignals(policy=policy, reward=reward, caught=reward < 9.0,
+                          accuracy=draw(models.accuracy), similarity=draw(models.similarity),
+                          sighting_log_likelihood=np.zeros(N))
+
+
+def _play(name: str, models: OfflineModels, schedule: list[int], seed: int = 0) -> list[int]:
+    rng = np.random.default_rng(seed)
+    detector = make_detector(name, models)
+    detected = []
+    for tau in schedule:
+        if hasattr(detector, "reveal"):
+            detector.reveal(tau)
+        policy = detector.choose()
+        detector.update(_signals(models, tau, policy, rng))
+        detected.append(int(np.argmax(detector.belief())))
+    return detected
+
+
+def test_every_name_is_registered_and_unknown_names_are_refused(models):
+    assert set(DETECTORS) == {"bayes-lab", "bayes-lab-a", "bpr-plus", "deep-bpr-plus",
+                              "bayes-tomop", "oracle", "lag1-oracle"}
+    with pytest.raises(ValueError, match="unknown detector 'bpr'"):
+        make_detector("bpr", models)
+
+
+def test_only_references_are_told_the_true_type():
+    told = {name for name, cls in DETECTORS.items() if hasattr(cls, "reveal")}
+    assert told == {"oracle", "lag1-oracle"}
+
+
+@pytest.mark.parametrize("name", ["bayes-lab", "bayes-lab-a"])
+def test_bayes_lab_follows_a_switch_within_two_episodes(name, models):
+    schedule = [1] * 6 + [2] * 6 + [0] * 6
+    hits = 0
+    for seed in range(20):
+        detected = _play(name, models, schedule, seed)
+        hits += sum(detected[k] == schedule[k] for k in (3, 4, 5, 9, 10, 11, 15, 16, 17))
+    assert hits / (20 * 9) > 0.9
+
+
+def test_signals_with_more_information_detect_better_than_rewards_alone(models):
+    schedule = [1, 1, 1, 2, 2, 2, 0, 0, 0, 3, 3, 3] * 2
+    def accuracy(name):
+        right = sum(
+            np.sum(np.array(_play(name, models, schedule, seed)) == schedule) for seed in range(30)
+        )
+        return right / (30 * len(schedule))
+    assert accuracy("bayes-lab-a") > accuracy("bpr-plus") + 0.05
+
+
+def test_deep_bpr_plus_without_sightings_is_bpr_plus(models):
+    schedule = [0, 0, 3, 3, 1, 2]
+    assert _play("deep-bpr-plus", models, schedule, 3) == _play("bpr-plus", models, schedule, 3)
+
+
+def test_references(models):
+    schedule = [2, 2, 0, 3]
+    oracle = make_detector("oracle", models)
+    lag = make_detector("lag1-oracle", models)
+    chosen_oracle, chosen_lag = [], []
+    for tau in schedule:
+        oracle.reveal(tau)
+        lag.reveal(tau)
+        chosen_oracle.append(oracle.choose())
+        chosen_lag.append(lag.choose())
+    assert chosen_oracle == schedule
+    assert chosen_lag[1:] == schedule[:-1]
+
+
+def test_bayes_tomop_drops_its_reasoning_flag_after_a_losing_window(models):
+    detector = BayesToMoP(models)
+    assert detector.reasoning and detector.delta == pytest.approx(0.64)
+    for _ in range(detector.window):
+        policy = detector.choose()
+        detector.update(EpisodeSignals(policy=policy, reward=-30.0, caught=True))
+    assert detector.reasoning and len(detector.outcomes) == detector.window
+    assert detector.c1 < 0.01
+    detector.choose()
+    assert not detector.reasoning
+    b0 = detector.belief()
+    assert np.isfinite(b0).all() and b0.sum() == pytest.approx(1.0)
+
+
+def test_bpr_plus_counts_episodes_no_model_explains(models):
+    detector = make_detector("bpr-plus", models)
+    for _ in range(3):
+        detector.update(EpisodeSignals(policy=0, reward=200.0, caught=False))
+    assert detector.novelty_events == 1
+    detector.update(EpisodeSignals(policy=0, reward=9.5, caught=False))
+    assert detector.novelty_events == 1
