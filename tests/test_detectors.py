@@ -124,3 +124,19 @@ def test_bpr_plus_counts_episodes_no_model_explains(models):
     assert detector.novelty_events == 1
     detector.update(EpisodeSignals(policy=0, reward=9.5, caught=False))
     assert detector.novelty_events == 1
+
+
+def test_schedule_paper_order_and_seeded_draws():
+    from detection.schedule import PAPER_ORDER, schedule
+
+    rng = np.random.default_rng(0)
+    paper = schedule(100, 10, 4, rng)
+    assert paper[::10].tolist() == list(PAPER_ORDER) and (paper[:10] == 1).all()
+    a = schedule(100, 4, 4, np.random.default_rng(5))
+    b = schedule(100, 4, 4, np.random.default_rng(5))
+    assert np.array_equal(a, b) and len(a) == 100
+    segments = a[::4]
+    assert (segments[1:] != segments[:-1]).all() and set(segments.tolist()) == {0, 1, 2, 3}
+    assert schedule(10, 3, 4, rng, order=[3, 1]).tolist() == [3, 3, 3, 1, 1, 1, 3, 3, 3, 1]
+    with pytest.raises(ValueError, match="at least 1"):
+        schedule(100, 0, 4, rng)

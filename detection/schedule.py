@@ -1,0 +1,48 @@
+"""Which predator policy plays each episode of an online run (Algorithm 2's opponent)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+PAPER_ORDER = (1, 2, 0, 2, 3, 0, 3, 0, 2, 0)
+"""The paper's switching order at interval 10 (section 4.3): tau_2, tau_3, tau_1, tau_3, tau_4,
+tau_1, tau_4, tau_1, tau_3, tau_1 (0-based indices)."""
+
+
+def random_order(n_segments: int, n_types: int, rng: np.random.Generator) -> list[int]:
+    """A uniformly drawn order of policies that never repeats one twice in a row."""
+    order = [int(rng.integers(n_types))]
+    while len(order) < n_segments:
+        step = int(rng.integers(1, n_types))  # a non-zero shift never lands on the same policy
+        order.append((order[-1] + step) % n_types)
+    return order
+
+
+def schedule(
+    n_episodes: int,
+    interval: int,
+    n_types: int,
+    rng: np.random.Generator,
+    order: Sequence[int] | None = None,
+) -> np.ndarray:
+    """(n_episodes,) the true type of every episode; the predators switch every `interval`.
+
+    Args:
+        n_episodes: episodes in the run.
+        interval: episodes between switches, >= 1.
+        n_types: size of the opponent library.
+        rng: draws the order when none is given and `interval` is not the paper's 10.
+        order: the policies of the successive segments, cycled if too short.
+    """
+    if interval < 1:
+        raise ValueError(f"the switching interval must be at least 1, got {interval}")
+    n_segments = math.ceil(n_episodes / interval)
+    if order is None:
+        order = PAPER_ORDER if interval == 10 else random_order(n_segments, n_types, rng)
+    if not order or any(not 0 <= k < n_types for k in order):
+        raise ValueError(f"an order names policies 0..{n_types - 1}, got {list(order)}")
+    segments = [order[s % len(order)] for s in range(n_segments)]
+    return np.repeat(np.array(segments, dtype=np.int64), interval)[:n_episodes]
