@@ -92,13 +92,40 @@ class VectorPredatorPrey(VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        return self._step(actions, None)
+
+    def _step(
+        self, actions: np.ndarray, predator_actions: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        result = self.batch.step(np.asarray(actions, dtype=np.int64))
+        result = self.batch.step(np.asarray(actions, dtype=np.int64), predator_actions)
         infos = {"predator_actions": result.predator_actions, "collisions": result.collisions,
                  "vision": result.vision}
         return (result.obs, result.rewards, np.zeros(self.num_envs, dtype=bool), result.truncated,
                 infos)
+
+    def step_joint(
+        self, actions: np.ndarray, predator_actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """`step`, with the (N, 3) predator actions given instead of taken from their policy:
+        how the parallel planning world (env_p) replays reconstructed predator actions."""
+        return self._step(actions, np.asarray(predator_actions, dtype=np.int64))
+
+    def fork(self) -> VectorPredatorPrey:
+        """A new vector in exactly this state (every world's bodies, contacts, noise, step count
+        and generator). As with `PredatorPreyEnv.snapshot`, this vector's Pymunk spaces are
+        rebuilt from the same state, so the two step bit-identically from here."""
+        if not self._started:
+            raise RuntimeError("call reset() before fork()")
+        other = VectorPredatorPrey(self.num_envs, self.opponents, self.config)
+        for i in range(self.num_envs):
+            state = self.batch.state(i)
+            self.batch.load(i, state)
+            other.batch.load(i, state)
+            other._rngs[i].bit_generator.state = self._rngs[i].bit_generator.state
+        other._started = True
+        return other
 
     def predator_observations(self) -> np.ndarray:
         """(N, 3, 14) float32: what each predator observes now (the opponent models' training

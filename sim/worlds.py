@@ -110,17 +110,21 @@ class WorldBatch:
         return scenario.predator_observations(self.agent_positions, velocities,
                                               self.obstacle_positions)
 
-    def step(self, prey_actions: np.ndarray) -> StepResult:
-        """Advance every world by one step with the prey's (N,) actions."""
+    def step(self, prey_actions: np.ndarray, actions: np.ndarray | None = None) -> StepResult:
+        """Advance every world by one step with the prey's (N,) actions.
+
+        `actions`, (N, 3), overrides the predators' policy (the parallel planning world of
+        Bayes-Lab replays reconstructed predator actions); by default the opponent acts.
+        """
         config = self.config
-        t = min(self.t, config.episode_steps - 1)
-        offsets = self.agent_positions[:, :1] - self.agent_positions[:, 1:]
-        noise = self.noise[:, t]
-        if self._shared_opponent is None:  # one policy for all worlds is the common case
-            first = int(self.opponent[0])
-            self._shared_opponent = first if (self.opponent == first).all() else -1
-        opponent = self.opponent if self._shared_opponent < 0 else self._shared_opponent
-        actions = predator_actions(opponent, offsets, noise, config)
+        if actions is None:
+            t = min(self.t, config.episode_steps - 1)
+            offsets = self.agent_positions[:, :1] - self.agent_positions[:, 1:]
+            if self._shared_opponent is None:  # one policy for all worlds is the common case
+                first = int(self.opponent[0])
+                self._shared_opponent = first if (self.opponent == first).all() else -1
+            opponent = self.opponent if self._shared_opponent < 0 else self._shared_opponent
+            actions = predator_actions(opponent, offsets, self.noise[:, t], config)
         targets = scenario.target_velocities(prey_actions, actions, config)
 
         hits, flat = [], []

@@ -208,3 +208,23 @@ def test_observation_masks_unseen_predators():
             assert np.array_equal(obs[4 + 2 * k: 6 + 2 * k], np.float32(expected))
             seen_and_masked[0 if near else 1] += 1
     assert min(seen_and_masked) > 0
+
+
+def test_vector_fork_replaying_the_real_predator_actions_is_the_real_episode(rng):
+    """The parallel planning world with a perfect reconstruction reproduces the episode."""
+    vec = VectorPredatorPrey(6, opponent=[*OPPONENT_NAMES, "vertical", "clockwise"])
+    vec.reset(seed=77)
+    for a in rng.integers(5, size=(30, 6)):  # mid-episode, with contacts in some worlds
+        vec.step(a)
+    parallel = vec.fork()
+    wrong = vec.fork()
+    prey_actions = rng.integers(5, size=(70, 6))
+    diverged = False
+    for a in prey_actions:
+        obs, reward, _, _, info = vec.step(a)
+        p_obs, p_reward, _, _, _ = parallel.step_joint(a, info["predator_actions"])
+        w_obs, _, _, _, _ = wrong.step_joint(a, (info["predator_actions"] + 1) % 5)
+        assert obs.tobytes() == p_obs.tobytes() and np.array_equal(reward, p_reward)
+        diverged |= not np.array_equal(obs, w_obs)
+    assert diverged
+    assert vec.reset()[0].tobytes() == parallel.reset()[0].tobytes()
