@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import NoReturn
 
 import numpy as np
 
@@ -30,13 +31,23 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments end in one line on stderr (argparse would print the usage too)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="bayeslab", description=__doc__)
+    parser = _Parser(prog="bayeslab", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="seeded demo rollouts of the world")
     demo.add_argument("--episodes", type=int, default=5, help="episodes per opponent policy")
     demo.add_argument("--seed", type=int, default=0, help="seed of layouts and prey actions")
     demo.set_defaults(run=_demo)
+    from viz.cli import add_record_parser
+
+    add_record_parser(commands)
     return parser
 
 
