@@ -1,0 +1,107 @@
+"""Algorithm 1: fit the offline models P, Omega, Theta (and Deep BPR+'s rho) for a library.
+
+For every tau_i and every library pair (pi_j, x_j), K episodes of pi_j against tau_i give K
+samples of the episodic reward u, of x_j's reconstruction accuracy w and of the planning
+similarity q; a Gaussian is fitted to each (48 in all, with stated std floors). The same episodes
+train Deep BPR+'s opponent models on what the prey saw. Everything is stored in the library's
+`extras["offline"]`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from detection.gaussian import fit_gaussian
+from detection.models import OfflineModels, SignalModel
+from detection.rollouts import (
+    planning_similarity,
+    play_episodes,
+    reconstruction_accuracy,
+    reconstructions,
+    sightings,
+)
+from detection.sighting_models import SightingModels
+from learning.library import Library
+from sim.vector import VectorPredatorPrey
+
+STD_FLOORS = {"reward": 0.1, "accuracy": 0.01, "similarity": 1e-3}
+"""Smallest std of each fitted Gaussian: one uncaught step's reward (0.1), one point of accuracy
+(0.01) and 1e-3 m^2 of observation error; a pair that always gives the same value would
+otherwise have a zero variance."""
+
+_OFFLINE = 11  # seed-tree branch of the offline episodes (training and evaluation use others)
+
+
+@dataclass(frozen=True)
+class OfflineConfig:
+    """How the offline models are fitted."""
+
+    episodes: int = 100
+    """K: episodes per (tau, pi) pair."""
+    seed: int = 0
+    """Seed of the episodes' world layouts and of the sighting models' weights."""
+
+
+def offline_seeds(seed: int, tau: int, n: int) -> list[int]:
+    """World seeds of the offline episodes against tau_i (a branch of their own)."""
+    sequence = np.random.SeedSequence(seed, spawn_key=(_OFFLINE, tau))
+    return [int(s) for s in sequence.generate_state(n, np.uint32)]
+
+
+def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = True) -> dict:
+    """Play Algorithm 1 and return the JSON-ready `extras["offline"]` entry (also stored in the
+    library object): the models, Deep BPR+'s sighting models, and the raw per-pair summaries."""
+    names = library.names
+    n, k = len(names), config.episodes
+    agents = [library[name].agent() for name in names]
+    world = library.world
+    samples = {s: np.zeros((n, n, k)) for s in ("reward", "accuracy", "similarity", "caught")}
+    sight_features, sight_actions = [], []
+    for i in tqdm(range(n), desc="offline models (per tau)", disable=not progress):
+        policies = np.repeat(np.arange(n), k)  # world j * K + e plays pi_j
+        seeds = offline_seeds(config.seed, i, k) * n  # every pi meets the same K layouts
+        vec = VectorPredatorPrey(n * k, opponent=names[i], config=world)
+        episodes = play_episodes(vec, agents, policies, seeds, [names[i]] * (n * k),
+                                 keep_start=True)
+        recon = reconstructions(agents, episodes, policies)
+        signals = {"reward": episodes.episodic_rewards,
+                   "accuracy": reconstruction_accuracy(episodes, recon),
+                   "similarity": planning_similarity(episodes, recon),
+                   "caught": episodes.caught.astype(float)}
+        for name, values in signals.items():
+            samples[name][i] = values.reshape(n, k)
+        _, features, actions = sightings(episodes, world.predator_speed * world.dt)
+        sight_features.append(features)
+        sight_actions.append(actions)
+
+    def model(signal: str) -> SignalModel:
+        fits = [[fit_gaussian(samples[signal][i, j], STD_FLOORS[signal]) for j in range(n)]
+                for i in range(n)]
+        return SignalModel(np.array([[g.mean for g in row] for row in fits]),
+                           np.array([[g.std for g in row] for row in fits]))
+
+    models = OfflineModels(model("reward"), model("accuracy"), model("similarity"),
+                           win_rate=1.0 - samples["caught"].mean(axis=2),
+                           u_max=0.1 * world.episode_steps)
+    rho = SightingModels(n, world.half_size, seed=config.seed)
+    losses = rho.fit(sight_features, sight_actions)
+    entry = {"config": asdict(config), "std_floors": STD_FLOORS, "models": models.to_dict(),
+             "sightings": rho.to_dict(), "sighting_counts": [len(a) for a in sight_actions],
+             "sighting_losses": losses}
+    library.extras["offline"] = entry
+    return entry
+
+
+def load_offline(library: Library) -> tuple[OfflineModels, SightingModels]:
+    """The offline models stored in a library; a clear ValueError when it has none."""
+    entry = library.extras.get("offline")
+    if entry is None:
+        raise ValueError("the library has no offline models: run `bayeslab offline` on it first")
+    try:
+        return (OfflineModels.from_dict(entry["models"]),
+                SightingModels.from_dict(entry["sightings"]))
+    except (KeyError, TypeError, ValueError) as error:
+        raise ValueError(f"the library's offline models are malformed ({error})") from None

@@ -1,0 +1,176 @@
+"""Episodes of library policies against the scripted predators, and the signals read from them.
+
+Shared by the offline stage (Algorithm 1, fitting the Gaussians) and the online experiment
+(Algorithm 2): both play batches of episodes in `sim.vector`, each world with its own response
+policy, and turn every episode into u (episodic reward), w (reconstruction accuracy), q
+(planning similarity) and the predator moves the prey saw.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from learning.agent import Agent
+from learning.models import OpponentModel
+from sim.actions import N_ACTIONS, STANDBY
+from sim.vector import VectorPredatorPrey
+
+
+@dataclass(frozen=True)
+class PlayedEpisodes:
+    """One episode in each of N worlds; time-major arrays."""
+
+    obs: np.ndarray
+    """(T + 1, N, 14) float32 the prey's observations o_0..o_T."""
+    actions: np.ndarray
+    """(T, N) the prey's actions."""
+    predator_actions: np.ndarray
+    """(T, N, 3) the predators' actions (ground truth; never given to a detector unless it
+    observes them, as Bayes-Lab (A) does)."""
+    rewards: np.ndarray
+    """(T, N) the prey's rewards."""
+    collisions: np.ndarray
+    """(T, N, 3) which predators touched the prey at each step."""
+    vision: np.ndarray
+    """(T + 1, N, 3) which predators the prey saw in o_t."""
+    start: VectorPredatorPrey | None
+    """A fork of the worlds at the episode's start (env_p of the planning method), if kept."""
+
+    @property
+    def episodic_rewards(self) -> np.ndarray:
+        """(N,) u."""
+        return self.rewards.sum(axis=0)
+
+    @property
+    def caught(self) -> np.ndarray:
+        """(N,) whether any predator touched the prey during the episode."""
+        return self.collisions.any(axis=(0, 2))
+
+
+def play_episodes(
+    vec: VectorPredatorPrey,
+    agents: Sequence[Agent],
+    policies: np.ndarray,
+    seeds: Sequence[int],
+    opponents: Sequence[str],
+    *,
+    keep_start: bool = False,
+) -> PlayedEpisodes:
+    """Play one episode in every world of `vec`, world i with `agents[policies[i]]`.
+
+    Args:
+        vec: the worlds (reset here with `seeds` and `opponents`).
+        agents: one agent per library policy.
+        policies: (N,) index of the policy each world plays.
+        seeds: (N,) world seeds.
+        opponents: (N,) the predators' policy in each world.
+        keep_start: also return a fork of the worlds at the start (for `planning_similarity`).
+    """
+    obs, info = vec.reset(seed=list(seeds), options={"opponent": list(opponents)})
+    start = vec.fork() if keep_start else None
+    groups = [(j, np.flatnonzero(policies == j)) for j in range(len(agents))]
+    groups = [(j, rows) for j, rows in groups if len(rows)]
+    for j, rows in groups:
+        agents[j].reset(len(rows))
+    steps = vec.config.episode_steps
+    n = vec.num_envs
+    all_obs = np.empty((steps + 1, n, obs.shape[1]), dtype=np.float32)
+    actions = np.empty((steps, n), dtype=np.int64)
+    predator_actions = np.empty((steps, n, 3), dtype=np.int64)
+    rewards = np.empty((steps, n))
+    collisions = np.empty((steps, n, 3), dtype=bool)
+    vision = np.empty((steps + 1, n, 3), dtype=bool)
+    all_obs[0], vision[0] = obs, info["vision"]
+    for t in range(steps):
+        for j, rows in groups:
+            actions[t, rows] = agents[j].act(all_obs[t, rows])
+        obs, reward, _, _, info = vec.step(actions[t])
+        all_obs[t + 1], rewards[t], vision[t + 1] = obs, reward, info["vision"]
+        predator_actions[t], collisions[t] = info["predator_actions"], info["collisions"]
+    return PlayedEpisodes(all_obs, actions, predator_actions, rewards, collisions, vision, start)
+
+
+@torch.no_grad()
+def reconstruct_actions(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """x's most probable predator actions at every step of N episodes, from the prey's own
+    trajectory only (as `learning.agent.Agent.reconstruct`, batched).
+
+    Args:
+        obs: (T, N, 14) the prey's observations o_0..o_{T-1}.
+        actions: (T, N) the prey's actions.
+
+    Returns:
+        (T, N, 3) int64 reconstructed predator actions a*_{-1,recon}.
+    """
+    o = torch.as_tensor(obs, dtype=torch.float32)
+    a = torch.as_tensor(actions, dtype=torch.int64)
+    prev = torch.cat([torch.full_like(a[:1], -1), a[:-1]])
+    mean, _, _ = model.encode(o, prev, model.initial_state(o.shape[1]))
+    _, logits = model.decode(mean)
+    return logits.argmax(-1).numpy().astype(np.int64)
+
+
+def reconstructions(
+    agents: Sequence[Agent], episodes: PlayedEpisodes, models_of: np.ndarray
+) -> np.ndarray:
+    """(T, N, 3) reconstructed predator actions of world i by the opponent model of
+    `agents[models_of[i]]`."""
+    out = np.empty_like(episodes.predator_actions)
+    for j in np.unique(models_of).tolist():
+        rows = np.flatnonzero(models_of == j)
+        out[:, rows] = reconstruct_actions(agents[j].model, episodes.obs[:-1, rows],
+                                           episodes.actions[:, rows])
+    return out
+
+
+def reconstruction_accuracy(episodes: PlayedEpisodes, reconstructed: np.ndarray) -> np.ndarray:
+    """(N,) w: fraction of the predators' real actions the reconstruction recovered."""
+    return (reconstructed == episodes.predator_actions).mean(axis=(0, 2))
+
+
+def planning_similarity(episodes: PlayedEpisodes, reconstructed: np.ndarray) -> np.ndarray:
+    """(N,) q: the paper's planning signal (Algorithm 1, lines 11-16).
+
+    env_p, a fork of the worlds at the episode's start, replays the prey's real actions with the
+    predators taking the reconstructed actions; q is the mean squared error between the prey's
+    observations o_{1..T} in env_p and in the real episode (env_b), over steps and the 14
+    numbers. Smaller is more similar. Consumes `episodes.start`.
+    """
+    if episodes.start is None:
+        raise ValueError("planning similarity needs the episodes' start (keep_start=True)")
+    parallel = episodes.start
+    error = np.zeros(parallel.num_envs)
+    for t in range(len(episodes.actions)):
+        obs, _, _, _, _ = parallel.step_joint(episodes.actions[t], reconstructed[t])
+        diff = obs.astype(np.float64) - episodes.obs[t + 1]
+        error += (diff * diff).mean(axis=1)
+    return error / len(episodes.actions)
+
+
+def sightings(episodes: PlayedEpisodes, speed_step: float) -> tuple[np.ndarray, ...]:
+    """The predator moves the prey saw: a predator visible in o_t and o_{t+1}, its action read
+    off its displacement (the dominant axis; standby below a third of a full move).
+
+    Args:
+        speed_step: the distance a predator's move covers in one step (m).
+
+    Returns:
+        (world index, features (M, 4): predator position and its offset to the prey in o_t,
+        inferred action (M,)), one row per sighting.
+    """
+    seen = episodes.vision[:-1] & episodes.vision[1:]  # (T, N, 3)
+    t, world, k = np.nonzero(seen)
+    before = episodes.obs[t, world].reshape(-1, 7, 2)
+    after = episodes.obs[t + 1, world].reshape(-1, 7, 2)
+    position = before[np.arange(len(k)), 2 + k]
+    move = after[np.arange(len(k)), 2 + k] - position
+    horizontal = np.abs(move[:, 0]) > np.abs(move[:, 1])
+    action = np.where(horizontal, np.where(move[:, 0] > 0, 1, 3), np.where(move[:, 1] > 0, 0, 2))
+    action = np.where(np.abs(move).max(axis=1) < speed_step / 3, STANDBY, action)
+    features = np.concatenate([position, before[:, 0] - position], axis=1)
+    assert action.max(initial=0) < N_ACTIONS
+    return world, features.astype(np.float32), action.astype(np.int64)
