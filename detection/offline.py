@@ -65,7 +65,7 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
         seeds = offline_seeds(config.seed, i, k) * n  # every pi meets the same K layouts
         vec = VectorPredatorPrey(n * k, opponent=names[i], config=world)
         episodes = play_episodes(vec, agents, policies, seeds, [names[i]] * (n * k),
-                                 keep_start=True)
+                                 fork_worlds=range(n * k))
         recon = reconstructions(agents, episodes, policies)
         signals = {"reward": episodes.episodic_rewards,
                    "accuracy": reconstruction_accuracy(episodes, recon),

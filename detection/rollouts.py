@@ -38,7 +38,9 @@ class PlayedEpisodes:
     vision: np.ndarray
     """(T + 1, N, 3) which predators the prey saw in o_t."""
     start: VectorPredatorPrey | None
-    """A fork of the worlds at the episode's start (env_p of the planning method), if kept."""
+    """A fork of the worlds `start_worlds` at the episode's start (env_p of the planning
+    method), if asked for."""
+    start_worlds: np.ndarray
 
     @property
     def episodic_rewards(self) -> np.ndarray:
@@ -58,7 +60,7 @@ def play_episodes(
     seeds: Sequence[int],
     opponents: Sequence[str],
     *,
-    keep_start: bool = False,
+    fork_worlds: Sequence[int] | None = None,
 ) -> PlayedEpisodes:
     """Play one episode in every world of `vec`, world i with `agents[policies[i]]`.
 
@@ -68,10 +70,11 @@ def play_episodes(
         policies: (N,) index of the policy each world plays.
         seeds: (N,) world seeds.
         opponents: (N,) the predators' policy in each world.
-        keep_start: also return a fork of the worlds at the start (for `planning_similarity`).
+        fork_worlds: these worlds are also forked at the start (for `planning_similarity`).
     """
     obs, info = vec.reset(seed=list(seeds), options={"opponent": list(opponents)})
-    start = vec.fork() if keep_start else None
+    fork_rows = np.array([] if fork_worlds is None else fork_worlds, dtype=np.int64)
+    start = vec.fork(fork_rows) if len(fork_rows) else None
     groups = [(j, np.flatnonzero(policies == j)) for j in range(len(agents))]
     groups = [(j, rows) for j, rows in groups if len(rows)]
     for j, rows in groups:
@@ -91,7 +94,8 @@ def play_episodes(
         obs, reward, _, _, info = vec.step(actions[t])
         all_obs[t + 1], rewards[t], vision[t + 1] = obs, reward, info["vision"]
         predator_actions[t], collisions[t] = info["predator_actions"], info["collisions"]
-    return PlayedEpisodes(all_obs, actions, predator_actions, rewards, collisions, vision, start)
+    return PlayedEpisodes(all_obs, actions, predator_actions, rewards, collisions, vision, start,
+                          fork_rows)
 
 
 @torch.no_grad()
@@ -133,20 +137,27 @@ def reconstruction_accuracy(episodes: PlayedEpisodes, reconstructed: np.ndarray)
 
 
 def planning_similarity(episodes: PlayedEpisodes, reconstructed: np.ndarray) -> np.ndarray:
-    """(N,) q: the paper's planning signal (Algorithm 1, lines 11-16).
+    """q of the forked worlds (`episodes.start_worlds`): the paper's planning signal
+    (Algorithm 1, lines 11-16).
 
     env_p, a fork of the worlds at the episode's start, replays the prey's real actions with the
     predators taking the reconstructed actions; q is the mean squared error between the prey's
     observations o_{1..T} in env_p and in the real episode (env_b), over steps and the 14
     numbers. Smaller is more similar. Consumes `episodes.start`.
+
+    Args:
+        reconstructed: (T, N, 3) reconstructed predator actions of all N worlds.
+
+    Returns:
+        (len(start_worlds),) q.
     """
     if episodes.start is None:
-        raise ValueError("planning similarity needs the episodes' start (keep_start=True)")
-    parallel = episodes.start
+        raise ValueError("planning similarity needs the episodes' start (fork_worlds)")
+    parallel, rows = episodes.start, episodes.start_worlds
     error = np.zeros(parallel.num_envs)
     for t in range(len(episodes.actions)):
-        obs, _, _, _, _ = parallel.step_joint(episodes.actions[t], reconstructed[t])
-        diff = obs.astype(np.float64) - episodes.obs[t + 1]
+        obs, _, _, _, _ = parallel.step_joint(episodes.actions[t, rows], reconstructed[t, rows])
+        diff = obs.astype(np.float64) - episodes.obs[t + 1, rows]
         error += (diff * diff).mean(axis=1)
     return error / len(episodes.actions)
 

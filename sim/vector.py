@@ -112,18 +112,19 @@ class VectorPredatorPrey(VectorEnv):
         how the parallel planning world (env_p) replays reconstructed predator actions."""
         return self._step(actions, np.asarray(predator_actions, dtype=np.int64))
 
-    def fork(self) -> VectorPredatorPrey:
-        """A new vector in exactly this state (every world's bodies, contacts, noise, step count
-        and generator). As with `PredatorPreyEnv.snapshot`, this vector's Pymunk spaces are
-        rebuilt from the same state, so the two step bit-identically from here."""
+    def fork(self, worlds: Sequence[int] | None = None) -> VectorPredatorPrey:
+        """A new vector in exactly the state of `worlds` (all by default): bodies, contacts,
+        noise, step count and generator. As with `PredatorPreyEnv.snapshot`, the forked worlds'
+        Pymunk spaces are rebuilt here from the same state, so they step bit-identically."""
         if not self._started:
             raise RuntimeError("call reset() before fork()")
-        other = VectorPredatorPrey(self.num_envs, self.opponents, self.config)
-        for i in range(self.num_envs):
+        rows = list(range(self.num_envs)) if worlds is None else [int(i) for i in worlds]
+        other = VectorPredatorPrey(len(rows), [self.opponents[i] for i in rows], self.config)
+        for j, i in enumerate(rows):
             state = self.batch.state(i)
             self.batch.load(i, state)
-            other.batch.load(i, state)
-            other._rngs[i].bit_generator.state = self._rngs[i].bit_generator.state
+            other.batch.load(j, state)
+            other._rngs[j].bit_generator.state = self._rngs[i].bit_generator.state
         other._started = True
         return other
 
