@@ -1,0 +1,212 @@
+"""Algorithm 2, the paper's online experiment: switching predators, every detector, many runs.
+
+A run is 100 episodes of 100 steps; the predators switch policy every `interval` episodes. For
+each interval, all (detector, run) pairs play at once as the worlds of one `sim.vector`; world
+layouts depend on (seed, interval, run, episode) only, so every detector meets the same worlds
+(common random numbers) and the same schedule.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from tqdm import tqdm
+
+from detection.detectors import DETECTORS, Detector, EpisodeSignals, make_detector
+from detection.offline import load_offline
+from detection.rollouts import (
+    PlayedEpisodes,
+    planning_similarity,
+    play_episodes,
+    reconstruction_accuracy,
+    reconstructions,
+    sightings,
+)
+from detection.schedule import schedule
+from detection.sighting_models import SightingModels
+from learning.agent import Agent
+from learning.library import Library
+from sim.vector import VectorPredatorPrey
+
+_SCHEDULE, _WORLDS = 21, 22  # seed-tree branches
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """What `run_experiment` plays."""
+
+    runs: int = 10
+    """Independent runs per (interval, detector); the paper uses 500."""
+    intervals: tuple[int, ...] = (4, 8, 10, 12)
+    """Episodes between the predators' switches."""
+    detectors: tuple[str, ...] = tuple(DETECTORS)
+    """Detectors and references to compare."""
+    seed: int = 0
+    """Root of the schedules' and the world layouts' seeds."""
+    episodes: int = 100
+    """Episodes per run."""
+    order: tuple[int, ...] | None = None
+    """Explicit switching order (policy indices); default: the paper's at interval 10, else a
+    seeded draw per run that never repeats a policy twice in a row."""
+
+    def __post_init__(self) -> None:
+        unknown = [d for d in self.detectors if d not in DETECTORS]
+        if unknown:
+            raise ValueError(f"unknown detector {unknown[0]!r}; known: {', '.join(DETECTORS)}")
+        if not self.detectors:
+            raise ValueError("no detector to run")
+        if self.runs < 1 or self.episodes < 1:
+            raise ValueError("runs and episodes must be at least 1")
+        for interval in self.intervals:
+            if interval < 1:
+                raise ValueError(f"the switching interval must be at least 1, got {interval}")
+
+
+@dataclass
+class EpisodeRecord:
+    """One episode of every (detector, run) world, handed to observers (e.g. a recorder)."""
+
+    interval: int
+    episode: int
+    detectors: list[str]
+    """Detector name of each world."""
+    runs: np.ndarray
+    """Run index of each world."""
+    true_types: np.ndarray
+    policies: np.ndarray
+    beliefs: np.ndarray
+    """(N, n_types) belief after the episode's update."""
+    played: PlayedEpisodes
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+Observer = Callable[[EpisodeRecord], None]
+
+
+def _seed_tree(seed: int, *key: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence(seed, spawn_key=key)
+
+
+def run_interval(
+    library: Library,
+    config: ExperimentConfig,
+    interval: int,
+    *,
+    observers: Sequence[Observer] = (),
+    progress: bool = True,
+) -> dict[str, dict]:
+    """Every detector's runs at one switching interval; returns results[detector]."""
+    models, rho = load_offline(library)
+    names = library.names
+    n_types, runs, episodes = len(names), config.runs, config.episodes
+    schedules = np.stack([
+        schedule(episodes, interval, n_types,
+                 np.random.default_rng(_seed_tree(config.seed, _SCHEDULE, interval, r)),
+                 config.order)
+        for r in range(runs)])
+    layout_seeds = np.stack([
+        _seed_tree(config.seed, _WORLDS, interval, r).generate_state(episodes, np.uint32)
+        for r in range(runs)]).astype(np.int64)
+
+    worlds = [(d, r) for d in config.detectors for r in range(runs)]
+    detector_of = [d for d, _ in worlds]
+    run_of = np.array([r for _, r in worlds])
+    detectors: list[Detector] = [make_detector(d, models) for d in detector_of]
+    needs = np.array([sorted(DETECTORS[d].needs) for d in detector_of], dtype=object)
+    wants = {s: np.array([s in n for n in needs]) for s in ("accuracy", "similarity", "sightings")}
+    agents = [library[name].agent() for name in names]
+    vec = VectorPredatorPrey(len(worlds), config=library.world)
+    n = len(worlds)
+    rewards = np.zeros((n, episodes))
+    detected = np.zeros((n, episodes), dtype=bool)
+    right_policy = np.zeros((n, episodes), dtype=bool)
+
+    bar = tqdm(range(episodes), desc=f"interval {interval}", disable=not progress)
+    for e in bar:
+        true = schedules[run_of, e]
+        for det, tau in zip(detectors, true, strict=True):
+            if hasattr(det, "reveal"):
+                det.reveal(int(tau))
+        policies = np.array([det.choose() for det in detectors])
+        similarity_rows = np.flatnonzero(wants["similarity"])
+        played = play_episodes(vec, agents, policies, layout_seeds[run_of, e].tolist(),
+                               [names[t] for t in true], fork_worlds=similarity_rows)
+        signals = _signals(played, agents, policies, wants, similarity_rows, rho, library)
+        beliefs = np.empty((n, n_types))
+        for w, det in enumerate(detectors):
+            det.update(EpisodeSignals(
+                policy=int(policies[w]), reward=float(signals["reward"][w]),
+                caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
+                similarity=float(signals["similarity"][w]),
+                sighting_log_likelihood=signals["sightings"][w]))
+            beliefs[w] = det.belief()
+        rewards[:, e] = signals["reward"]
+        detected[:, e] = beliefs.argmax(axis=1) == true
+        right_policy[:, e] = policies == true
+        record = EpisodeRecord(interval, e, detector_of, run_of, true, policies, beliefs, played,
+                               signals)
+        for observer in observers:
+            observer(record)
+
+    results = {}
+    for d in config.detectors:
+        rows = np.array(detector_of) == d
+        accumulated = rewards[rows].sum(axis=1)
+        accuracy = detected[rows].mean(axis=1)
+        results[d] = {
+            "accumulated_reward": {"mean": float(accumulated.mean()),
+                                   "std": float(accumulated.std())},
+            "detection_accuracy": {"mean": float(accuracy.mean()), "std": float(accuracy.std())},
+            "response_accuracy": {"mean": float(right_policy[rows].mean(axis=1).mean()),
+                                  "std": float(right_policy[rows].mean(axis=1).std())},
+            "episodic_reward": rewards[rows].mean(axis=0).tolist(),
+            "episodic_detection": detected[rows].mean(axis=0).tolist(),
+        }
+    return results
+
+
+def _signals(
+    played: PlayedEpisodes,
+    agents: Sequence[Agent],
+    policies: np.ndarray,
+    wants: dict[str, np.ndarray],
+    similarity_rows: np.ndarray,
+    rho: SightingModels,
+    library: Library,
+) -> dict[str, np.ndarray]:
+    """The signals of every world's episode that some detector needs (NaN elsewhere)."""
+    n = len(policies)
+    signals: dict[str, np.ndarray] = {
+        "reward": played.episodic_rewards, "caught": played.caught,
+        "accuracy": np.full(n, math.nan), "similarity": np.full(n, math.nan),
+        "sightings": np.empty(n, dtype=object)}
+    if wants["accuracy"].any() or wants["similarity"].any():
+        recon = reconstructions(agents, played, policies)
+        accuracy = reconstruction_accuracy(played, recon)
+        signals["accuracy"] = np.where(wants["accuracy"], accuracy, math.nan)
+        if len(similarity_rows):
+            signals["similarity"][similarity_rows] = planning_similarity(played, recon)
+    if wants["sightings"].any():
+        world = library.world
+        owner, features, actions = sightings(played, world.predator_speed * world.dt)
+        for w in np.flatnonzero(wants["sightings"]).tolist():
+            mine = owner == w
+            signals["sightings"][w] = rho.log_likelihood(features[mine], actions[mine])
+    return signals
+
+
+def run_experiment(
+    library: Library,
+    config: ExperimentConfig,
+    *,
+    observers: Sequence[Observer] = (),
+    progress: bool = True,
+) -> dict:
+    """All intervals; the JSON-ready results.json content."""
+    results = {str(interval): run_interval(library, config, interval, observers=observers,
+                                           progress=progress)
+               for interval in config.intervals}
+    return {"config": asdict(config), "results": results}
