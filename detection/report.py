@@ -1,0 +1,52 @@
+"""Table 1 of the paper beside ours, as Markdown."""
+
+from __future__ import annotations
+
+PAPER_TABLE1 = {
+    "bpr-plus": {"4": (-103.9, 73.6), "8": (190.9, 112.3), "10": (376.1, 104.5),
+                 "12": (563.4, 106.0)},
+    "deep-bpr-plus": {"4": (-33.4, 89.4), "8": (326.5, 88.8), "10": (524.2, 96.8),
+                      "12": (728.8, 93.1)},
+    "bayes-tomop": {"4": (-171.6, 108.1), "8": (-16.1, 216.9), "10": (146.8, 237.9),
+                    "12": (302.7, 262.6)},
+    "bayes-lab": {"4": (23.9, 81.0), "8": (422.3, 82.5), "10": (604.3, 96.4),
+                  "12": (793.1, 90.5)},
+    "bayes-lab-a": {"4": (131.8, 58.2), "8": (494.1, 74.8), "10": (691.6, 75.9),
+                    "12": (875.7, 74.6)},
+}
+"""Accumulated reward, mean ± std over 500 runs (paper, Table 1), by switching interval."""
+
+
+def table1(results: dict) -> str:
+    """Markdown: accumulated reward and detection accuracy per detector and interval, with the
+    paper's accumulated reward beside ours where it reports one."""
+    per_interval = results["results"]
+    intervals = sorted(per_interval, key=int)
+    detectors = list(per_interval[intervals[0]])
+    runs = results["config"]["runs"]
+    lines = [
+        f"# Table 1: accumulated reward over {results['config']['episodes']} episodes "
+        f"(mean ± std over {runs} runs)",
+        "",
+        "| detector | " + " | ".join(f"interval {i}: ours | paper" for i in intervals) + " |",
+        "|---|" + "---|---|" * len(intervals),
+    ]
+    for d in detectors:
+        cells = []
+        for i in intervals:
+            r = per_interval[i][d]["accumulated_reward"]
+            paper = PAPER_TABLE1.get(d, {}).get(i)
+            cells.append(f"{r['mean']:.1f} ± {r['std']:.1f}")
+            cells.append("—" if paper is None else f"{paper[0]:.1f} ± {paper[1]:.1f}")
+        lines.append(f"| {d} | " + " | ".join(cells) + " |")
+    lines += ["", "## Detection accuracy (argmax of the belief after each episode's update)", "",
+              "| detector | " + " | ".join(f"interval {i}" for i in intervals) + " |",
+              "|---|" + "---|" * len(intervals)]
+    for d in detectors:
+        cells = [f"{per_interval[i][d]['detection_accuracy']['mean']:.3f} ± "
+                 f"{per_interval[i][d]['detection_accuracy']['std']:.3f}" for i in intervals]
+        lines.append(f"| {d} | " + " | ".join(cells) + " |")
+    lines += ["", "The paper's runs may not all have 100 episodes: its accumulated rewards grow "
+              "with the interval as if a run held ten switches; ours hold 100 episodes at every "
+              "interval, as the issue fixes.", ""]
+    return "\n".join(lines)
