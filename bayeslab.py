@@ -3,10 +3,119 @@
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import sys
+import tempfile
+from pathlib import Path
 from typing import NoReturn
 
 import numpy as np
+
+DEFAULT_LIBRARY = Path(__file__).resolve().parent / "learning" / "default_library"
+"""The trained library shipped with the package (see README for how it was made)."""
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write a text file through a temporary file in the same folder and a rename."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _load_library(path: str | None):
+    import torch
+
+    from learning.library import load_library
+
+    torch.set_num_threads(1)  # results must not depend on the machine's cores
+    where = Path(path) if path else DEFAULT_LIBRARY
+    if not where.exists():
+        raise FileNotFoundError(f"no policy library at {where}")
+    return where, load_library(where)
+
+
+def _offline(args: argparse.Namespace) -> int:
+    """Algorithm 1 on a library: cross-play, the Gaussians, Figures 4-7."""
+    from detection.offline import OfflineConfig, fit_offline
+    from viz import figures
+
+    where, library = _load_library(args.library)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    entry = fit_offline(library, OfflineConfig(episodes=args.episodes, seed=args.seed))
+    library.save(where)
+    models = entry["models"]
+    perf_mean, perf_std = np.array(models["performance"]["mean"]), np.array(
+        models["performance"]["std"])
+    diag_accuracy = np.diag(np.array(models["accuracy"]["mean"]))
+    report = {
+        "library": str(where), "episodes": args.episodes, "seed": args.seed,
+        "opponents": library.names,
+        "reward": {"mean": perf_mean.tolist(), "std": perf_std.tolist(),
+                   "rows": "tau (predators)", "columns": "pi (prey policy)"},
+        "reconstruction_accuracy": dict(zip(library.names, diag_accuracy.tolist(), strict=True)),
+        "win_rate": models["win_rate"],
+        "std_floors": entry["std_floors"],
+    }
+    _write_atomic(out / "offline.json", json.dumps(report, indent=2))
+    written = [
+        figures.reconstruction_bars(diag_accuracy, out / "figure4.png"),
+        figures.gaussian_grid(models["performance"], "Figure 5: performance model P(U | tau, pi)",
+                              "episodic reward u", out / "figure5.png"),
+        figures.gaussian_grid(models["accuracy"],
+                              "Figure 6: reconstruction accuracy model Omega", "accuracy w",
+                              out / "figure6.png"),
+        figures.gaussian_grid(models["similarity"], "Figure 7: planning similarity model Theta",
+                              "observation MSE q (m^2)", out / "figure7.png"),
+        figures.reward_matrix(perf_mean, perf_std, out / "reward_matrix.png"),
+    ]
+    print("mean episodic reward (rows tau_1..4, columns pi_1..4):")
+    for name, row in zip(library.names, perf_mean, strict=True):
+        print(f"  {name:>16}: " + " ".join(f"{v:7.2f}" for v in row))
+    print("reconstruction accuracy of x_i with pi_i against tau_i: "
+          + ", ".join(f"{v:.3f}" for v in diag_accuracy))
+    print(f"offline models stored in the library at {where}")
+    print(f"wrote {out / 'offline.json'} and " + ", ".join(p.name for p in written))
+    return 0
+
+
+def _intervals(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a comma-separated list of integers: {text!r}") \
+            from None
+    if any(v < 1 for v in values):
+        raise argparse.ArgumentTypeError(f"a switching interval must be at least 1: {text!r}")
+    return values
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    """Algorithm 2: every detector at every interval; results.json, Table 1, Figures 8-11."""
+    from detection.experiment import ExperimentConfig, run_experiment
+    from detection.report import table1
+    from sim.opponents import opponent_index
+    from viz import figures
+
+    order = None
+    if args.order:
+        order = tuple(opponent_index(name) for name in args.order.split(","))
+    config = ExperimentConfig(runs=args.runs, intervals=args.intervals,
+                              detectors=tuple(args.detectors), seed=args.seed, order=order)
+    _, library = _load_library(args.library)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    results = run_experiment(library, config)
+    _write_atomic(out / "results.json", json.dumps(results, indent=1))
+    table = table1(results)
+    _write_atomic(out / "table1.md", table)
+    written = figures.online_figures(results, out)
+    print(table)
+    print(f"wrote {out / 'results.json'}, {out / 'table1.md'} and "
+          + ", ".join(p.name for p in written))
+    return 0
 
 
 def _demo(args: argparse.Namespace) -> int:
@@ -45,6 +154,29 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--episodes", type=int, default=5, help="episodes per opponent policy")
     demo.add_argument("--seed", type=int, default=0, help="seed of layouts and prey actions")
     demo.set_defaults(run=_demo)
+
+    offline = commands.add_parser("offline", help="Algorithm 1: fit the offline models")
+    offline.add_argument("--library", help="policy library folder (default: the shipped one)")
+    offline.add_argument("--episodes", type=int, default=100, help="episodes per (tau, pi)")
+    offline.add_argument("--seed", type=int, default=0, help="seed of the episodes")
+    offline.add_argument("--out", required=True, help="folder for offline.json and figures")
+    offline.set_defaults(run=_offline)
+
+    from detection.detectors import DETECTORS
+
+    evaluate = commands.add_parser("evaluate", help="Algorithm 2: the paper's experiment")
+    evaluate.add_argument("--runs", type=int, default=10, help="runs per interval and detector")
+    evaluate.add_argument("--intervals", type=_intervals, default=(4, 8, 10, 12),
+                          help="comma-separated switching intervals")
+    evaluate.add_argument("--detectors", nargs="+", default=list(DETECTORS),
+                          choices=list(DETECTORS), metavar="NAME",
+                          help=f"detectors to compare (default all: {', '.join(DETECTORS)})")
+    evaluate.add_argument("--order", help="explicit switching order, comma-separated names")
+    evaluate.add_argument("--seed", type=int, default=0, help="seed of schedules and worlds")
+    evaluate.add_argument("--library", help="policy library folder (default: the shipped one)")
+    evaluate.add_argument("--out", default="runs/evaluate", help="output folder")
+    evaluate.set_defaults(run=_evaluate)
+
     from viz.cli import add_record_parser
 
     add_record_parser(commands)
