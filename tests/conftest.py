@@ -1,7 +1,11 @@
 import numpy as np
 import pytest
+import torch
 
 import sim
+
+# One thread: the tests' numbers must not depend on the machine, and small networks gain nothing.
+torch.set_num_threads(1)
 
 
 @pytest.fixture

@@ -1,0 +1,81 @@
+"""The offline stage and the online experiment, end to end on a small untrained library."""
+
+import json
+
+import numpy as np
+import pytest
+
+import bayeslab
+import sim
+from detection.experiment import ExperimentConfig, run_experiment
+from detection.offline import OfflineConfig, fit_offline, load_offline
+from learning.config import TrainConfig
+from learning.library import Library, TrainedPair, load_library
+from learning.models import ModelConfig, build_models
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory) -> tuple:
+    pairs = {}
+    for i, name in enumerate(sim.OPPONENT_NAMES):
+        policy, model = build_models(ModelConfig(), seed=i)
+        pairs[name] = TrainedPair(name, policy, model, TrainConfig(opponent=name))
+    lib = Library(pairs)
+    fit_offline(lib, OfflineConfig(episodes=3, seed=1), progress=False)
+    path = tmp_path_factory.mktemp("lib") / "library"
+    lib.save(path)
+    return lib, path
+
+
+def test_offline_models_are_stored_and_reloaded(library):
+    lib, path = library
+    models, _ = load_offline(load_library(path))
+    assert models.performance.mean.shape == (4, 4)
+    assert (models.performance.std >= 0.1).all() and (models.similarity.std >= 1e-3).all()
+    assert np.array_equal(models.accuracy.mean, load_offline(lib)[0].accuracy.mean)
+    assert ((models.win_rate >= 0) & (models.win_rate <= 1)).all()
+
+
+def test_experiment_is_deterministic_and_complete(library):
+    lib, _ = library
+    config = ExperimentConfig(runs=2, intervals=(2, 3), episodes=6, seed=5)
+    a = run_experiment(lib, config, progress=False)
+    b = run_experiment(lib, config, progress=False)
+    assert json.dumps(a) == json.dumps(b)
+    assert set(a["results"]) == {"2", "3"}
+    for per_detector in a["results"].values():
+        assert set(per_detector) == set(config.detectors)
+        for r in per_detector.values():
+            assert len(r["episodic_reward"]) == 6
+            assert 0 <= r["detection_accuracy"]["mean"] <= 1
+    oracle = a["results"]["2"]["oracle"]
+    assert oracle["detection_accuracy"]["mean"] == 1.0
+    assert oracle["response_accuracy"]["mean"] == 1.0
+    other = run_experiment(lib, ExperimentConfig(runs=2, intervals=(2,), episodes=6, seed=6),
+                           progress=False)
+    assert other["results"]["2"]["oracle"] != a["results"]["2"]["oracle"]
+
+
+def test_bad_experiment_inputs_are_clear_errors():
+    with pytest.raises(ValueError, match="unknown detector 'nope'"):
+        ExperimentConfig(detectors=("nope",))
+    with pytest.raises(ValueError, match="at least 1"):
+        ExperimentConfig(intervals=(0,))
+
+
+def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, capsys):
+    assert bayeslab.main(["evaluate", "--library", str(tmp_path / "none"),
+                          "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no policy library" in err[0]
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "manifest.json").write_text("{not json")
+    assert bayeslab.main(["evaluate", "--library", str(tmp_path / "bad"),
+                          "--out", str(tmp_path)]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    with pytest.raises(SystemExit) as exit_info:
+        bayeslab.main(["evaluate", "--intervals", "0", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2
+    assert bayeslab.main(["evaluate", "--order", "vertical,diagonal", "--out",
+                          str(tmp_path)]) == 2
+    assert "unknown opponent policy 'diagonal'" in capsys.readouterr().err
