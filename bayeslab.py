@@ -107,7 +107,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     _, library = _load_library(args.library)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results = run_experiment(library, config)
+    results = run_experiment(library, config, workers=args.workers)
     _write_atomic(out / "results.json", json.dumps(results, indent=1))
     table = table1(results)
     _write_atomic(out / "table1.md", table)
@@ -174,6 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--order", help="explicit switching order, comma-separated names")
     evaluate.add_argument("--seed", type=int, default=0, help="seed of schedules and worlds")
     evaluate.add_argument("--library", help="policy library folder (default: the shipped one)")
+    evaluate.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                          help="processes (intervals in parallel; same results as one)")
     evaluate.add_argument("--out", default="runs/evaluate", help="output folder")
     evaluate.set_defaults(run=_evaluate)
 

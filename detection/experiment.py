@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from detection.detectors import DETECTORS, Detector, EpisodeSignals, make_detector
@@ -198,15 +201,33 @@ def _signals(
     return signals
 
 
+def _interval_worker(library: Library, config: ExperimentConfig, interval: int) -> dict:
+    torch.set_num_threads(1)
+    return run_interval(library, config, interval, progress=False)
+
+
 def run_experiment(
     library: Library,
     config: ExperimentConfig,
     *,
     observers: Sequence[Observer] = (),
     progress: bool = True,
+    workers: int = 1,
 ) -> dict:
-    """All intervals; the JSON-ready results.json content."""
-    results = {str(interval): run_interval(library, config, interval, observers=observers,
-                                           progress=progress)
-               for interval in config.intervals}
-    return {"config": asdict(config), "results": results}
+    """All intervals; the JSON-ready results.json content.
+
+    Intervals are independent given the seed, so `workers` processes (one interval each at a
+    time) give exactly the results of one process; observers need `workers=1`.
+    """
+    if workers > 1 and observers:
+        raise ValueError("observers (recording) need workers=1")
+    if workers <= 1:
+        results = [run_interval(library, config, interval, observers=observers,
+                                progress=progress) for interval in config.intervals]
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(_interval_worker, library, config, interval)
+                       for interval in config.intervals]
+            results = [f.result() for f in tqdm(futures, desc="intervals", disable=not progress)]
+    return {"config": asdict(config),
+            "results": {str(i): r for i, r in zip(config.intervals, results, strict=True)}}

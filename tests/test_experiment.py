@@ -79,3 +79,12 @@ def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, capsys):
     assert bayeslab.main(["evaluate", "--order", "vertical,diagonal", "--out",
                           str(tmp_path)]) == 2
     assert "unknown opponent policy 'diagonal'" in capsys.readouterr().err
+
+
+def test_processes_give_the_results_of_one(library):
+    lib, _ = library
+    config = ExperimentConfig(runs=1, intervals=(2, 5), episodes=4, seed=2,
+                              detectors=("bayes-lab", "bpr-plus"))
+    one = run_experiment(lib, config, progress=False)
+    two = run_experiment(lib, config, progress=False, workers=2)
+    assert json.dumps(one) == json.dumps(two)
