@@ -191,7 +191,9 @@ def _signals(
         accuracy = reconstruction_accuracy(played, recon)
         signals["accuracy"] = np.where(wants["accuracy"], accuracy, math.nan)
         if len(similarity_rows):
-            signals["similarity"][similarity_rows] = planning_similarity(played, recon)
+            q, predicted = planning_similarity(played, recon)
+            signals["similarity"][similarity_rows] = q
+            signals["planning_prey_positions"] = predicted  # (T, len(similarity_rows), 2)
     if wants["sightings"].any():
         world = library.world
         owner, features, actions = sightings(played, world.predator_speed * world.dt)

@@ -69,7 +69,7 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
         recon = reconstructions(agents, episodes, policies)
         signals = {"reward": episodes.episodic_rewards,
                    "accuracy": reconstruction_accuracy(episodes, recon),
-                   "similarity": planning_similarity(episodes, recon),
+                   "similarity": planning_similarity(episodes, recon)[0],
                    "caught": episodes.caught.astype(float)}
         for name, values in signals.items():
             samples[name][i] = values.reshape(n, k)

@@ -37,6 +37,8 @@ class PlayedEpisodes:
     """(T, N, 3) which predators touched the prey at each step."""
     vision: np.ndarray
     """(T + 1, N, 3) which predators the prey saw in o_t."""
+    positions: np.ndarray
+    """(T + 1, N, 6, 2) float64 true positions of the prey, predators 0-2 and obstacles 0-1."""
     start: VectorPredatorPrey | None
     """A fork of the worlds `start_worlds` at the episode's start (env_p of the planning
     method), if asked for."""
@@ -87,6 +89,9 @@ def play_episodes(
     rewards = np.empty((steps, n))
     collisions = np.empty((steps, n, 3), dtype=bool)
     vision = np.empty((steps + 1, n, 3), dtype=bool)
+    positions = np.empty((steps + 1, n, 6, 2))
+    positions[:, :, 4:] = vec.batch.obstacle_positions
+    positions[0, :, :4] = vec.batch.agent_positions
     all_obs[0], vision[0] = obs, info["vision"]
     for t in range(steps):
         for j, rows in groups:
@@ -94,8 +99,9 @@ def play_episodes(
         obs, reward, _, _, info = vec.step(actions[t])
         all_obs[t + 1], rewards[t], vision[t + 1] = obs, reward, info["vision"]
         predator_actions[t], collisions[t] = info["predator_actions"], info["collisions"]
-    return PlayedEpisodes(all_obs, actions, predator_actions, rewards, collisions, vision, start,
-                          fork_rows)
+        positions[t + 1, :, :4] = vec.batch.agent_positions
+    return PlayedEpisodes(all_obs, actions, predator_actions, rewards, collisions, vision,
+                          positions, start, fork_rows)
 
 
 @torch.no_grad()
@@ -136,7 +142,9 @@ def reconstruction_accuracy(episodes: PlayedEpisodes, reconstructed: np.ndarray)
     return (reconstructed == episodes.predator_actions).mean(axis=(0, 2))
 
 
-def planning_similarity(episodes: PlayedEpisodes, reconstructed: np.ndarray) -> np.ndarray:
+def planning_similarity(
+    episodes: PlayedEpisodes, reconstructed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """q of the forked worlds (`episodes.start_worlds`): the paper's planning signal
     (Algorithm 1, lines 11-16).
 
@@ -149,17 +157,20 @@ def planning_similarity(episodes: PlayedEpisodes, reconstructed: np.ndarray) -> 
         reconstructed: (T, N, 3) reconstructed predator actions of all N worlds.
 
     Returns:
-        (len(start_worlds),) q.
+        (M,) q of the M = len(start_worlds) worlds, and (T, M, 2) the prey's positions in env_p
+        (the planning world's prediction, to be drawn beside the real trajectory).
     """
     if episodes.start is None:
         raise ValueError("planning similarity needs the episodes' start (fork_worlds)")
     parallel, rows = episodes.start, episodes.start_worlds
     error = np.zeros(parallel.num_envs)
+    predicted = np.empty((len(episodes.actions), len(rows), 2))
     for t in range(len(episodes.actions)):
         obs, _, _, _, _ = parallel.step_joint(episodes.actions[t, rows], reconstructed[t, rows])
+        predicted[t] = parallel.batch.agent_positions[:, 0]
         diff = obs.astype(np.float64) - episodes.obs[t + 1, rows]
         error += (diff * diff).mean(axis=1)
-    return error / len(episodes.actions)
+    return error / len(episodes.actions), predicted
 
 
 def sightings(episodes: PlayedEpisodes, speed_step: float) -> tuple[np.ndarray, ...]:
