@@ -81,6 +81,32 @@ def _offline(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace) -> int:
+    """Train all four pairs (pi_i, x_i) and write a library; resumable."""
+    import shutil
+
+    from learning.config import TrainConfig
+    from learning.train import train_library
+
+    out = Path(args.out)
+    checkpoints = out.with_name(out.name + ".checkpoints")  # survives an interruption
+    checkpoints.mkdir(parents=True, exist_ok=True)
+    config = TrainConfig(seed=args.seed)
+    if args.steps is not None:
+        config = TrainConfig(seed=args.seed, total_timesteps=args.steps)
+    print(f"training 4 pairs, {config.total_timesteps} steps each, seed {args.seed}; "
+          f"checkpoints in {checkpoints} (rerun the same command to resume)")
+    library = train_library(config, checkpoint_dir=checkpoints, workers=args.workers)
+    library.save(out)
+    shutil.rmtree(checkpoints, ignore_errors=True)
+    for name, pair in library.pairs.items():
+        t = pair.training
+        print(f"  {name:>16}: final mean return {t['final_mean_return']:.2f}, "
+              f"{t['wall_s']:.0f} s")
+    print(f"wrote the library to {out}")
+    return 0
+
+
 def _intervals(text: str) -> tuple[int, ...]:
     try:
         values = tuple(int(v) for v in text.split(","))
@@ -154,6 +180,14 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--episodes", type=int, default=5, help="episodes per opponent policy")
     demo.add_argument("--seed", type=int, default=0, help="seed of layouts and prey actions")
     demo.set_defaults(run=_demo)
+
+    train = commands.add_parser("train", help="train the policy library (offline stage)")
+    train.add_argument("--out", required=True, help="library folder to write")
+    train.add_argument("--seed", type=int, default=0, help="run seed")
+    train.add_argument("--steps", type=int, help="world steps per pair (default: the config's)")
+    train.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                       help="processes (pairs in parallel; same library as one)")
+    train.set_defaults(run=_train)
 
     offline = commands.add_parser("offline", help="Algorithm 1: fit the offline models")
     offline.add_argument("--library", help="policy library folder (default: the shipped one)")
