@@ -130,10 +130,22 @@ def _evaluate(args: argparse.Namespace) -> int:
         order = tuple(opponent_index(name) for name in args.order.split(","))
     config = ExperimentConfig(runs=args.runs, intervals=args.intervals,
                               detectors=tuple(args.detectors), seed=args.seed, order=order)
+    from viz.cli import experiment_observers
+
     _, library = _load_library(args.library)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    results = run_experiment(library, config, workers=args.workers)
+    workers = 1 if args.record else args.workers  # the recorder lives in this process
+    observers = experiment_observers(args, names=library.names, config=library.world)
+    try:
+        results = run_experiment(library, config, workers=workers, observers=observers)
+    except BaseException:
+        for observer in observers:
+            observer.abort()
+        raise
+    for observer in observers:
+        print(f"recorded the first {args.record_runs} run(s) of every detector to "
+              f"{observer.close()}")
     _write_atomic(out / "results.json", json.dumps(results, indent=1))
     table = table1(results)
     _write_atomic(out / "table1.md", table)
@@ -211,6 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                           help="processes (intervals in parallel; same results as one)")
     evaluate.add_argument("--out", default="runs/evaluate", help="output folder")
+    from viz.cli import add_evaluate_record_arguments
+
+    add_evaluate_record_arguments(evaluate)
     evaluate.set_defaults(run=_evaluate)
 
     from viz.cli import add_record_parser

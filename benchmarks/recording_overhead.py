@@ -1,19 +1,32 @@
-"""What recording a rollout into a rerun .rrd file costs, relative to the rollout itself.
+"""What recording into a rerun .rrd file costs, relative to the work being recorded.
 
-Plays N episodes of a seeded random prey twice with the same seeds and actions: once plainly,
-once collecting every step in an `EpisodeBuffer` and writing each episode to a `Recorder`
-(including opening and closing the file). Runs alternate, and the best of `--repeats` of each is
-kept, so that drift and one-off stalls do not count. Both wall-clock and process CPU time are
-reported: on a shared machine the CPU time (all of this process's threads, rerun's encoder
-included) is the steadier of the two. The goal is a cost below 20% of the rollout's own time.
+Two sections (`--section`, both by default):
+
+* rollout: plays N episodes of a seeded random prey twice with the same seeds and actions: once
+  plainly, once collecting every step in an `EpisodeBuffer` and writing each episode to a
+  `Recorder` (including opening and closing the file).
+* experiment: one interval of the online experiment (`detection.experiment.run_interval`, every
+  detector, a few runs) twice: plainly, and observed by a `viz.experiment_recording.
+  ExperimentRecorder` that records the first `--record-runs` runs of every detector (opening and
+  closing the file included). The library is a small untrained one built from seeds (its
+  networks cost what trained ones cost), or `--library PATH`. The two must give the same
+  results.
+
+Runs alternate, and the best of `--repeats` of each is kept, so that drift and one-off stalls
+do not count. Both wall-clock and process CPU time are reported: on a shared machine the CPU
+time (all of this process's threads, rerun's encoder included) is the steadier of the two. The
+goal is a cost below 20% of the recorded work's own time.
 
 Usage:
     .venv/bin/python benchmarks/recording_overhead.py [--episodes 100] [--repeats 7]
+    .venv/bin/python benchmarks/recording_overhead.py --section experiment \
+        [--experiment-runs 2] [--experiment-episodes 10] [--record-runs 1]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import tempfile
 import time
@@ -21,6 +34,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
@@ -78,16 +92,8 @@ def recorded(env: PredatorPreyEnv, episodes: int, seed: int, path: Path,
     return clock.lap(), writing, total
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=100, help="episodes per run")
-    parser.add_argument("--repeats", type=int, default=7, help="runs of each kind; best is kept")
-    parser.add_argument("--seed", type=int, default=0, help="seed of layouts and prey actions")
-    parser.add_argument("--opponent", choices=OPPONENT_NAMES, default=OPPONENT_NAMES[0])
-    parser.add_argument("--batch-steps", type=int, default=None,
-                        help="the Recorder's batch_steps (default: the Recorder's own)")
-    args = parser.parse_args(argv)
-
+def rollout_section(args: argparse.Namespace) -> None:
+    """Time seeded rollouts plainly and with a `Recorder`; print the report."""
     env = PredatorPreyEnv(opponent=args.opponent)
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "bench.rrd"
@@ -121,6 +127,116 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * cost[1]:5.1f} % of its cpu time (goal < {100 * GOAL:.0f} %: "
           f"{'met' if cost.max() < GOAL else 'NOT met'})")
     print("  (the .rrd went to a temporary folder, removed on exit)")
+
+
+
+def _library(path: str | None):
+    """The library to play: `path`, or a small untrained one built from seeds (offline models
+    fitted on 2 episodes a pair, enough for every detector to run)."""
+    from detection.offline import OfflineConfig, fit_offline
+    from learning.config import TrainConfig
+    from learning.library import Library, TrainedPair, load_library
+    from learning.models import ModelConfig, build_models
+
+    if path is not None:
+        return load_library(path)
+    pairs = {}
+    for i, name in enumerate(OPPONENT_NAMES):
+        policy, model = build_models(ModelConfig(), seed=i)
+        pairs[name] = TrainedPair(name, policy, model, TrainConfig(opponent=name))
+    library = Library(pairs)
+    fit_offline(library, OfflineConfig(episodes=2, seed=1), progress=False)
+    return library
+
+
+def experiment_section(args: argparse.Namespace) -> float:
+    """Time `run_interval` plainly and with an `ExperimentRecorder`; print the report.
+
+    Returns:
+        The larger of the wall and cpu costs (fraction of the plain run's time).
+    """
+    from detection.experiment import ExperimentConfig, run_interval
+    from viz.experiment_recording import ExperimentRecorder
+
+    library = _library(args.library)
+    interval = args.interval
+    config = ExperimentConfig(runs=args.experiment_runs, intervals=(interval,),
+                              episodes=args.experiment_episodes, seed=args.seed)
+
+    def plain_run() -> tuple[tuple[float, float], str]:
+        clock = Clock()
+        results = run_interval(library, config, interval, progress=False)
+        return clock.lap(), json.dumps(results)
+
+    def recorded_run(path: Path) -> tuple[tuple[float, float], str, int]:
+        clock = Clock()
+        with ExperimentRecorder(path, record_runs=args.record_runs,
+                                config=library.world) as recorder:
+            results = run_interval(library, config, interval, observers=[recorder],
+                                   progress=False)
+        return clock.lap(), json.dumps(results), recorder.episodes_recorded
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "experiment.rrd"
+        small = ExperimentConfig(runs=1, intervals=(interval,), episodes=1, seed=args.seed)
+        with ExperimentRecorder(path) as warm:  # warm-up: imports, rerun's first stream
+            run_interval(library, small, interval, observers=[warm], progress=False)
+        base, rec = [], []
+        recorded_episodes = 0
+        for _ in range(args.repeats):
+            t, plain_results = plain_run()
+            base.append(t)
+            t, rec_results, recorded_episodes = recorded_run(path)
+            rec.append(t)
+            if plain_results != rec_results:  # an observer must not change the experiment
+                raise SystemExit("recorded and plain experiments differ")
+        size = path.stat().st_size
+
+    worlds = len(config.detectors) * config.runs
+    b, r = np.array(base).min(axis=0), np.array(rec).min(axis=0)
+    cost = r / b - 1.0
+    print(f"experiment recording overhead: run_interval at interval {interval}, "
+          f"{len(config.detectors)} detectors x {config.runs} runs = {worlds} worlds, "
+          f"{config.episodes} episodes; recording the first {args.record_runs} run(s) of each "
+          f"detector ({recorded_episodes} world-episodes); best of {args.repeats} runs of each")
+    print(f"  run_interval alone    {b[0]:7.3f} s wall, {b[1]:7.3f} s cpu")
+    print(f"  with the recorder     {r[0]:7.3f} s wall, {r[1]:7.3f} s cpu")
+    print(f"  file size             {size / 1e6:7.2f} MB "
+          f"({size / max(recorded_episodes, 1) / 1e3:.1f} kB/world-episode)")
+    print(f"  recording cost        {100 * cost[0]:5.1f} % of run_interval's wall time, "
+          f"{100 * cost[1]:5.1f} % of its cpu time (goal < {100 * GOAL:.0f} %: "
+          f"{'met' if cost.max() < GOAL else 'NOT met'})")
+    print("  (the .rrd went to a temporary folder, removed on exit)")
+    return float(cost.max())
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--section", choices=("all", "rollout", "experiment"), default="all",
+                        help="what to measure (default: %(default)s)")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per rollout run")
+    parser.add_argument("--repeats", type=int, default=7, help="runs of each kind; best is kept")
+    parser.add_argument("--seed", type=int, default=0, help="seed of layouts and prey actions")
+    parser.add_argument("--opponent", choices=OPPONENT_NAMES, default=OPPONENT_NAMES[0])
+    parser.add_argument("--batch-steps", type=int, default=None,
+                        help="the Recorder's batch_steps (default: the Recorder's own)")
+    parser.add_argument("--experiment-runs", type=int, default=2,
+                        help="experiment: runs per detector (default: %(default)s)")
+    parser.add_argument("--experiment-episodes", type=int, default=10,
+                        help="experiment: episodes per run (default: %(default)s)")
+    parser.add_argument("--interval", type=int, default=5,
+                        help="experiment: the switching interval (default: %(default)s)")
+    parser.add_argument("--record-runs", type=int, default=1,
+                        help="experiment: runs recorded per detector (default: %(default)s)")
+    parser.add_argument("--library", default=None,
+                        help="experiment: a policy library folder (default: an untrained one)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)  # the machine is shared; small networks gain nothing from more
+
+    if args.section in ("all", "rollout"):
+        rollout_section(args)
+    if args.section in ("all", "experiment"):
+        experiment_section(args)
     return 0
 
 

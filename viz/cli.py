@@ -1,8 +1,12 @@
-"""The `record` and `replay` sub-commands, for the `bayeslab` command to mount.
+"""The `record` and `replay` sub-commands, and `evaluate`'s recording options, for `bayeslab`.
 
-`add_record_parser(subparsers)` adds both; each sets `run`, a function of the parsed arguments
-that returns the exit status and raises ValueError / FileNotFoundError on bad input (the
-`bayeslab` command turns those into one stderr line and exit status 2).
+`add_record_parser(subparsers)` adds both sub-commands; each sets `run`, a function of the parsed
+arguments that returns the exit status and raises ValueError / FileNotFoundError on bad input
+(the `bayeslab` command turns those into one stderr line and exit status 2).
+
+`add_evaluate_record_arguments(parser)` adds `--record FILE.rrd` and `--record-runs K` to the
+`evaluate` parser; `experiment_observers(args)` turns them into the observers to hand to
+`detection.experiment.run_experiment` (an `ExperimentRecorder`, or none).
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -17,65 +22,129 @@ from tqdm import tqdm
 from sim import OPPONENT_NAMES, PredatorPreyEnv
 from sim.actions import N_ACTIONS
 
+RANDOM_POLICY = "random"
+"""`--policy` value of the uniformly random prey (no library needed)."""
 
-def default_record_path(opponent: str, seed: int) -> Path:
+DEFAULT_LIBRARY = Path(__file__).resolve().parents[1] / "learning" / "default_library"
+"""The trained library shipped with the package: `bayeslab.DEFAULT_LIBRARY`, recomputed the
+same way (`viz` and `learning` are installed side by side) so that `viz` neither imports the
+command above it nor pays for importing `learning` (torch) when only `--help` is asked."""
+
+
+def default_record_path(opponent: str, seed: int, policy: str = RANDOM_POLICY) -> Path:
     """Where `record` writes when `--out` is not given."""
-    return Path("runs") / f"record_{opponent}_seed{seed}.rrd"
+    played = "" if policy == RANDOM_POLICY else f"_{policy}"
+    return Path("runs") / f"record_{opponent}{played}_seed{seed}.rrd"
+
+
+def _rrd_path(path: str | Path, option: str) -> Path:
+    """`path` as an `.rrd` file to write, or a one-line ValueError naming `option`."""
+    path = Path(path)
+    if path.suffix != ".rrd":
+        raise ValueError(f"{option} must name an .rrd file, got {path}")
+    if path.is_dir():
+        raise ValueError(f"{option} names a folder: {path}")
+    return path
+
+
+class _RandomPrey:
+    """A uniformly random prey, its actions drawn from a generator seeded once."""
+
+    def __init__(self, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self) -> None:
+        """Nothing to forget between episodes (the generator runs on)."""
+
+    def __call__(self, obs: np.ndarray) -> int:
+        return int(self._rng.integers(N_ACTIONS))
+
+
+class _LibraryPrey:
+    """A prey playing a library's response policy greedily in one world."""
+
+    def __init__(self, policy: str, library: str | Path | None) -> None:
+        import torch
+
+        from learning.library import load_library
+
+        torch.set_num_threads(1)  # the actions must not depend on the machine's cores
+        where = Path(library) if library is not None else DEFAULT_LIBRARY
+        if not where.exists():
+            raise FileNotFoundError(f"no policy library at {where}")
+        loaded = load_library(where)
+        try:
+            self._agent = loaded[policy].agent()
+        except KeyError:
+            raise ValueError(f"the policy library at {where} has no policy {policy!r}; it "
+                             f"has: {', '.join(loaded.names)}") from None
+
+    def reset(self) -> None:
+        """Start an episode: clears the opponent model's memory."""
+        self._agent.reset(1)
+
+    def __call__(self, obs: np.ndarray) -> int:
+        return int(self._agent.act(obs[None])[0])
 
 
 def record(opponent: str, episodes: int, seed: int, out: str | Path | None = None,
-           prefix: str = "rollout") -> Path:
-    """Record `episodes` rollouts of a uniformly random prey against `opponent`.
+           prefix: str = "rollout", *, policy: str = RANDOM_POLICY,
+           library: str | Path | None = None) -> Path:
+    """Record `episodes` rollouts of a prey policy against `opponent`.
 
-    Episode k is reset with seed `seed + k`; the prey's actions come from a generator seeded
-    with `seed`, so the same arguments give the same episodes.
+    Episode k is reset with seed `seed + k`. The prey plays either uniformly random actions
+    from a generator seeded with `seed`, or a library's response policy greedily (a
+    deterministic function of its observations); either way the same arguments give the same
+    episodes.
 
     Args:
         opponent: the predators' policy (one of `sim.OPPONENT_NAMES`).
         episodes: number of episodes (at least 1).
-        seed: seed of the layouts, the predators' noise and the prey's actions.
-        out: the `.rrd` file; `default_record_path(opponent, seed)` if None.
+        seed: seed of the layouts, the predators' noise and the random prey's actions.
+        out: the `.rrd` file; `default_record_path(opponent, seed, policy)` if None.
         prefix: entity-path prefix of the episodes in the file.
+        policy: "random", or the name of a library policy (the opponent it answers).
+        library: the policy library folder; `DEFAULT_LIBRARY` if None (unused for "random").
 
     Returns:
         The file written.
 
     Raises:
-        ValueError: on a bad argument.
+        ValueError: on a bad argument or an unreadable library.
+        FileNotFoundError: the library folder does not exist.
     """
     # Imported here so that `bayeslab --help` does not pay for rerun's import.
     from viz.recording import EpisodeBuffer, Recorder, run_episode
 
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
-    if opponent not in OPPONENT_NAMES:
-        raise ValueError(f"unknown opponent {opponent!r}; expected one of "
-                         f"{', '.join(OPPONENT_NAMES)}")
-    path = Path(out) if out is not None else default_record_path(opponent, seed)
-    if path.suffix != ".rrd":
-        raise ValueError(f"--out must name an .rrd file, got {path}")
-    if path.is_dir():
-        raise ValueError(f"--out names a folder: {path}")
+    for what, name, known in (("opponent", opponent, OPPONENT_NAMES),
+                              ("policy", policy, (RANDOM_POLICY, *OPPONENT_NAMES))):
+        if name not in known:
+            raise ValueError(f"unknown {what} {name!r}; expected one of {', '.join(known)}")
+    path = _rrd_path(out if out is not None else default_record_path(opponent, seed, policy),
+                     "--out")
 
     env = PredatorPreyEnv(opponent=opponent)
-    rng = np.random.default_rng(seed)
-
-    def policy(obs: np.ndarray) -> int:  # uniformly random, until trained policies exist
-        return int(rng.integers(N_ACTIONS))
-
+    # The library is read before the recorder starts: a bad one leaves no file behind.
+    prey = _RandomPrey(seed) if policy == RANDOM_POLICY else _LibraryPrey(policy, library)
     buffer = EpisodeBuffer()
     with Recorder(path, prefix=prefix, config=env.config) as recorder:
         for k in tqdm(range(episodes), desc="record", unit="episode", leave=False,
                       disable=episodes < 10):
-            run_episode(env, policy, seed=seed + k, buffer=buffer)
+            prey.reset()
+            run_episode(env, prey, seed=seed + k, buffer=buffer)
             recorder.write_episode(buffer)
     return path
 
 
 def _record(args: argparse.Namespace) -> int:
-    path = record(args.opponent, args.episodes, args.seed, args.out, args.prefix)
-    print(f"record: {args.episodes} episodes of a uniformly random prey against "
-          f"{args.opponent} (seed {args.seed}) written to {path}")
+    path = record(args.opponent, args.episodes, args.seed, args.out, args.prefix,
+                  policy=args.policy, library=args.library)
+    prey = ("a uniformly random prey" if args.policy == RANDOM_POLICY
+            else f"the prey's {args.policy} response policy")
+    print(f"record: {args.episodes} episodes of {prey} against {args.opponent} "
+          f"(seed {args.seed}) written to {path}")
     return 0
 
 
@@ -95,17 +164,25 @@ def add_record_parser(subparsers: argparse._SubParsersAction) -> None:
     rec = subparsers.add_parser(
         "record", help="record seeded rollouts into a rerun .rrd file (headless)",
         description="Record seeded rollouts of the world into a rerun .rrd file, without a "
-                    "viewer. For now the prey plays a uniformly random policy seeded by --seed; "
-                    "a trained response policy will replace it.")
+                    "viewer. The prey plays a response policy of a trained library (greedily) "
+                    "or, with --policy random, uniformly random actions seeded by --seed.")
     rec.add_argument("--opponent", choices=OPPONENT_NAMES, default=OPPONENT_NAMES[0],
                      help="the predators' policy (default: %(default)s)")
+    rec.add_argument("--policy", choices=(RANDOM_POLICY, *OPPONENT_NAMES),
+                     default=RANDOM_POLICY,
+                     help="the prey's policy: a library response policy, named after the "
+                          "predator policy it answers, or random (default: %(default)s)")
+    rec.add_argument("--library", metavar="PATH", default=None,
+                     help="policy library folder (default: the shipped one, "
+                          "learning/default_library)")
     rec.add_argument("--episodes", type=int, default=5,
                      help="number of episodes (default: %(default)s)")
     rec.add_argument("--seed", type=int, default=0,
                      help="seed of the layouts (episode k: seed + k), the predators' noise and "
                           "the random prey's actions (default: %(default)s)")
     rec.add_argument("--out", metavar="FILE.rrd", default=None,
-                     help="the file to write (default: runs/record_OPPONENT_seedSEED.rrd)")
+                     help="the file to write (default: runs/record_OPPONENT[_POLICY]_seedSEED"
+                          ".rrd)")
     rec.add_argument("--prefix", default="rollout",
                      help="entity-path prefix of the episodes in the file (default: %(default)s)")
     rec.set_defaults(run=_record)
@@ -116,6 +193,45 @@ def add_record_parser(subparsers: argparse._SubParsersAction) -> None:
                     "print how to open it and what it holds.")
     rep.add_argument("file", metavar="FILE.rrd", help="the recording")
     rep.set_defaults(run=_replay)
+
+
+def add_evaluate_record_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add `--record FILE.rrd` and `--record-runs K` to the `evaluate` parser.
+
+    Args:
+        parser: the parser (or sub-parser) of the experiment command.
+    """
+    parser.add_argument("--record", metavar="FILE.rrd", default=None,
+                        help="also record the experiment into this rerun file (needs "
+                             "--workers 1)")
+    parser.add_argument("--record-runs", metavar="K", type=int, default=1,
+                        help="with --record: record the first K runs of every detector and "
+                             "interval (default: %(default)s)")
+
+
+def experiment_observers(args: argparse.Namespace, **options: Any) -> list:
+    """The observers that `add_evaluate_record_arguments`' options ask for.
+
+    Without `--record`: []. With it: one `viz.experiment_recording.ExperimentRecorder`, whose
+    file appears when it is closed: call its `close()` after the experiment, or `abort()` if
+    the experiment fails (it is also a context manager).
+
+    Args:
+        args: the parsed arguments (`record`, `record_runs`).
+        options: passed to `ExperimentRecorder` (e.g. `config`, `names`).
+
+    Raises:
+        ValueError: a bad `--record` path or `--record-runs` below 1.
+    """
+    if getattr(args, "record", None) is None:
+        return []
+    path = _rrd_path(args.record, "--record")
+    runs = getattr(args, "record_runs", 1)
+    if runs < 1:
+        raise ValueError(f"--record-runs must be at least 1, got {runs}")
+    from viz.experiment_recording import ExperimentRecorder  # rerun only when recording
+
+    return [ExperimentRecorder(path, record_runs=runs, **options)]
 
 
 def main(argv: list[str] | None = None) -> int:

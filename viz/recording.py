@@ -343,6 +343,10 @@ class Recorder:
     episodes: each call costs a fixed ~0.1-0.3 ms, about as much as the physics of 5 steps, so
     episodes wait in memory until `batch_steps` steps are pending (or `flush`/`close`).
 
+    Callers that add entities of their own beside the episodes (`viz.experiment_recording`)
+    use `send_columns`, `log_static` and `written` (where the next episode of a prefix starts
+    on the `step` timeline).
+
     Args:
         path: the `.rrd` file to write (its folder is created if needed).
         prefix: default entity-path prefix of the episodes (e.g. "rollout" or "bayes-lab/run0").
@@ -416,6 +420,20 @@ class Recorder:
             self._tmp.unlink(missing_ok=True)
 
     @property
+    def radii(self) -> np.ndarray:
+        """(6,) float64 radii of the prey, predators 0-2 and obstacles 0-1, from the config."""
+        return self._radii.copy()
+
+    def written(self, prefix: str | None = None) -> tuple[int, int]:
+        """(episodes, steps) given to `write_episode` under `prefix` (the default one if None).
+
+        The steps count is the `step` index the next episode under the prefix starts at.
+        """
+        p = self.prefix if prefix is None else normalize_prefix(prefix)
+        track = self._tracks.get(p, _Track())
+        return track.episodes, track.steps
+
+    @property
     def episodes_written(self) -> int:
         """Episodes given to `write_episode` under the default prefix."""
         return self._tracks.get(self.prefix, _Track()).episodes
@@ -466,9 +484,24 @@ class Recorder:
             if track.pending:
                 self._send_pending(p, track)
 
-    def _send(self, entity: str, indexes: list[rr.TimeColumn], columns: Any) -> None:
+    def send_columns(self, entity: str, indexes: list[rr.TimeColumn], columns: Any) -> None:
+        """Send columns to the file's stream (for callers that add entities of their own).
+
+        Args:
+            entity: the entity path.
+            indexes: the time columns (e.g. `step` and `episode`).
+            columns: the component columns, as `rr.RecordingStream.send_columns` takes them.
+        """
+        if self._closed:
+            raise RuntimeError("the recorder is closed")
         # strict: a malformed column raises instead of becoming a logged warning and a gap
         self._stream.send_columns(entity, indexes=indexes, columns=columns, strict=True)
+
+    def log_static(self, entity: str, *archetypes: Any) -> None:
+        """Log static data (styles, names) on an entity of the file's stream."""
+        if self._closed:
+            raise RuntimeError("the recorder is closed")
+        self._stream.log(entity, *archetypes, static=True, strict=True)
 
     def _write_static(self, p: str) -> None:
         """What never changes under a prefix: walls, labels, styles."""
@@ -507,20 +540,20 @@ class Recorder:
         n = len(episodes)
         radii = np.array([ep.radii for ep in episodes], dtype=np.float64)
         obstacles = np.array([ep.positions[0, N_AGENTS:] for ep in episodes])
-        self._send(f"{p}/arena/obstacles", heads, [rr.ComponentColumn(
+        self.send_columns(f"{p}/arena/obstacles", heads, [rr.ComponentColumn(
             rr.Points2D.descriptor_positions(),
             rr.components.Position2DBatch(obstacles.reshape(-1, 2)),
             offsets=_offsets(n, N_OBSTACLES))])
         seeds = np.array([-1 if ep.seed is None else ep.seed for ep in episodes], dtype=np.int64)
         returns = np.array([ep.total_reward for ep in episodes])
-        self._send(f"{p}/episode", heads, [
+        self.send_columns(f"{p}/episode", heads, [
             _any("opponent", [ep.opponent for ep in episodes]), _any("seed", seeds),
             _any("steps", lengths.astype(np.int64)), _any("return", returns),
             _any("radii", radii.reshape(-1), N_BODIES)])
         lines = [f"episode {e}: opponent {ep.opponent or '?'}, seed "
                  f"{'?' if ep.seed is None else ep.seed}, steps {ep.steps}, return {r:.2f}"
                  for (e, _, ep), r in zip(items, returns, strict=True)]
-        self._send(f"{p}/log", heads, rr.TextLog.columns(text=lines, level=["INFO"] * n))
+        self.send_columns(f"{p}/log", heads, rr.TextLog.columns(text=lines, level=["INFO"] * n))
 
         # Per step: every row of every pending episode in one call per entity.
         times = [rr.TimeColumn(STEP_TIMELINE, sequence=np.concatenate(
@@ -537,14 +570,14 @@ class Recorder:
         colors[:, 0] = _PREY_RGBA
         colors[:, 1:] = np.where(vision, _PREDATOR_RGBA, _HIDDEN_RGBA)
         by_agent = _offsets(rows, N_AGENTS)
-        self._send(f"{p}/agents", times, [
+        self.send_columns(f"{p}/agents", times, [
             rr.ComponentColumn(rr.Points2D.descriptor_positions(), rr.components.Position2DBatch(
                 positions[:, :N_AGENTS].reshape(-1, 2)), offsets=by_agent),
             rr.ComponentColumn(rr.Points2D.descriptor_colors(), rr.components.ColorBatch(
                 colors.reshape(-1)), offsets=by_agent),
         ])
         by_step = _offsets(rows, 1)
-        self._send(f"{p}/agents/vision", times, [rr.ComponentColumn(
+        self.send_columns(f"{p}/agents/vision", times, [rr.ComponentColumn(
             rr.Ellipses2D.descriptor_centers(), rr.components.Position2DBatch(positions[:, 0]),
             offsets=by_step)])
 
@@ -552,13 +585,13 @@ class Recorder:
             return [rr.ComponentColumn(rr.Scalars.descriptor_scalars(), rr.components.ScalarBatch(
                 values.astype(np.float64).reshape(-1)), offsets=_offsets(rows, per_row))]
 
-        self._send(f"{p}/reward", times, scalars(rewards))
-        self._send(f"{p}/collisions", times, scalars(collisions.sum(axis=1)))
-        self._send(f"{p}/actions/prey", times, scalars(prey_actions))
-        self._send(f"{p}/actions/predators", times, scalars(predator_actions, N_PREDATORS))
+        self.send_columns(f"{p}/reward", times, scalars(rewards))
+        self.send_columns(f"{p}/collisions", times, scalars(collisions.sum(axis=1)))
+        self.send_columns(f"{p}/actions/prey", times, scalars(prey_actions))
+        self.send_columns(f"{p}/actions/predators", times, scalars(predator_actions, N_PREDATORS))
         # What the visual entities hold only approximately (float32 positions) or indirectly
         # (vision as colours, collisions as a count); rewards and actions are exact above.
-        self._send(f"{p}/state", times, [
+        self.send_columns(f"{p}/state", times, [
             _any("positions", positions.reshape(-1), 2 * N_BODIES),
             _any("vision", vision.reshape(-1), N_PREDATORS),
             _any("collisions", collisions.reshape(-1), N_PREDATORS),

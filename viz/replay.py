@@ -1,4 +1,6 @@
-"""Read back `.rrd` recordings written by `viz.recording.Recorder`, and open them in the viewer.
+"""Read back `.rrd` recordings written by `viz.recording.Recorder` (rollouts) and
+`viz.experiment_recording.ExperimentRecorder` (the online experiment: `read_episodes` and
+`read_detection` per world prefix), and open them in the viewer.
 
 Files are read with `rerun.chunk.RrdReader` (rerun-sdk 0.41). A missing file raises
 `FileNotFoundError`; a file that is not a complete rerun recording (truncated, still being
@@ -22,7 +24,7 @@ import pyarrow as pa
 from rerun.chunk import Chunk, RrdReader
 
 from sim.physics import N_BODIES
-from viz.recording import STEP_TIMELINE, Episode, normalize_prefix
+from viz.recording import EPISODE_TIMELINE, STEP_TIMELINE, Episode, normalize_prefix
 
 _PROPERTIES = "/__properties"  # rerun's own entity for recording properties
 
@@ -259,3 +261,54 @@ def replay(path: str | os.PathLike[str]) -> dict[str, Any]:
         print(f"replay: no display found; open the recording with: rerun {path}")
     print(f"replay: {format_summary(summary)}")
     return summary
+
+
+def read_detection(path: str | os.PathLike[str], prefix: str) -> dict[str, np.ndarray]:
+    """The per-episode outcomes an `ExperimentRecorder` wrote under one world's prefix.
+
+    Args:
+        path: an `.rrd` file.
+        prefix: the world's prefix (e.g. "evaluate/interval_10/bayes-lab/run_0").
+
+    Returns:
+        Arrays with one row per episode, in episode order, exactly as recorded: `episode`
+        (int64), `belief` (E, n_types) float64, `true`, `played`, `detected` (int64), `correct`
+        and `caught` (bool), `reward`, `accuracy`, `similarity` (float64, NaN where not
+        computed), `start` (E, 6, 2) float64; and, for worlds that ran the planning method,
+        `predicted_prey` (E, T, 2) float64, the prey's positions in the planning world.
+
+    Raises:
+        FileNotFoundError, ValueError: as `summarize`; ValueError also if the prefix holds no
+            outcomes.
+    """
+    p = normalize_prefix(prefix)
+    wanted = {f"{p}/detection": "detection", f"{p}/planning": "planning"}
+    batches: dict[str, list[pa.RecordBatch]] = {leaf: [] for leaf in wanted.values()}
+    for chunk in _chunks(_open(path)):
+        leaf = wanted.get(chunk.entity_path)
+        if leaf is not None and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            if EPISODE_TIMELINE in batch.schema.names:
+                batches[leaf].append(batch)
+    if not batches["detection"]:
+        raise ValueError(f"{path} holds no experiment outcomes under {p!r}")
+
+    def table(leaf: str) -> pa.Table:
+        parts = batches[leaf]
+        return pa.Table.from_batches(parts, schema=parts[0].schema).sort_by(EPISODE_TIMELINE)
+
+    outcomes = table("detection")
+    out: dict[str, np.ndarray] = {"episode": outcomes.column(EPISODE_TIMELINE).to_numpy()}
+    for name in ("true", "played", "detected", "correct", "caught", "reward", "accuracy",
+                 "similarity"):
+        out[name] = _flatten(outcomes.column(name))[:, 0]
+    out["belief"] = _flatten(outcomes.column("belief"))
+    out["start"] = _flatten(outcomes.column("start")).reshape(-1, N_BODIES, 2)
+    if batches["planning"]:
+        planning = table("planning")
+        if not np.array_equal(planning.column(EPISODE_TIMELINE).to_numpy(), out["episode"]):
+            raise ValueError(f"{path}: the planning trajectories under {p!r} do not match its "
+                             "episodes")
+        out["predicted_prey"] = _flatten(planning.column("predicted")).reshape(
+            planning.num_rows, -1, 2)
+    return out

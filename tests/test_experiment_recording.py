@@ -1,0 +1,213 @@
+"""Recording the online experiment (viz.experiment_recording) and the `record` command's policies.
+
+One small untrained library plays one interval of every detector; two recorders observe it (one
+keeps run 0 only, one both runs) beside an observer that keeps the `EpisodeRecord`s. Whatever
+the files hold must equal the records exactly: positions through the float64 `P/state` entity
+(and the float32 cast in `P/agents`), rewards and beliefs as float64 scalars.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import bayeslab
+import sim
+from detection.experiment import EpisodeRecord, ExperimentConfig, run_interval
+from detection.offline import OfflineConfig, fit_offline
+from learning.config import TrainConfig
+from learning.library import Library, TrainedPair
+from learning.models import ModelConfig, build_models
+from viz import cli
+from viz.experiment_recording import ExperimentRecorder
+from viz.replay import read_component, read_detection, read_episodes, summarize
+
+torch.set_num_threads(1)
+
+INTERVAL = 3
+EPISODES = 4
+RUNS = 2
+STEPS = 100
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory: pytest.TempPathFactory) -> tuple[Library, Path]:
+    pairs = {}
+    for i, name in enumerate(sim.OPPONENT_NAMES):
+        policy, model = build_models(ModelConfig(), seed=i)
+        pairs[name] = TrainedPair(name, policy, model, TrainConfig(opponent=name))
+    lib = Library(pairs)
+    fit_offline(lib, OfflineConfig(episodes=2, seed=1), progress=False)
+    path = tmp_path_factory.mktemp("lib") / "library"
+    lib.save(path)
+    return lib, path
+
+
+@pytest.fixture(scope="module")
+def experiment(library: tuple[Library, Path], tmp_path_factory: pytest.TempPathFactory) -> dict:
+    lib, _ = library
+    folder = tmp_path_factory.mktemp("exp")
+    config = ExperimentConfig(runs=RUNS, intervals=(INTERVAL,), episodes=EPISODES)
+    records: list[EpisodeRecord] = []
+    one = ExperimentRecorder(folder / "one.rrd")  # record_runs=1 by default
+    both = ExperimentRecorder(folder / "both.rrd", record_runs=RUNS, batch_episodes=3)
+    with one, both:
+        results = run_interval(lib, config, INTERVAL, observers=[records.append, one, both],
+                               progress=False)
+        assert not one.path.exists()  # atomic: the file appears on close only
+    return {"config": config, "records": records, "results": results, "one": one.path,
+            "both": both.path}
+
+
+def _world(record: EpisodeRecord, detector: str, run: int) -> int:
+    rows = [w for w, d in enumerate(record.detectors) if d == detector and record.runs[w] == run]
+    assert len(rows) == 1
+    return rows[0]
+
+
+def _prefix(detector: str, run: int) -> str:
+    return f"evaluate/interval_{INTERVAL}/{detector}/run_{run}"
+
+
+def test_only_record_runs_are_recorded(experiment: dict) -> None:
+    detectors = experiment["config"].detectors
+    for key, runs in (("one", 1), ("both", RUNS)):
+        summary = summarize(experiment[key])
+        want = {"/" + _prefix(d, r): {"steps": EPISODES * STEPS, "episodes": EPISODES}
+                for d in detectors for r in range(runs)}
+        assert summary["runs"] == want
+    planning = {e.rsplit("/", 2)[0] for e in summarize(experiment["one"])["entities"]
+                if e.endswith("/planning/predicted")}
+    assert planning == {"/" + _prefix("bayes-lab", 0)}  # the planning method's worlds only
+    entities = summarize(experiment["one"])["entities"]
+    # A signal a detector never computes leaves no (empty, styled) entity behind.
+    assert "/" + _prefix("bayes-lab-a", 0) + "/signals/w" in entities
+    assert "/" + _prefix("oracle", 0) + "/signals/w" not in entities
+    assert "/" + _prefix("oracle", 0) + "/signals/q" not in entities
+
+
+@pytest.mark.parametrize("key", ["one", "both"])
+def test_file_equals_the_episode_records(experiment: dict, key: str) -> None:
+    path, records = experiment[key], experiment["records"]
+    runs = 1 if key == "one" else RUNS
+    for detector in experiment["config"].detectors:
+        for run in range(runs):
+            prefix = _prefix(detector, run)
+            episodes = read_episodes(path, prefix)
+            outcomes = read_detection(path, prefix)
+            assert len(episodes) == EPISODES and np.array_equal(outcomes["episode"],
+                                                                np.arange(EPISODES))
+            _, belief_series = read_component(path, prefix + "/belief", "Scalars:scalars")
+            _, drawn = read_component(path, prefix + "/agents", "Points2D:positions")
+            for e, (episode, record) in enumerate(zip(episodes, records, strict=True)):
+                w, played = _world(record, detector, run), record.played
+                assert np.array_equal(episode.positions, played.positions[1:, w])
+                assert np.array_equal(outcomes["start"][e], played.positions[0, w])
+                assert np.array_equal(drawn[e * STEPS:(e + 1) * STEPS],
+                                      played.positions[1:, w, :4].astype(np.float32))
+                assert np.array_equal(episode.rewards, played.rewards[:, w])
+                assert np.array_equal(episode.prey_actions, played.actions[:, w])
+                assert np.array_equal(episode.predator_actions, played.predator_actions[:, w])
+                assert np.array_equal(episode.vision, played.vision[1:, w])
+                assert np.array_equal(episode.collisions, played.collisions[:, w])
+                assert episode.opponent == sim.OPPONENT_NAMES[record.true_types[w]]
+                assert np.array_equal(outcomes["belief"][e], record.beliefs[w])
+                assert np.array_equal(belief_series[e], record.beliefs[w])
+                assert outcomes["true"][e] == record.true_types[w]
+                assert outcomes["played"][e] == record.policies[w]
+                assert outcomes["detected"][e] == record.beliefs[w].argmax()
+                for name in ("reward", "caught", "accuracy", "similarity"):
+                    assert np.array_equal(outcomes[name][e], record.signals[name][w],
+                                          equal_nan=name not in ("caught",))
+            if detector == "bayes-lab":
+                m = [_world(r, detector, run) for r in records]
+                want = np.stack([r.signals["planning_prey_positions"][
+                    :, list(r.played.start_worlds).index(w)] for r, w in zip(records, m,
+                                                                            strict=True)])
+                assert np.array_equal(outcomes["predicted_prey"], want)
+            else:
+                assert "predicted_prey" not in outcomes
+
+
+def test_signals_skip_nan_and_match_the_results(experiment: dict) -> None:
+    path, results = experiment["both"], experiment["results"]
+    for detector in experiment["config"].detectors:
+        u = []
+        for run in range(RUNS):
+            prefix = _prefix(detector, run)
+            steps, values = read_component(path, prefix + "/signals/u", "Scalars:scalars")
+            assert np.array_equal(steps, np.arange(EPISODES) * STEPS + STEPS - 1)  # at the end
+            u.append(values[:, 0])
+            rewards = np.array([e.rewards.sum() for e in read_episodes(path, prefix)])
+            assert np.allclose(rewards, values[:, 0], rtol=0, atol=1e-9)
+            accuracy = read_detection(path, prefix)["accuracy"]
+            if np.isnan(accuracy).all():
+                with pytest.raises(ValueError, match="has no"):
+                    read_component(path, prefix + "/signals/w", "Scalars:scalars")
+            else:
+                _, w = read_component(path, prefix + "/signals/w", "Scalars:scalars")
+                assert np.array_equal(w[:, 0], accuracy)
+        u = np.array(u)
+        assert np.array_equal(u.mean(axis=0), results[detector]["episodic_reward"])
+        accumulated = u.sum(axis=1)
+        assert accumulated.mean() == results[detector]["accumulated_reward"]["mean"]
+
+
+def test_bad_arguments_and_failed_runs(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="record_runs"):
+        ExperimentRecorder(tmp_path / "x.rrd", record_runs=0)
+    with pytest.raises(RuntimeError, match="crash"), ExperimentRecorder(tmp_path / "x.rrd"):
+        raise RuntimeError("crash mid-run")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_evaluate_arguments_give_observers(tmp_path: Path) -> None:
+    parser = argparse.ArgumentParser()
+    cli.add_evaluate_record_arguments(parser)
+    assert cli.experiment_observers(parser.parse_args([])) == []
+    out = tmp_path / "e.rrd"
+    args = parser.parse_args(["--record", str(out), "--record-runs", "2"])
+    (observer,) = cli.experiment_observers(args)
+    assert isinstance(observer, ExperimentRecorder) and observer.record_runs == 2
+    observer.close()
+    assert out.is_file()
+    with pytest.raises(ValueError, match=r"\.rrd"):
+        cli.experiment_observers(parser.parse_args(["--record", str(tmp_path / "e.txt")]))
+
+
+def test_record_plays_a_library_policy(library: tuple[Library, Path], tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    lib, path = library
+    out = tmp_path / "policy.rrd"
+    argv = ["record", "--opponent", "clockwise", "--policy", "vertical", "--library", str(path),
+            "--episodes", "2", "--seed", "4", "--out", str(out)]
+    assert cli.main(argv) == 0
+    assert str(out) in capsys.readouterr().out
+    episodes = read_episodes(out)
+    assert [e.seed for e in episodes] == [4, 5]
+    # The greedy agent is a function of its observations: replaying it gives the same actions.
+    env = sim.PredatorPreyEnv(opponent="clockwise")
+    agent = lib["vertical"].agent()
+    for episode in episodes:
+        obs, _ = env.reset(seed=episode.seed)
+        agent.reset(1)
+        for t in range(episode.steps):
+            action = int(agent.act(obs[None])[0])
+            assert action == episode.prey_actions[t]
+            obs, reward, *_ = env.step(action)
+            assert reward == episode.rewards[t]
+
+
+def test_record_library_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.DEFAULT_LIBRARY == bayeslab.DEFAULT_LIBRARY
+    missing = tmp_path / "none"
+    with pytest.raises(FileNotFoundError, match="no policy library"):
+        cli.record("vertical", 1, 0, tmp_path / "a.rrd", policy="vertical", library=missing)
+    assert cli.main(["record", "--policy", "vertical", "--library", str(missing),
+                     "--out", str(tmp_path / "a.rrd")]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
