@@ -96,14 +96,24 @@ def _train(args: argparse.Namespace) -> int:
         config = TrainConfig(seed=args.seed, total_timesteps=args.steps)
     print(f"training 4 pairs, {config.total_timesteps} steps each, seed {args.seed}; "
           f"checkpoints in {checkpoints} (rerun the same command to resume)")
+    import time
+
+    start = time.perf_counter()
     library = train_library(config, checkpoint_dir=checkpoints, workers=args.workers)
+    library.extras["training"] = {
+        "command": f"bayeslab train --out {args.out} --seed {args.seed}"
+                   + ("" if args.steps is None else f" --steps {args.steps}"),
+        "seed": args.seed, "workers": args.workers,
+        "wall_s": round(time.perf_counter() - start, 1),
+        "note": "wall time of this invocation (a resumed run counts only its last part)",
+    }
     library.save(out)
     shutil.rmtree(checkpoints, ignore_errors=True)
     for name, pair in library.pairs.items():
         t = pair.training
         print(f"  {name:>16}: final mean return {t['final_mean_return']:.2f}, "
               f"{t['wall_s']:.0f} s")
-    print(f"wrote the library to {out}")
+    print(f"wrote the library to {out} ({library.extras['training']['wall_s']:.0f} s)")
     return 0
 
 
