@@ -1,0 +1,136 @@
+"""A trained pair (pi_i, x_i) played online: acting in many worlds and reconstructing episodes."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from learning.models import ActorCritic, OpponentModel
+
+
+@dataclass(frozen=True)
+class Reconstruction:
+    """What the opponent model x_i infers about the predators from one prey episode.
+
+    Row t refers to step t: the predators' observation before the step and the action they take
+    during it (the same alignment as the training targets).
+    """
+
+    action_probs: np.ndarray
+    """(T, 3, 5) float32 decoded probabilities of each predator's action."""
+    actions: np.ndarray
+    """(T, 3) int64 the most probable action of each predator (a*_{-1,recon})."""
+    observations: np.ndarray
+    """(T, 3, 14) float32 decoded predator observations, in metres (layout of
+    `sim.scenario.predator_observations`)."""
+
+
+class Agent:
+    """The prey playing response policy pi_i with opponent model x_i in N worlds at once.
+
+    At every step the encoder of x_i takes the observation and the agent's own previous action,
+    updates its GRU state, and gives q(z | phi); the policy acts on (o, z).
+
+    Two modes, fixed at construction:
+
+    * greedy (default): z is the mean of q and the action the most probable one, so the agent is
+      a deterministic function of its observations (no generator is used);
+    * sampling (`greedy=False`): z ~ q(z | phi) and a ~ pi(. | o, z), as in training, with every
+      draw from the agent's own generator, seeded at construction and optionally re-seeded by
+      `reset(seed=...)`; the same seed and observations give the same actions.
+
+    Args:
+        policy: the trained actor-critic pi_i.
+        model: the trained opponent model x_i.
+        greedy: act greedily (see above) or sample.
+        seed: seed of the sampling generator.
+    """
+
+    def __init__(
+        self, policy: ActorCritic, model: OpponentModel, *, greedy: bool = True, seed: int = 0
+    ) -> None:
+        self.policy = policy.eval()
+        self.model = model.eval()
+        self.greedy = greedy
+        self.generator = torch.Generator().manual_seed(seed)
+        self._state: torch.Tensor | None = None
+        self._prev: torch.Tensor | None = None
+
+    @property
+    def n_worlds(self) -> int:
+        """Number of worlds of the current episodes (0 before the first `reset`)."""
+        return 0 if self._prev is None else len(self._prev)
+
+    def reset(self, n_worlds: int, *, seed: int | None = None) -> None:
+        """Start new episodes in n_worlds worlds (clears the encoder's memory).
+
+        Args:
+            n_worlds: number of worlds that `act` will receive observations of.
+            seed: if given, re-seed the sampling generator.
+        """
+        if n_worlds < 1:
+            raise ValueError(f"n_worlds must be at least 1, got {n_worlds}")
+        if seed is not None:
+            self.generator.manual_seed(seed)
+        self._state = self.model.initial_state(n_worlds)
+        self._prev = torch.full((n_worlds,), -1, dtype=torch.int64)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions for one step of every world.
+
+        Args:
+            obs: (N, 14) the prey's observations, N as given to `reset`.
+
+        Returns:
+            (N,) int64 actions in 0..4.
+        """
+        if self._state is None or self._prev is None:
+            raise RuntimeError("call reset(n_worlds) before act()")
+        o = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        if o.shape != (self.n_worlds, 14):
+            raise ValueError(f"expected observations of shape ({self.n_worlds}, 14), "
+                             f"got {tuple(o.shape)}")
+        mean, logvar, self._state = self.model.encode_step(o, self._prev, self._state)
+        z = mean if self.greedy else self.model.sample(mean, logvar, self.generator)
+        logits, _ = self.policy(o, z)
+        if self.greedy:
+            actions = logits.argmax(-1)
+        else:
+            actions = torch.multinomial(F.softmax(logits, -1), 1, generator=self.generator)[:, 0]
+        self._prev = actions
+        return actions.numpy().astype(np.int64)
+
+    @torch.no_grad()
+    def reconstruct(self, prey_obs: np.ndarray, prey_actions: np.ndarray) -> Reconstruction:
+        """Reconstruct the predators' actions and observations over a whole episode.
+
+        The encoder runs over the episode from its start (o_t with the previous action
+        a_{t-1}); each step is decoded from the mean of q(z | phi_{0..t}), so the result is
+        deterministic and does not touch the agent's acting state.
+
+        Args:
+            prey_obs: (T, 14) the prey's observations o_0..o_{T-1}, o_t before step t.
+            prey_actions: (T,) the prey's actions a_0..a_{T-1}.
+
+        Returns:
+            The decoded action probabilities, most probable actions and observations.
+        """
+        o = torch.as_tensor(np.asarray(prey_obs, dtype=np.float32))
+        a = torch.as_tensor(np.asarray(prey_actions, dtype=np.int64))
+        if o.ndim != 2 or o.shape[1] != 14 or a.shape != (o.shape[0],):
+            raise ValueError(f"expected (T, 14) observations and (T,) actions, got "
+                             f"{tuple(o.shape)} and {tuple(a.shape)}")
+        prev = torch.cat([torch.full((1,), -1, dtype=torch.int64), a[:-1]])
+        mean, _, _ = self.model.encode(o.unsqueeze(1), prev.unsqueeze(1),
+                                       self.model.initial_state(1))
+        obs, logits = self.model.decode(mean[:, 0])
+        probs = F.softmax(logits, -1)
+        return Reconstruction(
+            action_probs=probs.numpy(),
+            actions=probs.argmax(-1).numpy().astype(np.int64),
+            observations=(obs * self.model.half_size).numpy(),
+        )

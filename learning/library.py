@@ -1,0 +1,253 @@
+"""The policy library Pi (with the opponent models X) as a folder on disk.
+
+Layout::
+
+    <library>/
+        manifest.json            format_version, world constants, package versions, per pair:
+                                 hyper-parameters, seeds, training curve summary, weights file
+                                 and its SHA-256; plus free-form `extras` for later stages
+        <opponent>.safetensors   one per pair: "policy.*" and "model.*" tensors
+
+`save_library` writes into a temporary folder next to the target and renames it into place, so
+the target path never holds a half-written library. `load_library` refuses (ValueError, one
+line) a library of another format version, one trained in a world with other constants, and any
+missing file, unreadable JSON, checksum mismatch or tensors that do not fit the networks.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from learning.agent import Agent
+from learning.config import TrainConfig
+from learning.models import ActorCritic, ModelConfig, OpponentModel, build_models
+from sim.config import DEFAULT_CONFIG, WorldConfig
+from sim.opponents import OPPONENT_NAMES
+
+FORMAT_VERSION = 1
+"""Version of the on-disk layout; `load_library` accepts only this one."""
+
+MANIFEST = "manifest.json"
+
+
+@dataclass
+class TrainedPair:
+    """One response policy pi_i with its opponent model x_i, trained against tau_i."""
+
+    opponent: str
+    """Name of the predators' policy tau_i the pair was trained against."""
+    policy: ActorCritic
+    """The response policy pi_i (actor-critic on (o, z))."""
+    model: OpponentModel
+    """The opponent model x_i (the VAE)."""
+    config: TrainConfig
+    """The hyper-parameters it was trained with."""
+    training: dict[str, Any] = field(default_factory=dict)
+    """JSON-ready summary of the training run (curve, wall time, seeds)."""
+
+    def agent(self, *, greedy: bool = True, seed: int = 0) -> Agent:
+        """An `Agent` playing this pair (see `learning.agent.Agent` for the modes)."""
+        return Agent(self.policy, self.model, greedy=greedy, seed=seed)
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """All weights, keyed "policy.*" and "model.*" (contiguous CPU copies)."""
+        tensors = {f"policy.{k}": v for k, v in self.policy.state_dict().items()}
+        tensors.update({f"model.{k}": v for k, v in self.model.state_dict().items()})
+        return {k: v.detach().cpu().contiguous().clone() for k, v in tensors.items()}
+
+
+@dataclass
+class Library:
+    """Pairs (pi_i, x_i) keyed by opponent name, in `sim.OPPONENT_NAMES` order when complete."""
+
+    pairs: dict[str, TrainedPair]
+    """The trained pairs, keyed by the opponent they answer."""
+    world: WorldConfig = DEFAULT_CONFIG
+    """The world the pairs were trained in."""
+    extras: dict[str, Any] = field(default_factory=dict)
+    """JSON-ready data of later stages (e.g. detection's fitted Gaussians), kept on save/load."""
+
+    def __getitem__(self, opponent: str) -> TrainedPair:
+        try:
+            return self.pairs[opponent]
+        except KeyError:
+            raise KeyError(f"no pair for opponent {opponent!r} in the library; it has: "
+                           f"{', '.join(self.pairs)}") from None
+
+    @property
+    def names(self) -> list[str]:
+        """Opponent names of the pairs, in library order."""
+        return list(self.pairs)
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the library to the folder `path` atomically (see `save_library`)."""
+        return save_library(self, path)
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of Python and of the packages whose numbers end up in a library."""
+    versions = {"python": platform.python_version()}
+    for name in ("bayes-lab", "torch", "numpy", "safetensors", "pymunk", "gymnasium"):
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            versions[name] = "not installed"
+    return versions
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def save_library(library: Library, path: str | os.PathLike[str]) -> Path:
+    """Write a library folder atomically.
+
+    Everything is written into a fresh temporary folder in the target's parent and then renamed
+    to `path`. An existing library at `path` is first renamed aside and deleted only after the
+    new one is in place.
+
+    Args:
+        library: the pairs to store.
+        path: the library folder to create or replace.
+
+    Returns:
+        The library folder.
+    """
+    target = Path(path).resolve()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+    try:
+        pairs = []
+        for name, pair in library.pairs.items():
+            filename = f"{name}.safetensors"
+            save_file(pair.state_dict(), str(tmp / filename),
+                      metadata={"opponent": name, "format_version": str(FORMAT_VERSION)})
+            pairs.append({
+                "opponent": name,
+                "weights": filename,
+                "sha256": _sha256(tmp / filename),
+                "model_config": pair.config.model.to_dict(),
+                "train_config": pair.config.to_dict(),
+                "training": pair.training,
+            })
+        manifest = {
+            "format_version": FORMAT_VERSION,
+            "kind": "bayes-lab policy library",
+            "world": library.world.to_dict(),
+            "package_versions": package_versions(),
+            "pairs": pairs,
+            "extras": library.extras,
+        }
+        (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, allow_nan=False) + "\n")
+        old = None
+        if target.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
+            os.replace(target, old / target.name)
+        os.replace(tmp, target)
+        if old is not None:
+            shutil.rmtree(old)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return target
+
+
+def _load_pair(folder: Path, entry: dict[str, Any], world: WorldConfig) -> TrainedPair:
+    name = entry["opponent"]
+    if name not in OPPONENT_NAMES:
+        raise ValueError(f"unknown opponent {name!r}")
+    if Path(entry["weights"]).name != entry["weights"]:
+        raise ValueError(f"weights file {entry['weights']!r} is not a plain file name")
+    file = folder / entry["weights"]
+    if not file.is_file():
+        raise ValueError(f"missing weights file {file.name}")
+    if _sha256(file) != entry["sha256"]:
+        raise ValueError(f"weights file {file.name} is corrupt (SHA-256 mismatch)")
+    try:
+        tensors = load_file(str(file))
+    except Exception as error:
+        raise ValueError(f"weights file {file.name} is unreadable: {error}") from None
+    config = TrainConfig.from_dict(entry["train_config"])
+    if config.model != ModelConfig(**entry["model_config"]):
+        raise ValueError(f"pair {name!r}: model_config disagrees with train_config")
+    policy, model = build_models(config.model, world)
+    for prefix, module in (("policy.", policy), ("model.", model)):
+        part = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
+        try:
+            module.load_state_dict(part, strict=True)
+        except RuntimeError as error:
+            first = str(error).strip().splitlines()[0]
+            raise ValueError(f"weights file {file.name} does not fit the networks: "
+                             f"{first}") from None
+    if len(tensors) != len(policy.state_dict()) + len(model.state_dict()):
+        raise ValueError(f"weights file {file.name} holds unexpected tensors")
+    return TrainedPair(name, policy.eval(), model.eval(), config, dict(entry.get("training", {})))
+
+
+def load_library(path: str | os.PathLike[str], world: WorldConfig = DEFAULT_CONFIG) -> Library:
+    """Read a library folder written by `save_library`.
+
+    Args:
+        path: the library folder.
+        world: the running world's constants; the library's must be equal.
+
+    Returns:
+        The library, its networks in eval mode.
+
+    Raises:
+        ValueError: one line saying what is wrong (missing folder or file, bad JSON, other
+            format version, other world constants, corrupt or mismatched tensors).
+    """
+    folder = Path(path)
+    where = f"policy library {folder}"
+    manifest_file = folder / MANIFEST
+    if not manifest_file.is_file():
+        raise ValueError(f"{where}: no {MANIFEST} (not a policy library)")
+    try:
+        manifest = json.loads(manifest_file.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"{where}: {MANIFEST} is not valid JSON ({error})") from None
+    if not isinstance(manifest, dict):
+        raise ValueError(f"{where}: {MANIFEST} is not a JSON object")
+    version = manifest.get("format_version")
+    if version != FORMAT_VERSION:
+        raise ValueError(f"{where}: format_version {version!r}, this code reads "
+                         f"{FORMAT_VERSION}")
+    stored_world = manifest.get("world")
+    running_world = world.to_dict()
+    if stored_world != running_world:
+        if not isinstance(stored_world, dict):
+            raise ValueError(f"{where}: manifest has no world constants")
+        diffs = [f"{k} {stored_world.get(k)!r} != {running_world.get(k)!r}"
+                 for k in sorted(set(stored_world) | set(running_world))
+                 if stored_world.get(k) != running_world.get(k)]
+        raise ValueError(f"{where}: trained in a different world (library vs running: "
+                         f"{'; '.join(diffs)})")
+    pairs: dict[str, TrainedPair] = {}
+    try:
+        for entry in manifest["pairs"]:
+            pair = _load_pair(folder, entry, world)
+            if pair.opponent in pairs:
+                raise ValueError(f"two pairs for opponent {pair.opponent!r}")
+            pairs[pair.opponent] = pair
+        extras = manifest.get("extras", {})
+        if not isinstance(extras, dict):
+            raise ValueError("extras is not a JSON object")
+    except ValueError as error:
+        raise ValueError(f"{where}: {error}") from None
+    except (KeyError, TypeError, AttributeError) as error:
+        raise ValueError(f"{where}: malformed manifest ({type(error).__name__}: "
+                         f"{error})") from None
+    return Library(pairs, world, extras)

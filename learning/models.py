@@ -1,0 +1,218 @@
+"""The networks of one library pair: the response policy pi_i and the opponent model x_i.
+
+Figure 2 of the paper: a VAE (the opponent model) encodes the prey's own local trajectory phi_1
+into a latent z; its decoder reconstructs each predator's observation and action from z. A
+separate A2C actor-critic acts on (o, z). The two are trained together with separate
+optimisers, and the policy detaches z, so no loss of the policy ever reaches the VAE's weights.
+
+Both modules take raw prey observations (N, 14) in metres and normalise them inside by the
+world's `half_size` (constants of the world, no learned statistics).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import Tensor, nn
+from torch.nn import functional as F
+
+from sim.actions import N_ACTIONS
+from sim.config import DEFAULT_CONFIG, WorldConfig
+from sim.physics import N_OBSTACLES, N_PREDATORS
+from sim.scenario import OBS_DIM, PREDATOR_OBS_DIM
+
+FEATURE_DIM = OBS_DIM + 2 * N_PREDATORS + N_PREDATORS + 2 * N_OBSTACLES
+"""Width of `ObservationFeatures`' output: 14 + 6 + 3 + 4 = 27."""
+
+LOGVAR_RANGE = (-10.0, 4.0)
+"""The encoder's log-variance is clamped to this range (numerical safety of exp)."""
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes of the policy and opponent-model networks (stored in the library's manifest)."""
+
+    policy_hidden: int = 128
+    """Width of each of the two hidden layers of the actor and of the critic."""
+    embed_dim: int = 64
+    """Width of the encoder's per-step embedding of (observation, previous action)."""
+    encoder_hidden: int = 64
+    """Hidden size of the encoder's GRU."""
+    latent_dim: int = 8
+    """Dimension of the latent z of the opponent model."""
+    decoder_hidden: int = 128
+    """Width of each of the two hidden layers of the decoder."""
+
+    def to_dict(self) -> dict[str, int]:
+        """The sizes as a JSON-ready dict."""
+        return asdict(self)
+
+
+class ObservationFeatures(nn.Module):
+    """Fixed (not learned) features of a prey observation, in units of the arena's half size.
+
+    Output, per observation: the 14 raw numbers / half_size; each predator's offset from the prey
+    (6, zero when the predator is not seen); whether each predator is seen (3, 1.0 or 0.0); each
+    obstacle's offset from the prey (4). A predator is unseen when its coordinates lie outside the
+    arena (the world writes `mask_value` there).
+
+    Args:
+        world: the world's constants.
+    """
+
+    def __init__(self, world: WorldConfig = DEFAULT_CONFIG) -> None:
+        super().__init__()
+        self.half_size = float(world.half_size)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        """(..., 14) observations in metres -> (..., FEATURE_DIM) features."""
+        scaled = obs / self.half_size
+        prey = scaled[..., 0:2]
+        predators = scaled[..., 4:10].unflatten(-1, (N_PREDATORS, 2))
+        obstacles = scaled[..., 10:14].unflatten(-1, (N_OBSTACLES, 2))
+        seen = (predators.abs() <= 1.0).all(-1).to(obs.dtype)
+        predator_offsets = (predators - prey.unsqueeze(-2)) * seen.unsqueeze(-1)
+        obstacle_offsets = obstacles - prey.unsqueeze(-2)
+        return torch.cat([scaled, predator_offsets.flatten(-2), seen,
+                          obstacle_offsets.flatten(-2)], dim=-1)
+
+
+def _layer(n_in: int, n_out: int, std: float = math.sqrt(2.0)) -> nn.Linear:
+    """A linear layer with orthogonal weights of gain `std` and zero bias (CleanRL's init)."""
+    layer = nn.Linear(n_in, n_out)
+    nn.init.orthogonal_(layer.weight, std)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+class ActorCritic(nn.Module):
+    """The response policy pi(a | o, z) and its critic V(o, z): two separate tanh MLPs.
+
+    `forward` detaches z, so the A2C loss can never send gradients into the opponent model that
+    produced it (paper, section 3.1).
+
+    Args:
+        config: network sizes.
+        world: the world's constants (for the observation normalisation).
+    """
+
+    def __init__(self, config: ModelConfig, world: WorldConfig = DEFAULT_CONFIG) -> None:
+        super().__init__()
+        self.features = ObservationFeatures(world)
+        n_in = FEATURE_DIM + config.latent_dim
+        h = config.policy_hidden
+        self.actor = nn.Sequential(_layer(n_in, h), nn.Tanh(), _layer(h, h), nn.Tanh(),
+                                   _layer(h, N_ACTIONS, std=0.01))
+        self.critic = nn.Sequential(_layer(n_in, h), nn.Tanh(), _layer(h, h), nn.Tanh(),
+                                    _layer(h, 1, std=1.0))
+
+    def forward(self, obs: Tensor, z: Tensor) -> tuple[Tensor, Tensor]:
+        """Policy logits and state value.
+
+        Args:
+            obs: (..., 14) prey observations (m).
+            z: (..., latent_dim) latent of the opponent model (detached here).
+
+        Returns:
+            logits (..., 5) and values (...).
+        """
+        x = torch.cat([self.features(obs), z.detach()], dim=-1)
+        return self.actor(x), self.critic(x).squeeze(-1)
+
+
+class OpponentModel(nn.Module):
+    """The opponent model x_i: a VAE from the prey's local trajectory to the predators' view.
+
+    Encoder q(z | phi_1): at step t it embeds the prey's observation o_t and its previous action
+    a_{t-1} (one-hot; all zeros at the first step of an episode), runs a GRU over the episode so
+    far and maps the GRU state to the mean and log-variance of a diagonal Gaussian over z.
+    Decoder p(phi_-1 | z): an MLP from z to each of the three predators' observation at step t
+    (14 numbers each, regression, in units of half_size) and action at step t (5 logits each).
+
+    Args:
+        config: network sizes.
+        world: the world's constants (for the observation normalisation).
+    """
+
+    def __init__(self, config: ModelConfig, world: WorldConfig = DEFAULT_CONFIG) -> None:
+        super().__init__()
+        self.config = config
+        self.half_size = float(world.half_size)
+        self.features = ObservationFeatures(world)
+        self.embed = nn.Sequential(_layer(FEATURE_DIM + N_ACTIONS, config.embed_dim), nn.ReLU())
+        self.gru = nn.GRU(config.embed_dim, config.encoder_hidden)
+        self.mean = _layer(config.encoder_hidden, config.latent_dim, std=1.0)
+        self.logvar = _layer(config.encoder_hidden, config.latent_dim, std=0.1)
+        h = config.decoder_hidden
+        self.decoder = nn.Sequential(_layer(config.latent_dim, h), nn.ReLU(), _layer(h, h),
+                                     nn.ReLU())
+        self.obs_head = _layer(h, N_PREDATORS * PREDATOR_OBS_DIM, std=1.0)
+        self.action_head = _layer(h, N_PREDATORS * N_ACTIONS, std=0.01)
+
+    def initial_state(self, n: int) -> Tensor:
+        """(1, n, encoder_hidden) zero GRU state for n trajectories at the start of an episode."""
+        return torch.zeros(1, n, self.config.encoder_hidden)
+
+    def normalise(self, predator_obs: Tensor) -> Tensor:
+        """Predator observations in metres -> the decoder's units (divided by half_size)."""
+        return predator_obs / self.half_size
+
+    def _inputs(self, obs: Tensor, prev_actions: Tensor) -> Tensor:
+        one_hot = F.one_hot(prev_actions.clamp(min=0), N_ACTIONS).to(obs.dtype)
+        one_hot = one_hot * (prev_actions >= 0).unsqueeze(-1).to(obs.dtype)
+        return self.embed(torch.cat([self.features(obs), one_hot], dim=-1))
+
+    def encode(
+        self, obs: Tensor, prev_actions: Tensor, state: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Run the encoder over T steps of N trajectories.
+
+        Args:
+            obs: (T, N, 14) prey observations (m).
+            prev_actions: (T, N) int64 the prey's previous actions; -1 where there is none.
+            state: (1, N, encoder_hidden) GRU state before the first of the T steps.
+
+        Returns:
+            mean (T, N, latent), log-variance (T, N, latent), GRU state after the last step.
+        """
+        out, state = self.gru(self._inputs(obs, prev_actions), state)
+        logvar = self.logvar(out).clamp(*LOGVAR_RANGE)
+        return self.mean(out), logvar, state
+
+    def encode_step(
+        self, obs: Tensor, prev_actions: Tensor, state: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """One encoder step: (N, 14), (N,), (1, N, H) -> mean (N, L), log-var (N, L), state."""
+        mean, logvar, state = self.encode(obs.unsqueeze(0), prev_actions.unsqueeze(0), state)
+        return mean[0], logvar[0], state
+
+    @staticmethod
+    def sample(mean: Tensor, logvar: Tensor, generator: torch.Generator) -> Tensor:
+        """Reparameterised sample z = mean + exp(logvar / 2) * eps, eps ~ N(0, I) from generator."""
+        eps = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+        return mean + torch.exp(0.5 * logvar) * eps
+
+    def decode(self, z: Tensor) -> tuple[Tensor, Tensor]:
+        """(..., latent) -> predator observations (..., 3, 14) in units of half_size and action
+        logits (..., 3, 5)."""
+        h = self.decoder(z)
+        obs = self.obs_head(h).unflatten(-1, (N_PREDATORS, PREDATOR_OBS_DIM))
+        logits = self.action_head(h).unflatten(-1, (N_PREDATORS, N_ACTIONS))
+        return obs, logits
+
+
+def build_models(
+    config: ModelConfig, world: WorldConfig = DEFAULT_CONFIG, *, seed: int = 0
+) -> tuple[ActorCritic, OpponentModel]:
+    """A freshly initialised (policy, opponent model) pair, its weights drawn from `seed` only.
+
+    The global torch generator is forked for the initialisation and restored afterwards, so the
+    caller's random state is neither used nor changed.
+    """
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        policy = ActorCritic(config, world)
+        model = OpponentModel(config, world)
+    return policy, model

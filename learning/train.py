@@ -1,0 +1,523 @@
+"""Offline stage (Algorithm 1, learning part): train pi_i and x_i together against tau_i.
+
+One readable loop in the style of CleanRL's A2C. Per batch of episodes, every world of a
+`VectorPredatorPrey` is reset with a seed derived from the run seed, and each episode is cut
+into rollouts of `rollout_steps` steps. After each rollout
+
+1. the opponent model x_i (VAE) is updated on the rollout: its GRU re-runs over the prey's
+   trajectory from the state it had at the rollout's start (truncated back-propagation through
+   time), decodes each step's sample z into the predators' observations and actions, and steps
+   its own Adam on reconstruction + lambda * MMD^2 (equation (4));
+2. the response policy pi_i is updated with A2C (equation (5), GAE targets) on the same
+   transitions and the z it acted with, with its own Adam.
+
+Randomness: weights from `build_models(seed=...)`; action and z sampling from one
+`torch.Generator`, the VAE's noise and MMD prior samples from another; world layouts from seeds
+derived per batch. All derive from `TrainConfig.seed` and the opponent's index, so a run
+repeated with the same config is bit-identical, and a run resumed from a checkpoint continues
+exactly as if it had not stopped.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, replace
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+from torch.nn.utils import clip_grad_norm_
+from tqdm.auto import tqdm
+
+from learning.config import TrainConfig
+from learning.library import Library, TrainedPair
+from learning.losses import a2c_loss, gae, vae_loss
+from learning.models import build_models
+from sim.config import DEFAULT_CONFIG, WorldConfig
+from sim.opponents import OPPONENT_NAMES, opponent_index
+from sim.vector import VectorPredatorPrey
+
+CHECKPOINT_VERSION = 1
+
+# Purposes of the streams derived from the run seed (see `derive_seed`).
+_INIT, _ACT, _VAE, _WORLDS = range(4)
+
+
+def derive_seed(seed: int, *key: int) -> int:
+    """A 63-bit seed derived from a run seed and a key path (numpy's SeedSequence)."""
+    state = np.random.SeedSequence(seed, spawn_key=tuple(key)).generate_state(2, np.uint32)
+    return (int(state[0]) << 31 | int(state[1])) & (2**63 - 1)
+
+
+def world_seeds(seed: int, opponent: str, batch: int, num_envs: int) -> list[int]:
+    """Seeds of the num_envs worlds of training batch `batch` of the run (seed, opponent)."""
+    sequence = np.random.SeedSequence(seed, spawn_key=(opponent_index(opponent), _WORLDS, batch))
+    return [int(s) for s in sequence.generate_state(num_envs, np.uint32)]
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One step of every training world, as given to observers."""
+
+    batch: int
+    """Index of the batch of episodes."""
+    t: int
+    """Step within the episode (0-based)."""
+    obs: np.ndarray
+    """(N, 14) the prey's observations before the step."""
+    actions: np.ndarray
+    """(N,) the prey's actions."""
+    rewards: np.ndarray
+    """(N,) the rewards of the step."""
+    predator_actions: np.ndarray
+    """(N, 3) the predators' actions during the step."""
+
+
+@dataclass(frozen=True)
+class BatchRecord:
+    """Summary of one batch of num_envs episodes (one point of the learning curve)."""
+
+    batch: int
+    """Index of the batch of episodes (0-based)."""
+    timesteps: int
+    """World steps of experience so far, this batch included."""
+    mean_return: float
+    """Mean episodic reward over the batch's worlds (unscaled)."""
+    policy_loss: float
+    """Mean A2C policy term over the batch's updates."""
+    value_loss: float
+    """Mean A2C value term (in scaled reward units)."""
+    entropy: float
+    """Mean policy entropy (nats)."""
+    obs_mse: float
+    """Mean VAE observation MSE (units of half_size)."""
+    action_ce: float
+    """Mean VAE action cross-entropy (nats)."""
+    mmd2: float
+    """Mean MMD^2 of q(z) against N(0, I)."""
+    action_accuracy: float
+    """Fraction of predator actions the decoder's argmax got right during the updates."""
+    wall_s: float
+    """Seconds of training so far (over resumptions)."""
+
+
+class Observer:
+    """Receives training data; subclass and override what you need (all no-ops here)."""
+
+    def on_step(self, step: StepRecord) -> None:
+        """Called after every step of the worlds."""
+
+    def on_batch(self, record: BatchRecord) -> None:
+        """Called after every batch of episodes."""
+
+
+@dataclass
+class _Rollout:
+    obs: torch.Tensor  # (T, N, 14)
+    prev_actions: torch.Tensor  # (T, N)
+    z: torch.Tensor  # (T, N, L)
+    actions: torch.Tensor  # (T, N)
+    rewards: torch.Tensor  # (T, N)
+    predator_obs: torch.Tensor  # (T, N, 3, 14)
+    predator_actions: torch.Tensor  # (T, N, 3)
+    state: torch.Tensor  # (1, N, H) encoder state before the first step
+    next_value: torch.Tensor  # (N,) V(o_T, z_T)
+
+
+class Trainer:
+    """Trains one pair; `run()` does the work, `pair()` packs the result.
+
+    Args:
+        config: the hyper-parameters.
+        world: the world's constants.
+        checkpoint: file to save to every `config.checkpoint_every` batches and at the end;
+            when it exists at start, training resumes from it.
+        observers: receive per-step and per-batch data.
+        progress: show a tqdm progress bar.
+        bar_position: line of the progress bar (for several trainers side by side).
+    """
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        *,
+        world: WorldConfig = DEFAULT_CONFIG,
+        checkpoint: str | os.PathLike[str] | None = None,
+        observers: Sequence[Observer] = (),
+        progress: bool = True,
+        bar_position: int = 0,
+    ) -> None:
+        if world.episode_steps % config.rollout_steps:
+            raise ValueError(f"rollout_steps {config.rollout_steps} must divide the episode "
+                             f"length {world.episode_steps}")
+        opponent = opponent_index(config.opponent)
+        self.config = config
+        self.world = world
+        self.checkpoint = None if checkpoint is None else Path(checkpoint)
+        self.observers = list(observers)
+        self.progress = progress
+        self.bar_position = bar_position
+        self.policy, self.model = build_models(config.model, world,
+                                               seed=derive_seed(config.seed, opponent, _INIT))
+        self.policy_opt = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr,
+                                           eps=config.adam_eps)
+        self.vae_opt = torch.optim.Adam(self.model.parameters(), lr=config.vae_lr,
+                                        eps=config.adam_eps)
+        self.act_gen = torch.Generator().manual_seed(derive_seed(config.seed, opponent, _ACT))
+        self.vae_gen = torch.Generator().manual_seed(derive_seed(config.seed, opponent, _VAE))
+        self.envs = VectorPredatorPrey(config.num_envs, opponent=config.opponent, config=world)
+        steps_per_batch = config.num_envs * world.episode_steps
+        self.n_batches = math.ceil(config.total_timesteps / steps_per_batch)
+        self.batch = 0
+        self.history: list[BatchRecord] = []
+        self.wall_s = 0.0
+        self.updates = 0
+        self.update_s = 0.0
+        if self.checkpoint is not None and self.checkpoint.exists():
+            self._restore(self.checkpoint)
+
+    # ----------------------------------------------------------------- rollouts and updates
+
+    @torch.no_grad()
+    def _collect(self, obs: np.ndarray, state: torch.Tensor, prev: torch.Tensor, t0: int
+                 ) -> tuple[_Rollout, np.ndarray, torch.Tensor, torch.Tensor]:
+        """Play rollout_steps steps in every world with the current pi_i and x_i."""
+        T, N = self.config.rollout_steps, self.config.num_envs
+        buf_obs, buf_prev, buf_z, buf_act, buf_rew, buf_pobs, buf_pact = ([] for _ in range(7))
+        start_state = state
+        for t in range(T):
+            o = torch.from_numpy(obs)
+            buf_pobs.append(torch.from_numpy(self.envs.predator_observations()))
+            mean, logvar, state = self.model.encode_step(o, prev, state)
+            z = self.model.sample(mean, logvar, self.act_gen)
+            logits, _ = self.policy(o, z)
+            actions = torch.multinomial(F.softmax(logits, -1), 1, generator=self.act_gen)[:, 0]
+            next_obs, rewards, _, _, infos = self.envs.step(actions.numpy())
+            buf_obs.append(o)
+            buf_prev.append(prev)
+            buf_z.append(z)
+            buf_act.append(actions)
+            buf_rew.append(torch.from_numpy(rewards.astype(np.float32)))
+            buf_pact.append(torch.from_numpy(infos["predator_actions"].astype(np.int64)))
+            for observer in self.observers:
+                observer.on_step(StepRecord(self.batch, t0 + t, obs, actions.numpy(), rewards,
+                                            infos["predator_actions"]))
+            obs, prev = next_obs, actions
+        o = torch.from_numpy(obs)
+        mean, logvar, _ = self.model.encode_step(o, prev, state)
+        _, next_value = self.policy(o, self.model.sample(mean, logvar, self.act_gen))
+        rollout = _Rollout(torch.stack(buf_obs), torch.stack(buf_prev), torch.stack(buf_z),
+                           torch.stack(buf_act), torch.stack(buf_rew), torch.stack(buf_pobs),
+                           torch.stack(buf_pact), start_state, next_value)
+        assert rollout.obs.shape[:2] == (T, N)
+        return rollout, obs, state, prev
+
+    def _update_vae(self, r: _Rollout) -> dict[str, float]:
+        """One Adam step of x_i on equation (4)."""
+        c = self.config
+        mean, logvar, _ = self.model.encode(r.obs, r.prev_actions, r.state)
+        z = self.model.sample(mean, logvar, self.vae_gen)
+        pred_obs, logits = self.model.decode(z)
+        flat = z.reshape(-1, z.shape[-1])
+        m = min(c.mmd_samples, len(flat))
+        picked = flat[torch.randperm(len(flat), generator=self.vae_gen)[:m]]
+        prior = torch.randn(picked.shape, generator=self.vae_gen)
+        loss = vae_loss(pred_obs, logits, self.model.normalise(r.predator_obs),
+                        r.predator_actions, picked, prior, mmd_lambda=c.mmd_lambda,
+                        bandwidths=c.mmd_bandwidths, obs_coef=c.obs_coef,
+                        action_coef=c.action_coef)
+        self.vae_opt.zero_grad(set_to_none=True)
+        loss.total.backward()
+        clip_grad_norm_(self.model.parameters(), c.max_grad_norm)
+        self.vae_opt.step()
+        accuracy = (logits.argmax(-1) == r.predator_actions).float().mean()
+        return {"obs_mse": loss.observation_mse.item(), "action_ce": loss.action_ce.item(),
+                "mmd2": loss.mmd2.item(), "action_accuracy": accuracy.item()}
+
+    def _update_policy(self, r: _Rollout) -> dict[str, float]:
+        """One Adam step of pi_i on equation (5)."""
+        c = self.config
+        logits, values = self.policy(r.obs, r.z)
+        advantages, targets = gae(r.rewards * c.reward_scale, values,
+                                  r.next_value, gamma=c.gamma, gae_lambda=c.gae_lambda)
+        if c.normalize_advantages:
+            advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        loss = a2c_loss(logits, values, r.actions, advantages, targets, ent_coef=c.ent_coef,
+                        vf_coef=c.vf_coef)
+        self.policy_opt.zero_grad(set_to_none=True)
+        loss.total.backward()
+        clip_grad_norm_(self.policy.parameters(), c.max_grad_norm)
+        self.policy_opt.step()
+        return {"policy_loss": loss.policy.item(), "value_loss": loss.value.item(),
+                "entropy": loss.entropy.item()}
+
+    def _run_batch(self) -> BatchRecord:
+        """Play one batch of episodes, updating after every rollout."""
+        c, N = self.config, self.config.num_envs
+        started = time.perf_counter()
+        if c.anneal_lr:
+            remaining = 1.0 - self.batch / self.n_batches
+            self.policy_opt.param_groups[0]["lr"] = remaining * c.policy_lr
+            self.vae_opt.param_groups[0]["lr"] = remaining * c.vae_lr
+        obs, _ = self.envs.reset(seed=world_seeds(c.seed, c.opponent, self.batch, N))
+        state = self.model.initial_state(N)
+        prev = torch.full((N,), -1, dtype=torch.int64)
+        returns = np.zeros(N)
+        sums: dict[str, float] = {}
+        chunks = self.world.episode_steps // c.rollout_steps
+        for k in range(chunks):
+            rollout, obs, state, prev = self._collect(obs, state, prev, k * c.rollout_steps)
+            returns += rollout.rewards.sum(0).double().numpy()
+            tick = time.perf_counter()
+            stats = self._update_vae(rollout) | self._update_policy(rollout)
+            self.update_s += time.perf_counter() - tick
+            self.updates += 1
+            for key, value in stats.items():
+                sums[key] = sums.get(key, 0.0) + value / chunks
+        self.wall_s += time.perf_counter() - started
+        self.batch += 1
+        return BatchRecord(batch=self.batch - 1,
+                           timesteps=self.batch * N * self.world.episode_steps,
+                           mean_return=float(returns.mean()), wall_s=self.wall_s, **sums)
+
+    def run(self, max_batches: int | None = None) -> Trainer:
+        """Train until `n_batches` batches are done (from the checkpoint, if resumed).
+
+        Args:
+            max_batches: stop after this many batches in this call (a checkpoint, if any, is
+                written when stopping), e.g. to split a run into resumable pieces.
+        """
+        torch.set_num_threads(self.config.torch_threads)
+        stop = self.n_batches if max_batches is None else min(self.n_batches,
+                                                              self.batch + max_batches)
+        self.policy.train()
+        self.model.train()
+        bar = tqdm(total=self.n_batches, initial=self.batch, disable=not self.progress,
+                   desc=f"train vs {self.config.opponent}", unit="batch", dynamic_ncols=True,
+                   position=self.bar_position)
+        with bar:
+            while self.batch < stop:
+                record = self._run_batch()
+                self.history.append(record)
+                for observer in self.observers:
+                    observer.on_batch(record)
+                recent = self.history[-10:]
+                bar.set_postfix(reward=f"{np.mean([h.mean_return for h in recent]):.1f}",
+                                pi=f"{record.policy_loss:.3f}", v=f"{record.value_loss:.3f}",
+                                H=f"{record.entropy:.2f}", ce=f"{record.action_ce:.3f}",
+                                acc=f"{record.action_accuracy:.2f}", mmd=f"{record.mmd2:.4f}",
+                                refresh=False)
+                bar.update(1)
+                due = self.batch % self.config.checkpoint_every == 0
+                if self.checkpoint is not None and (due or self.batch == stop):
+                    self.save_checkpoint(self.checkpoint)
+        self.policy.eval()
+        self.model.eval()
+        return self
+
+    # ----------------------------------------------------------------- checkpoints and result
+
+    def save_checkpoint(self, path: str | os.PathLike[str]) -> None:
+        """Write everything needed to resume, atomically (temporary file, then rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        payload = {
+            "version": CHECKPOINT_VERSION,
+            "config": self.config.to_dict(),
+            "world": self.world.to_dict(),
+            "batch": self.batch,
+            "policy": self.policy.state_dict(),
+            "model": self.model.state_dict(),
+            "policy_opt": self.policy_opt.state_dict(),
+            "vae_opt": self.vae_opt.state_dict(),
+            "act_gen": self.act_gen.get_state(),
+            "vae_gen": self.vae_gen.get_state(),
+            "history": [asdict(h) for h in self.history],
+            "wall_s": self.wall_s,
+            "updates": self.updates,
+            "update_s": self.update_s,
+        }
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+
+    def _restore(self, path: Path) -> None:
+        try:
+            payload = torch.load(path, weights_only=True)
+        except Exception as error:
+            raise ValueError(f"checkpoint {path} is unreadable: {error}") from None
+        if payload.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"checkpoint {path}: version {payload.get('version')!r}, expected "
+                             f"{CHECKPOINT_VERSION}")
+        stored = TrainConfig.from_dict(payload["config"])
+        if replace(stored, total_timesteps=0) != replace(self.config, total_timesteps=0):
+            raise ValueError(f"checkpoint {path} was written with another training config")
+        if payload["world"] != self.world.to_dict():
+            raise ValueError(f"checkpoint {path} was written in a world with other constants")
+        self.policy.load_state_dict(payload["policy"])
+        self.model.load_state_dict(payload["model"])
+        self.policy_opt.load_state_dict(payload["policy_opt"])
+        self.vae_opt.load_state_dict(payload["vae_opt"])
+        self.act_gen.set_state(payload["act_gen"])
+        self.vae_gen.set_state(payload["vae_gen"])
+        self.batch = int(payload["batch"])
+        self.history = [BatchRecord(**h) for h in payload["history"]]
+        self.wall_s = float(payload["wall_s"])
+        self.updates = int(payload["updates"])
+        self.update_s = float(payload["update_s"])
+
+    def summary(self, points: int = 50) -> dict[str, Any]:
+        """JSON-ready summary: the curve averaged into at most `points` blocks, final numbers,
+        timing and seeds."""
+        curve = []
+        if self.history:
+            blocks = np.array_split(np.arange(len(self.history)), min(points, len(self.history)))
+            for block in blocks:
+                rows = [self.history[i] for i in block]
+                curve.append({
+                    "timesteps": rows[-1].timesteps,
+                    "mean_return": float(np.mean([r.mean_return for r in rows])),
+                    "action_accuracy": float(np.mean([r.action_accuracy for r in rows])),
+                    "entropy": float(np.mean([r.entropy for r in rows])),
+                })
+        tail = self.history[-max(1, len(self.history) // 10):]
+        opponent = opponent_index(self.config.opponent)
+        return {
+            "batches": self.batch,
+            "timesteps": self.batch * self.config.num_envs * self.world.episode_steps,
+            "updates": self.updates,
+            "wall_s": round(self.wall_s, 3),
+            "seconds_per_update": round(self.update_s / max(1, self.updates), 6),
+            "final_mean_return": float(np.mean([r.mean_return for r in tail])) if tail else None,
+            "final_action_accuracy": (float(np.mean([r.action_accuracy for r in tail]))
+                                      if tail else None),
+            "seeds": {"run": self.config.seed,
+                      "init": derive_seed(self.config.seed, opponent, _INIT),
+                      "act": derive_seed(self.config.seed, opponent, _ACT),
+                      "vae": derive_seed(self.config.seed, opponent, _VAE),
+                      "worlds": "learning.train.world_seeds(run, opponent, batch, num_envs)"},
+            "curve": curve,
+        }
+
+    def pair(self) -> TrainedPair:
+        """The trained pair with this run's config and summary."""
+        return TrainedPair(self.config.opponent, self.policy.eval(), self.model.eval(),
+                           self.config, self.summary())
+
+
+def train(
+    config: TrainConfig,
+    *,
+    world: WorldConfig = DEFAULT_CONFIG,
+    checkpoint: str | os.PathLike[str] | None = None,
+    observers: Sequence[Observer] = (),
+    progress: bool = True,
+    bar_position: int = 0,
+) -> TrainedPair:
+    """Train one pair (pi_i, x_i) against `config.opponent` (see `Trainer` for the arguments)."""
+    return Trainer(config, world=world, checkpoint=checkpoint, observers=observers,
+                   progress=progress, bar_position=bar_position).run().pair()
+
+
+def _train_worker(config: TrainConfig, world: WorldConfig, checkpoint: str | None,
+                  progress: bool, position: int
+                  ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    pair = train(config, world=world, checkpoint=checkpoint, progress=progress,
+                 bar_position=position)
+    return pair.policy.state_dict(), pair.model.state_dict(), pair.training
+
+
+def train_library(
+    config: TrainConfig,
+    *,
+    opponents: Sequence[str] = OPPONENT_NAMES,
+    world: WorldConfig = DEFAULT_CONFIG,
+    checkpoint_dir: str | os.PathLike[str] | None = None,
+    workers: int = 1,
+    progress: bool = True,
+) -> Library:
+    """Train one pair per opponent: `config` with its `opponent` replaced by each name.
+
+    The pairs are independent given (config.seed, opponent), so the result does not depend on
+    `workers` (processes training pairs side by side; each uses config.torch_threads threads).
+
+    Args:
+        config: hyper-parameters shared by every pair (its `opponent` field is ignored).
+        opponents: the opponent policies to answer, in library order.
+        world: the world's constants.
+        checkpoint_dir: folder for one resumable checkpoint per pair (<opponent>.pt).
+        workers: number of processes.
+        progress: show progress bars.
+
+    Returns:
+        The library (not yet saved: call `.save(path)`).
+    """
+    configs = [replace(config, opponent=name) for name in opponents]
+    for c in configs:
+        opponent_index(c.opponent)
+    folder = None if checkpoint_dir is None else Path(checkpoint_dir)
+    checkpoints = [None if folder is None else str(folder / f"{c.opponent}.pt") for c in configs]
+    if workers <= 1:
+        pairs = [train(c, world=world, checkpoint=p, progress=progress)
+                 for c, p in zip(configs, checkpoints, strict=True)]
+        return Library({p.opponent: p for p in pairs}, world)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = [pool.submit(_train_worker, c, world, p, progress, i % workers)
+                   for i, (c, p) in enumerate(zip(configs, checkpoints, strict=True))]
+        results = [f.result() for f in futures]
+    pairs = []
+    for c, (policy_state, model_state, training) in zip(configs, results, strict=True):
+        policy, model = build_models(c.model, world)
+        policy.load_state_dict(policy_state)
+        model.load_state_dict(model_state)
+        pairs.append(TrainedPair(c.opponent, policy.eval(), model.eval(), c, training))
+    return Library({p.opponent: p for p in pairs}, world)
+
+
+__all__ = ["BatchRecord", "Observer", "StepRecord", "Trainer", "derive_seed", "train",
+           "train_library", "world_seeds"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m learning train`: train pairs and save them as a library folder."""
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m learning train", description=main.__doc__)
+    parser.add_argument("out", help="library folder to write")
+    parser.add_argument("--opponents", nargs="+", default=list(OPPONENT_NAMES),
+                        help="opponent policies to train against (default: all four)")
+    parser.add_argument("--timesteps", type=float, default=TrainConfig.total_timesteps,
+                        help="world steps of experience per pair")
+    parser.add_argument("--seed", type=int, default=0, help="run seed")
+    parser.add_argument("--num-envs", type=int, default=TrainConfig.num_envs, help="worlds")
+    parser.add_argument("--workers", type=int, default=1, help="processes (pairs in parallel)")
+    parser.add_argument("--checkpoints", default=None, help="folder of resumable checkpoints")
+    args = parser.parse_args(argv)
+    config = TrainConfig(seed=args.seed, num_envs=args.num_envs,
+                         total_timesteps=int(args.timesteps))
+    try:
+        library = train_library(config, opponents=args.opponents, workers=args.workers,
+                                checkpoint_dir=args.checkpoints)
+        path = library.save(args.out)
+    except ValueError as error:
+        print(f"learning.train: error: {error}", file=sys.stderr)
+        return 2
+    for name, pair in library.pairs.items():
+        t = pair.training
+        print(f"{name:>16}: final mean return {t['final_mean_return']:.2f}, "
+              f"{t['timesteps']} steps, {t['wall_s']:.0f} s, "
+              f"{1000 * t['seconds_per_update']:.1f} ms/update")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
