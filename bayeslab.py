@@ -12,9 +12,6 @@ from typing import NoReturn
 
 import numpy as np
 
-DEFAULT_LIBRARY = Path(__file__).resolve().parent / "learning" / "default_library"
-"""The trained library shipped with the package (see README for how it was made)."""
-
 
 def _write_atomic(path: Path, text: str) -> None:
     """Write a text file through a temporary file in the same folder and a rename."""
@@ -27,7 +24,7 @@ def _write_atomic(path: Path, text: str) -> None:
 def _load_library(path: str | None):
     import torch
 
-    from learning.library import load_library
+    from learning.library import DEFAULT_LIBRARY, load_library
 
     torch.set_num_threads(1)  # results must not depend on the machine's cores
     where = Path(path) if path else DEFAULT_LIBRARY

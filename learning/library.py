@@ -41,6 +41,9 @@ FORMAT_VERSION = 1
 
 MANIFEST = "manifest.json"
 
+DEFAULT_LIBRARY = Path(__file__).resolve().parent / "default_library"
+"""The trained library shipped inside the package (see the README for how it was made)."""
+
 
 @dataclass
 class TrainedPair:

@@ -1,8 +1,14 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
 
 import sim
+from detection.offline import OfflineConfig, fit_offline
+from learning.config import TrainConfig
+from learning.library import Library, TrainedPair
+from learning.models import ModelConfig, build_models
 
 # One thread: the tests' numbers must not depend on the machine, and small networks gain nothing.
 torch.set_num_threads(1)
@@ -30,3 +36,17 @@ def assert_same_rollouts(a: list[tuple], b: list[tuple]) -> None:
         assert info_a.keys() == info_b.keys()
         for key in info_a:
             assert np.array_equal(info_a[key], info_b[key])
+
+
+@pytest.fixture(scope="session")
+def untrained_library(tmp_path_factory: pytest.TempPathFactory) -> tuple[Library, Path]:
+    """A library of untrained pairs with fitted offline models, in memory and on disk."""
+    pairs = {}
+    for i, name in enumerate(sim.OPPONENT_NAMES):
+        policy, model = build_models(ModelConfig(), seed=i)
+        pairs[name] = TrainedPair(name, policy, model, TrainConfig(opponent=name))
+    lib = Library(pairs)
+    fit_offline(lib, OfflineConfig(episodes=2, seed=1), progress=False)
+    path = tmp_path_factory.mktemp("lib") / "library"
+    lib.save(path)
+    return lib, path

@@ -6,25 +6,14 @@ import numpy as np
 import pytest
 
 import bayeslab
-import sim
 from detection.experiment import ExperimentConfig, run_experiment
-from detection.offline import OfflineConfig, fit_offline, load_offline
-from learning.config import TrainConfig
-from learning.library import Library, TrainedPair, load_library
-from learning.models import ModelConfig, build_models
+from detection.offline import load_offline
+from learning.library import load_library
 
 
 @pytest.fixture(scope="module")
-def library(tmp_path_factory) -> tuple:
-    pairs = {}
-    for i, name in enumerate(sim.OPPONENT_NAMES):
-        policy, model = build_models(ModelConfig(), seed=i)
-        pairs[name] = TrainedPair(name, policy, model, TrainConfig(opponent=name))
-    lib = Library(pairs)
-    fit_offline(lib, OfflineConfig(episodes=3, seed=1), progress=False)
-    path = tmp_path_factory.mktemp("lib") / "library"
-    lib.save(path)
-    return lib, path
+def library(untrained_library):
+    return untrained_library
 
 
 def test_offline_models_are_stored_and_reloaded(library):

@@ -15,13 +15,9 @@ import numpy as np
 import pytest
 import torch
 
-import bayeslab
 import sim
 from detection.experiment import EpisodeRecord, ExperimentConfig, run_interval
-from detection.offline import OfflineConfig, fit_offline
-from learning.config import TrainConfig
-from learning.library import Library, TrainedPair
-from learning.models import ModelConfig, build_models
+from learning.library import Library
 from viz import cli
 from viz.experiment_recording import ExperimentRecorder
 from viz.replay import read_component, read_detection, read_episodes, summarize
@@ -35,16 +31,8 @@ STEPS = 100
 
 
 @pytest.fixture(scope="module")
-def library(tmp_path_factory: pytest.TempPathFactory) -> tuple[Library, Path]:
-    pairs = {}
-    for i, name in enumerate(sim.OPPONENT_NAMES):
-        policy, model = build_models(ModelConfig(), seed=i)
-        pairs[name] = TrainedPair(name, policy, model, TrainConfig(opponent=name))
-    lib = Library(pairs)
-    fit_offline(lib, OfflineConfig(episodes=2, seed=1), progress=False)
-    path = tmp_path_factory.mktemp("lib") / "library"
-    lib.save(path)
-    return lib, path
+def library(untrained_library):
+    return untrained_library
 
 
 @pytest.fixture(scope="module")
@@ -203,7 +191,6 @@ def test_record_plays_a_library_policy(library: tuple[Library, Path], tmp_path: 
 
 
 def test_record_library_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert cli.DEFAULT_LIBRARY == bayeslab.DEFAULT_LIBRARY
     missing = tmp_path / "none"
     with pytest.raises(FileNotFoundError, match="no policy library"):
         cli.record("vertical", 1, 0, tmp_path / "a.rrd", policy="vertical", library=missing)

@@ -25,11 +25,6 @@ from sim.actions import N_ACTIONS
 RANDOM_POLICY = "random"
 """`--policy` value of the uniformly random prey (no library needed)."""
 
-DEFAULT_LIBRARY = Path(__file__).resolve().parents[1] / "learning" / "default_library"
-"""The trained library shipped with the package: `bayeslab.DEFAULT_LIBRARY`, recomputed the
-same way (`viz` and `learning` are installed side by side) so that `viz` neither imports the
-command above it nor pays for importing `learning` (torch) when only `--help` is asked."""
-
 
 def default_record_path(opponent: str, seed: int, policy: str = RANDOM_POLICY) -> Path:
     """Where `record` writes when `--out` is not given."""
@@ -69,6 +64,8 @@ class _LibraryPrey:
         from learning.library import load_library
 
         torch.set_num_threads(1)  # the actions must not depend on the machine's cores
+        from learning.library import DEFAULT_LIBRARY
+
         where = Path(library) if library is not None else DEFAULT_LIBRARY
         if not where.exists():
             raise FileNotFoundError(f"no policy library at {where}")

@@ -59,8 +59,8 @@ def gaussian_grid(model: dict, title: str, xlabel: str, path: Path) -> Path:
             ax.plot(grid, density, label=TAU_LABELS[i] if j == 0 else None)
         ax.set_title(f"pi_{j + 1}")
         ax.set_xlabel(xlabel)
-    fig.suptitle(title)
-    fig.legend(loc="lower center", ncol=n, bbox_to_anchor=(0.5, -0.08))
+    fig.suptitle(title, y=1.03)
+    fig.legend(loc="upper center", ncol=n, bbox_to_anchor=(0.5, -0.02))
     return _save(fig, path)
 
 
