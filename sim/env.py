@@ -160,8 +160,8 @@ class PredatorPreyEnv(gym.Env):
         if self._batch.worlds[0] is None:
             raise RuntimeError("call reset() before step()")
         result = self._batch.step(np.array([action], dtype=np.int64))
-        return (result.obs[0], float(result.rewards[0]), False, bool(result.truncated[0]),
-                step_info(result, 0))
+        reward = float(result.rewards[0])
+        return result.obs[0], reward, False, result.truncated, step_info(result, 0)
 
     def predator_observations(self) -> np.ndarray:
         """(3, 14) float32: what each predator observes now (see `sim.scenario`)."""

@@ -102,8 +102,8 @@ class VectorPredatorPrey(VectorEnv):
         result = self.batch.step(np.asarray(actions, dtype=np.int64), predator_actions)
         infos = {"predator_actions": result.predator_actions, "collisions": result.collisions,
                  "vision": result.vision}
-        return (result.obs, result.rewards, np.zeros(self.num_envs, dtype=bool), result.truncated,
-                infos)
+        return (result.obs, result.rewards, np.zeros(self.num_envs, dtype=bool),
+                np.full(self.num_envs, result.truncated), infos)
 
     def step_joint(
         self, actions: np.ndarray, predator_actions: np.ndarray

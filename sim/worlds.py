@@ -44,7 +44,8 @@ class StepResult:
 
     obs: np.ndarray
     rewards: np.ndarray
-    truncated: np.ndarray
+    truncated: bool
+    """All worlds of a batch share the step count, so they truncate together."""
     predator_actions: np.ndarray
     collisions: np.ndarray
     vision: np.ndarray
@@ -139,5 +140,5 @@ class WorldBatch:
         self.t += 1
 
         obs, seen = self.observe()
-        truncated = np.full(self.n, self.t >= config.episode_steps)
-        return StepResult(obs, scenario.rewards(collisions), truncated, actions, collisions, seen)
+        return StepResult(obs, scenario.rewards(collisions), self.t >= config.episode_steps,
+                          actions, collisions, seen)
