@@ -95,12 +95,27 @@ def _train(args: argparse.Namespace) -> int:
           f"checkpoints in {checkpoints} (rerun the same command to resume)")
     import time
 
+    observers, workers = [], args.workers
+    if args.record:
+        from viz.training_recording import TrainingRecorder
+
+        observers, workers = [TrainingRecorder(args.record, every=args.record_every)], 1
+        print(f"recording world 0's episode of every {args.record_every}th batch "
+              "(one process: the recorder lives in it)")
     start = time.perf_counter()
-    library = train_library(config, checkpoint_dir=checkpoints, workers=args.workers)
+    try:
+        library = train_library(config, checkpoint_dir=checkpoints, workers=workers,
+                                observers=observers)
+    except BaseException:
+        for observer in observers:
+            observer.abort()
+        raise
+    for observer in observers:
+        print(f"recorded training episodes to {observer.close()}")
     library.extras["training"] = {
         "command": f"bayeslab train --out {args.out} --seed {args.seed}"
                    + ("" if args.steps is None else f" --steps {args.steps}"),
-        "seed": args.seed, "workers": args.workers,
+        "seed": args.seed, "workers": workers,
         "wall_s": round(time.perf_counter() - start, 1),
         "note": "wall time of this invocation (a resumed run counts only its last part)",
     }
@@ -206,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--steps", type=int, help="world steps per pair (default: the config's)")
     train.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                        help="processes (pairs in parallel; same library as one)")
+    train.add_argument("--record", metavar="FILE.rrd", help="record a sample of training episodes")
+    train.add_argument("--record-every", type=int, default=50, metavar="K",
+                       help="with --record: one episode per K batches of each pair")
     train.set_defaults(run=_train)
 
     offline = commands.add_parser("offline", help="Algorithm 1: fit the offline models")

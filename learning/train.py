@@ -78,6 +78,14 @@ class StepRecord:
     """(N,) the rewards of the step."""
     predator_actions: np.ndarray
     """(N, 3) the predators' actions during the step."""
+    opponent: str
+    """The predators' policy."""
+    positions: np.ndarray
+    """(N, 6, 2) true positions after the step: prey, predators 0-2, obstacles 0-1 (m)."""
+    collisions: np.ndarray
+    """(N, 3) which predators touched the prey during the step."""
+    vision: np.ndarray
+    """(N, 3) which predators the prey sees after the step."""
 
 
 @dataclass(frozen=True)
@@ -206,9 +214,14 @@ class Trainer:
             buf_act.append(actions)
             buf_rew.append(torch.from_numpy(rewards.astype(np.float32)))
             buf_pact.append(torch.from_numpy(infos["predator_actions"].astype(np.int64)))
-            for observer in self.observers:
-                observer.on_step(StepRecord(self.batch, t0 + t, obs, actions.numpy(), rewards,
-                                            infos["predator_actions"]))
+            if self.observers:
+                positions = np.concatenate([self.envs.batch.agent_positions,
+                                            self.envs.batch.obstacle_positions], axis=1)
+                record = StepRecord(self.batch, t0 + t, obs, actions.numpy(), rewards,
+                                    infos["predator_actions"], self.config.opponent, positions,
+                                    infos["collisions"], infos["vision"])
+                for observer in self.observers:
+                    observer.on_step(record)
             obs, prev = next_obs, actions
         o = torch.from_numpy(obs)
         mean, logvar, _ = self.model.encode_step(o, prev, state)
@@ -442,6 +455,7 @@ def train_library(
     checkpoint_dir: str | os.PathLike[str] | None = None,
     workers: int = 1,
     progress: bool = True,
+    observers: Sequence[Observer] = (),
 ) -> Library:
     """Train one pair per opponent: `config` with its `opponent` replaced by each name.
 
@@ -455,6 +469,8 @@ def train_library(
         checkpoint_dir: folder for one resumable checkpoint per pair (<opponent>.pt).
         workers: number of processes.
         progress: show progress bars.
+        observers: receive every pair's training data (only with workers=1: they live in this
+            process).
 
     Returns:
         The library (not yet saved: call `.save(path)`).
@@ -464,8 +480,10 @@ def train_library(
         opponent_index(c.opponent)
     folder = None if checkpoint_dir is None else Path(checkpoint_dir)
     checkpoints = [None if folder is None else str(folder / f"{c.opponent}.pt") for c in configs]
+    if observers and workers > 1:
+        raise ValueError("training observers (recording) need workers=1")
     if workers <= 1:
-        pairs = [train(c, world=world, checkpoint=p, progress=progress)
+        pairs = [train(c, world=world, checkpoint=p, progress=progress, observers=observers)
                  for c, p in zip(configs, checkpoints, strict=True)]
         return Library({p.opponent: p for p in pairs}, world)
     with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
