@@ -198,3 +198,18 @@ def test_record_library_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str
                      "--out", str(tmp_path / "a.rrd")]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
+
+
+def test_runs_have_a_timeline_of_their_own(experiment: dict) -> None:
+    from rerun.chunk import RrdReader
+
+    seen: dict[int, set[str]] = {}
+    for chunk in RrdReader(experiment["both"]).stream():
+        if chunk.is_static or not chunk.entity_path.startswith("/evaluate/"):
+            continue
+        assert "run" in chunk.timeline_names, chunk.entity_path
+        run = int(chunk.entity_path.split("/run_")[1].split("/")[0])
+        batch = chunk.to_record_batch()
+        assert set(batch.column("run").to_pylist()) == {run}
+        seen.setdefault(run, set()).add(chunk.entity_path)
+    assert set(seen) == set(range(RUNS))

@@ -56,9 +56,7 @@ from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAMES
 from sim.physics import N_BODIES
 from viz.recording import (
-    EPISODE_TIMELINE,
     PREY_COLOR,
-    STEP_TIMELINE,
     Episode,
     Recorder,
     _any,
@@ -227,7 +225,7 @@ class ExperimentRecorder:
                 rewards=played.rewards[:, w].astype(np.float64),
                 collisions=played.collisions[:, w].copy(), opponent=self.names[true])
             _, first = self._recorder.written(prefix)
-            index = self._recorder.write_episode(episode, prefix=prefix)
+            index = self._recorder.write_episode(episode, prefix=prefix, run=int(runs[w]))
             m = planned_row.get(w)
             outcomes = self._pending.setdefault(prefix, [])
             outcomes.append(_Outcome(
@@ -286,8 +284,7 @@ class ExperimentRecorder:
         def times(rows: np.ndarray | slice = slice(None), *,
                   at_start: bool = False) -> list[rr.TimeColumn]:
             step = np.array([o.first if at_start else o.last for o in outcomes], dtype=np.int64)
-            return [rr.TimeColumn(STEP_TIMELINE, sequence=step[rows]),
-                    rr.TimeColumn(EPISODE_TIMELINE, sequence=index[rows])]
+            return self._recorder.time_columns(p, step[rows], index[rows])
 
         end = times()
         beliefs = np.array([o.belief for o in outcomes], dtype=np.float64)

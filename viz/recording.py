@@ -51,6 +51,8 @@ from sim.physics import N_AGENTS, N_BODIES, N_OBSTACLES, N_PREDATORS, PhysicsWor
 
 STEP_TIMELINE = "step"
 EPISODE_TIMELINE = "episode"
+RUN_TIMELINE = "run"
+"""Set for the episodes of an experiment run (`write_episode(..., run=R)`)."""
 AGENT_LABELS = ("prey", "predator 0", "predator 1", "predator 2")
 
 PREY_COLOR = (40, 140, 255, 255)
@@ -318,6 +320,16 @@ class _Track:
     pending: list[tuple[int, int, Episode]] = field(default_factory=list)
     """(episode index, first global step, episode) of the episodes waiting to be sent."""
     pending_steps: int = 0
+    run: int | None = None
+    """The experiment run this prefix records (its value on the `run` timeline), if any."""
+
+    def time_columns(self, steps: np.ndarray, episodes: np.ndarray) -> list[rr.TimeColumn]:
+        """The `step`, `episode` (and `run`) columns of rows at these steps and episodes."""
+        columns = [rr.TimeColumn(STEP_TIMELINE, sequence=steps),
+                   rr.TimeColumn(EPISODE_TIMELINE, sequence=episodes)]
+        if self.run is not None:
+            columns.append(rr.TimeColumn(RUN_TIMELINE, sequence=np.full(len(steps), self.run)))
+        return columns
 
 
 def _offsets(rows: int, per_row: int) -> np.ndarray:
@@ -445,12 +457,14 @@ class Recorder:
 
     # -- writing -------------------------------------------------------------------------------
 
-    def write_episode(self, episode: Episode | EpisodeBuffer, *, prefix: str | None = None) -> int:
+    def write_episode(self, episode: Episode | EpisodeBuffer, *, prefix: str | None = None,
+                      run: int | None = None) -> int:
         """Add one episode to the recording.
 
         Args:
             episode: the episode (an `EpisodeBuffer` is finished first).
             prefix: entity-path prefix for this episode; the recorder's by default.
+            run: the experiment run the prefix records, put on the `run` timeline.
 
         Returns:
             The episode's index under its prefix (its value on the `episode` timeline).
@@ -467,7 +481,7 @@ class Recorder:
         p = self.prefix if prefix is None else normalize_prefix(prefix)
         track = self._tracks.get(p)
         if track is None:
-            track = self._tracks[p] = _Track()
+            track = self._tracks[p] = _Track(run=run)
             self._write_static(p)
         index = track.episodes
         track.pending.append((index, track.steps, episode))
@@ -477,6 +491,12 @@ class Recorder:
         if track.pending_steps >= self.batch_steps:
             self._send_pending(p, track)
         return index
+
+    def time_columns(self, prefix: str, steps: np.ndarray, episodes: np.ndarray
+                     ) -> list[rr.TimeColumn]:
+        """The `step`, `episode` (and, for an experiment run, `run`) columns of rows of prefix
+        `prefix` at these steps and episodes (for callers that add entities of their own)."""
+        return self._tracks[normalize_prefix(prefix)].time_columns(steps, episodes)
 
     def flush(self) -> None:
         """Send every pending episode to the file now."""
@@ -535,8 +555,7 @@ class Recorder:
         first = np.array([g for _, g, _ in items], dtype=np.int64)
 
         # Once per episode (at its first step): the obstacles, the metadata, a log line.
-        heads = [rr.TimeColumn(STEP_TIMELINE, sequence=first),
-                 rr.TimeColumn(EPISODE_TIMELINE, sequence=index)]
+        heads = track.time_columns(first, index)
         n = len(episodes)
         radii = np.array([ep.radii for ep in episodes], dtype=np.float64)
         obstacles = np.array([ep.positions[0, N_AGENTS:] for ep in episodes])
@@ -556,9 +575,9 @@ class Recorder:
         self.send_columns(f"{p}/log", heads, rr.TextLog.columns(text=lines, level=["INFO"] * n))
 
         # Per step: every row of every pending episode in one call per entity.
-        times = [rr.TimeColumn(STEP_TIMELINE, sequence=np.concatenate(
-                     [np.arange(g, g + ep.steps) for _, g, ep in items])),
-                 rr.TimeColumn(EPISODE_TIMELINE, sequence=np.repeat(index, lengths))]
+        times = track.time_columns(
+            np.concatenate([np.arange(g, g + ep.steps) for _, g, ep in items]),
+            np.repeat(index, lengths))
         positions = np.concatenate([ep.positions for ep in episodes])
         vision = np.concatenate([ep.vision for ep in episodes])
         collisions = np.concatenate([ep.collisions for ep in episodes])
