@@ -3,9 +3,10 @@
 The reference loop does only what any Pymunk rollout of this world must: set the 4 agents'
 velocities, step the space (`substeps` times) and read the 4 positions, through Pymunk's public
 API. A second, "raw" reference does the same through Chipmunk's C calls (what `sim.physics`
-uses), the floor of the physics cost. Everything runs on one core (CPU affinity is pinned).
+uses), the floor of the physics cost. Everything runs on one core (CPU affinity is pinned), and
+each figure is the best of `--repeats` measurements (as `timeit` does: noise only slows down).
 
-Usage: python benchmarks/throughput.py [--seconds S]
+Usage: python benchmarks/throughput.py [--steps N] [--repeats R]
 """
 
 from __future__ import annotations
@@ -88,18 +89,21 @@ def vector(n_worlds: int, steps: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=100_000, help="world-steps per measurement")
-    steps = parser.parse_args().steps
+    parser.add_argument("--repeats", type=int, default=3, help="measurements per row; best kept")
+    args = parser.parse_args()
+    steps = args.steps
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     reference_public(2000)  # warm up
-    rows = [("reference loop (Pymunk public API)", reference_public(steps)),
-            ("reference loop (Chipmunk C calls)", reference_raw(steps)),
-            ("env.step, one env, scripted predators", single_env(steps)),
-            ("sim.vector, 64 worlds", vector(64, steps)),
-            ("sim.vector, 256 worlds", vector(256, steps))]
+    measurements = [("reference loop (Pymunk public API)", lambda: reference_public(steps)),
+                    ("reference loop (Chipmunk C calls)", lambda: reference_raw(steps)),
+                    ("env.step, one env, scripted predators", lambda: single_env(steps)),
+                    ("sim.vector, 64 worlds", lambda: vector(64, steps)),
+                    ("sim.vector, 256 worlds", lambda: vector(256, steps))]
+    rows = [(name, max(measure() for _ in range(args.repeats))) for name, measure in measurements]
     ref, raw = rows[0][1], rows[1][1]
     print(f"world-steps per second on one core ({DEFAULT_CONFIG.substeps} substeps per step; "
-          "env and vector include their resets)")
+          f"env and vector include their resets; best of {args.repeats})")
     print(f"{'':40s} {'steps/s':>10s} {'/ reference':>12s} {'/ raw':>8s}")
     for name, rate in rows:
         print(f"{name:40s} {rate:10.0f} {rate / ref:12.2f} {rate / raw:8.2f}")
