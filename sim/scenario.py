@@ -5,6 +5,8 @@ Pure functions over arrays with a leading world axis N, so one env and many shar
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from gymnasium import spaces
 
@@ -61,9 +63,14 @@ def target_velocities(
     prey_action: np.ndarray, predator_action: np.ndarray, config: WorldConfig
 ) -> np.ndarray:
     """(N, 4, 2) commanded velocities from (N,) prey and (N, 3) predator actions (m/s)."""
-    speeds = np.array([config.prey_speed] + [config.predator_speed] * N_PREDATORS)
     actions = np.concatenate([prey_action[:, None], predator_action], axis=1)
-    return DIRECTIONS[actions] * speeds[:, None]
+    return DIRECTIONS[actions] * _speeds(config)
+
+
+@functools.cache
+def _speeds(config: WorldConfig) -> np.ndarray:
+    """(4, 1) each agent's speed, to scale the unit directions of its action."""
+    return np.array([[config.prey_speed]] + [[config.predator_speed]] * N_PREDATORS)
 
 
 def rewards(collisions: np.ndarray) -> np.ndarray:
