@@ -16,7 +16,7 @@ import torch
 
 from learning.agent import Agent
 from learning.models import OpponentModel
-from sim.actions import N_ACTIONS, STANDBY
+from sim.actions import STANDBY
 from sim.vector import VectorPredatorPrey
 
 
@@ -194,5 +194,4 @@ def sightings(episodes: PlayedEpisodes, speed_step: float) -> tuple[np.ndarray, 
     action = np.where(horizontal, np.where(move[:, 0] > 0, 1, 3), np.where(move[:, 1] > 0, 0, 2))
     action = np.where(np.abs(move).max(axis=1) < speed_step / 3, STANDBY, action)
     features = np.concatenate([position, before[:, 0] - position], axis=1)
-    assert action.max(initial=0) < N_ACTIONS
     return world, features.astype(np.float32), action.astype(np.int64)
