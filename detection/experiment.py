@@ -100,6 +100,7 @@ def run_interval(
     *,
     observers: Sequence[Observer] = (),
     progress: bool = True,
+    bar_position: int = 0,
 ) -> dict[str, dict]:
     """Every detector's runs at one switching interval; returns results[detector]."""
     models, rho = load_offline(library)
@@ -127,7 +128,8 @@ def run_interval(
     detected = np.zeros((n, episodes), dtype=bool)
     right_policy = np.zeros((n, episodes), dtype=bool)
 
-    bar = tqdm(range(episodes), desc=f"interval {interval}", disable=not progress)
+    bar = tqdm(range(episodes), desc=f"interval {interval}", disable=not progress,
+               position=bar_position, leave=bar_position == 0)
     for e in bar:
         true = schedules[run_of, e]
         for det, tau in zip(detectors, true, strict=True):
@@ -203,9 +205,10 @@ def _signals(
     return signals
 
 
-def _interval_worker(library: Library, config: ExperimentConfig, interval: int) -> dict:
+def _interval_worker(library: Library, config: ExperimentConfig, interval: int, progress: bool,
+                     bar_position: int) -> dict:
     torch.set_num_threads(1)
-    return run_interval(library, config, interval, progress=False)
+    return run_interval(library, config, interval, progress=progress, bar_position=bar_position)
 
 
 def run_experiment(
@@ -228,8 +231,9 @@ def run_experiment(
                                 progress=progress) for interval in config.intervals]
     else:
         with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(_interval_worker, library, config, interval)
-                       for interval in config.intervals]
+            futures = [pool.submit(_interval_worker, library, config, interval, progress,
+                                   1 + k % workers)
+                       for k, interval in enumerate(config.intervals)]
             results = [f.result() for f in tqdm(futures, desc="intervals", disable=not progress)]
     return {"config": asdict(config),
             "results": {str(i): r for i, r in zip(config.intervals, results, strict=True)}}
