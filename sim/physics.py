@@ -59,6 +59,7 @@ class PhysicsWorld:
         space.collision_slop = config.collision_slop
         self.space = space
 
+        self._positions = np.asarray(agent_positions, dtype=np.float64).reshape(-1).tolist()
         self._bodies: list[pymunk.Body] = []
         for i in range(N_AGENTS):
             body = pymunk.Body(config.agent_mass, math.inf)
@@ -127,8 +128,8 @@ class PhysicsWorld:
         for body in self._c_bodies:
             p = lib.cpBodyGetPosition(body)
             flat += (p.x, p.y)
-        flat += self._capped_velocity(self._c_bodies[0])
-        return list(self._hits), flat
+        self._positions = flat  # only `step` moves the bodies: readers need no Pymunk calls
+        return list(self._hits), flat + list(self._capped_velocity(self._c_bodies[0]))
 
     def _capped_velocity(self, body: object) -> tuple[float, float]:
         # Every step commands each agent's velocity afresh, so the velocity a step leaves behind
@@ -142,8 +143,8 @@ class PhysicsWorld:
         return v.x * scale, v.y * scale
 
     def agent_positions(self) -> np.ndarray:
-        """(4, 2) float64 positions of the prey and predators (m)."""
-        return np.array([tuple(b.position) for b in self._bodies], dtype=np.float64)
+        """(4, 2) float64 positions of the prey and predators (m), as the last step left them."""
+        return np.array(self._positions).reshape(N_AGENTS, 2)
 
     def agent_velocities(self) -> np.ndarray:
         """(4, 2) float64 velocities of the prey and predators (m/s, capped at `max_speed`)."""

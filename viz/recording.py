@@ -43,11 +43,10 @@ from typing import Any, Self
 import gymnasium as gym
 import numpy as np
 import pyarrow as pa
-import pymunk.batch
 import rerun as rr
 
 from sim.config import DEFAULT_CONFIG, WorldConfig
-from sim.physics import N_AGENTS, N_BODIES, N_OBSTACLES, N_PREDATORS, PhysicsWorld
+from sim.physics import N_AGENTS, N_BODIES, N_OBSTACLES, N_PREDATORS
 
 STEP_TIMELINE = "step"
 EPISODE_TIMELINE = "episode"
@@ -140,55 +139,13 @@ class Episode:
         return float(self.rewards.sum())
 
 
-class _AgentTrack:
-    """The agents' positions of one physics world, read at every step with one C call.
-
-    `world.agent_positions()` builds its array body by body through Pymunk's Python layer
-    (~5 us, a tenth of a whole env step); Pymunk's batch API appends every body's position of
-    the world's space to a buffer in one call (~1 us). The space's body order is checked against
-    `agent_positions()` when the track starts and when it ends; where it does not match, the
-    track reads `agent_positions()` instead.
-    """
-
-    def __init__(self, world: PhysicsWorld) -> None:
-        self.world = world
-        self.steps = 0
-        self._buffer = pymunk.batch.Buffer()
-        self._slow: list[np.ndarray] = []
-        probe = pymunk.batch.Buffer()
-        pymunk.batch.get_space_bodies(world.space, pymunk.batch.BodyFields.POSITION, probe)
-        values = np.frombuffer(probe.float_buf(), dtype=np.float64)
-        self._width = len(values)  # floats per step: every body of the space, prey first
-        self.fast = self._width >= 2 * N_AGENTS and np.array_equal(
-            values[: 2 * N_AGENTS], world.agent_positions().reshape(-1))
-
-    def read(self) -> None:
-        """Append the agents' current positions."""
-        if self.fast:
-            pymunk.batch.get_space_bodies(self.world.space, pymunk.batch.BodyFields.POSITION,
-                                          self._buffer)
-        else:
-            self._slow.append(self.world.agent_positions())
-        self.steps += 1
-
-    def array(self) -> np.ndarray:
-        """(steps, 4, 2) float64 positions read so far."""
-        if not self.fast:
-            return np.array(self._slow, dtype=np.float64).reshape(self.steps, N_AGENTS, 2)
-        flat = np.frombuffer(self._buffer.float_buf(), dtype=np.float64)
-        agents = flat.reshape(self.steps, self._width // 2, 2)[:, :N_AGENTS].copy()
-        if self.steps and not np.array_equal(agents[-1], self.world.agent_positions()):
-            raise RuntimeError("the positions read through Pymunk's batch API disagree with "
-                               "world.agent_positions(): was the env stepped without add()?")
-        return agents
-
-
 class EpisodeBuffer:
     """Collects one episode of a `sim.PredatorPreyEnv` (or a wrapper of it), step by step.
 
     Call `start` after `env.reset`, `add` after every `env.step`, then `finish`. The positions
     are those of `env.unwrapped.world.positions()`: the obstacles' rows are read once at
-    `start` (they are static), the agents' at every step. Rows are written into arrays sized
+    `start` (they are static), the agents' at every step (also after a snapshot rebuilt the
+    world). Rows are written into arrays sized
     for `config.episode_steps` (grown if an episode runs longer), so `add` allocates nothing.
 
     Example:
@@ -204,15 +161,15 @@ class EpisodeBuffer:
         self.opponent = ""
         self.seed: int | None = None
         self._steps = 0
-        self._tracks: list[_AgentTrack] = []
+        self._started = False
         self._radii = np.zeros(N_BODIES)
         self._obstacles = np.zeros((N_OBSTACLES, 2))
         self._allocate(0)
 
     # (attribute, shape of a row, dtype) of the per-step arrays
-    _COLUMNS = (("_vision", (N_PREDATORS,), bool), ("_prey_actions", (), np.int64),
-                ("_predator_actions", (N_PREDATORS,), np.int64), ("_rewards", (), np.float64),
-                ("_collisions", (N_PREDATORS,), bool))
+    _COLUMNS = (("_positions", (N_AGENTS, 2), np.float64), ("_vision", (N_PREDATORS,), bool),
+                ("_prey_actions", (), np.int64), ("_predator_actions", (N_PREDATORS,), np.int64),
+                ("_rewards", (), np.float64), ("_collisions", (N_PREDATORS,), bool))
 
     def _allocate(self, capacity: int) -> None:
         """(Re)size the per-step arrays, keeping the rows collected so far."""
@@ -238,7 +195,7 @@ class EpisodeBuffer:
         steps = getattr(getattr(unwrapped, "config", None), "episode_steps", 0)
         if len(self._rewards) < steps:
             self._allocate(steps)
-        self._tracks = [_AgentTrack(world)]
+        self._started = True
         self._radii = world.radii()
         self._obstacles = world.positions()[N_AGENTS:]  # static: read once, not every step
         self.opponent = str((info or {}).get("opponent", getattr(unwrapped, "opponent", "")))
@@ -246,17 +203,12 @@ class EpisodeBuffer:
 
     def add(self, env: gym.Env, action: int, reward: float, info: dict[str, Any]) -> None:
         """Record one step: the action taken, the reward and info it gave, the new positions."""
-        if not self._tracks:
+        if not self._started:
             raise RuntimeError("call EpisodeBuffer.start() after env.reset() first")
-        world = env.unwrapped.world
-        track = self._tracks[-1]
-        if world is not track.world:  # a snapshot or restore rebuilt the physics world
-            track = _AgentTrack(world)
-            self._tracks.append(track)
-        track.read()
         t = self._steps
         if t == len(self._rewards):
             self._allocate(max(2 * t, 16))
+        self._positions[t] = env.unwrapped.world.agent_positions()
         self._vision[t] = info["vision"]  # row assignment copies: info may hold views
         self._prey_actions[t] = action
         self._predator_actions[t] = info["predator_actions"]
@@ -269,11 +221,11 @@ class EpisodeBuffer:
 
     def finish(self) -> Episode:
         """The steps collected since `start`, as an immutable `Episode` (a copy)."""
-        if not self._tracks:
+        if not self._started:
             raise RuntimeError("call EpisodeBuffer.start() after env.reset() first")
         n = self._steps
         positions = np.empty((n, N_BODIES, 2))
-        positions[:, :N_AGENTS] = np.concatenate([t.array() for t in self._tracks])
+        positions[:, :N_AGENTS] = self._positions[:n]
         positions[:, N_AGENTS:] = self._obstacles
         return Episode(positions=positions, radii=self._radii.copy(),
                        vision=self._vision[:n].copy(), prey_actions=self._prey_actions[:n].copy(),
