@@ -199,9 +199,10 @@ def _signals(
     if wants["sightings"].any():
         world = library.world
         owner, features, actions = sightings(played, world.predator_speed * world.dt)
+        mine = wants["sightings"][owner]  # only the Deep BPR+ worlds' sightings
+        l_t = rho.log_likelihoods(owner[mine], features[mine], actions[mine], n)
         for w in np.flatnonzero(wants["sightings"]).tolist():
-            mine = owner == w
-            signals["sightings"][w] = rho.log_likelihood(features[mine], actions[mine])
+            signals["sightings"][w] = l_t[w]
     return signals
 
 

@@ -67,13 +67,24 @@ class SightingModels:
         x = torch.as_tensor(features / self.scale, dtype=torch.float32)
         return np.stack([F.log_softmax(net(x), -1).numpy() for net in self.networks])
 
-    def log_likelihood(self, features: np.ndarray, actions: np.ndarray) -> np.ndarray:
-        """(n_types,) l_t = min(1, MAX_FACTORS / M) * sum_m log rho_tau(a_m | o_m) over one
-        episode's M sightings (zeros when there is none)."""
-        if len(actions) == 0:
-            return np.zeros(len(self.networks))
-        logp = self.log_probs(features)[:, np.arange(len(actions)), actions]
-        return logp.sum(axis=1) * min(1.0, MAX_FACTORS / len(actions))
+    def log_likelihoods(
+        self, worlds: np.ndarray, features: np.ndarray, actions: np.ndarray, n_worlds: int
+    ) -> np.ndarray:
+        """(n_worlds, n_types) Deep BPR+'s l_t of every world's episode:
+        min(1, MAX_FACTORS / M) * sum_m log rho_tau(a_m | o_m) over its M sightings (zeros for
+        a world with none), from one forward pass over all sightings.
+
+        Args:
+            worlds: (S,) the world of each sighting.
+            features: (S, 4) and actions (S,): the sightings (`detection.rollouts.sightings`).
+            n_worlds: number of worlds.
+        """
+        total = np.zeros((n_worlds, len(self.networks)))
+        if len(actions):
+            logp = self.log_probs(features)[:, np.arange(len(actions)), actions]  # (n_types, S)
+            np.add.at(total, worlds, logp.T)
+        counts = np.bincount(worlds, minlength=n_worlds)
+        return total * np.minimum(1.0, MAX_FACTORS / np.maximum(counts, 1))[:, None]
 
     def to_dict(self) -> dict[str, object]:
         return {"scale": self.scale, "hidden": self.hidden,

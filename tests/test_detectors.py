@@ -140,3 +140,18 @@ def test_schedule_paper_order_and_seeded_draws():
     assert schedule(10, 3, 4, rng, order=[3, 1]).tolist() == [3, 3, 3, 1, 1, 1, 3, 3, 3, 1]
     with pytest.raises(ValueError, match="at least 1"):
         schedule(100, 0, 4, rng)
+
+
+def test_sighting_log_likelihoods_are_tempered_sums_per_world():
+    from detection.sighting_models import MAX_FACTORS, SightingModels
+
+    rho = SightingModels(N, scale=4.0, seed=0)
+    rng = np.random.default_rng(1)
+    worlds = np.array([0] * 3 + [2] * 25)
+    features = rng.normal(size=(28, 4)).astype(np.float32)
+    actions = rng.integers(5, size=28)
+    l_t = rho.log_likelihoods(worlds, features, actions, 3)
+    logp = rho.log_probs(features)[:, np.arange(28), actions]  # (n_types, 28)
+    assert np.allclose(l_t[0], logp[:, :3].sum(axis=1))
+    assert np.array_equal(l_t[1], np.zeros(N))  # no sighting: plain BPR+
+    assert np.allclose(l_t[2], logp[:, 3:].sum(axis=1) * MAX_FACTORS / 25)
