@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import torch
 
+import bayeslab
 import sim
 from detection.experiment import EpisodeRecord, ExperimentConfig, run_interval
 from learning.library import Library
@@ -173,7 +174,7 @@ def test_record_plays_a_library_policy(library: tuple[Library, Path], tmp_path: 
     out = tmp_path / "policy.rrd"
     argv = ["record", "--opponent", "clockwise", "--policy", "vertical", "--library", str(path),
             "--episodes", "2", "--seed", "4", "--out", str(out)]
-    assert cli.main(argv) == 0
+    assert bayeslab.main(argv) == 0
     assert str(out) in capsys.readouterr().out
     episodes = read_episodes(out)
     assert [e.seed for e in episodes] == [4, 5]
@@ -194,7 +195,7 @@ def test_record_library_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str
     missing = tmp_path / "none"
     with pytest.raises(FileNotFoundError, match="no policy library"):
         cli.record("vertical", 1, 0, tmp_path / "a.rrd", policy="vertical", library=missing)
-    assert cli.main(["record", "--policy", "vertical", "--library", str(missing),
+    assert bayeslab.main(["record", "--policy", "vertical", "--library", str(missing),
                      "--out", str(tmp_path / "a.rrd")]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []

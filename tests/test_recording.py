@@ -15,9 +15,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+import bayeslab
 import viz.replay
 from sim import ENV_ID, PredatorPreyEnv
-from viz.cli import main as cli_main
 from viz.recording import (
     HIDDEN_PREDATOR_COLOR,
     PREY_COLOR,
@@ -163,13 +163,13 @@ def test_cli_record_and_replay(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     out = tmp_path / "cli.rrd"
-    assert cli_main(["record", "--opponent", "horizontal", "--episodes", "1", "--seed", "3",
+    assert bayeslab.main(["record", "--opponent", "horizontal", "--episodes", "1", "--seed", "3",
                      "--out", str(out)]) == 0
     assert str(out) in capsys.readouterr().out
     assert replay(out)["episodes"] == 1
     printed = capsys.readouterr().out
     assert f"rerun {out}" in printed
-    assert cli_main(["replay", str(tmp_path / "missing.rrd")]) == 2
+    assert bayeslab.main(["replay", str(tmp_path / "missing.rrd")]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
 
 

@@ -12,7 +12,6 @@ arguments that returns the exit status and raises ValueError / FileNotFoundError
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -229,19 +228,3 @@ def experiment_observers(args: argparse.Namespace, **options: Any) -> list:
     from viz.experiment_recording import ExperimentRecorder  # rerun only when recording
 
     return [ExperimentRecorder(path, record_runs=runs, **options)]
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry point (`python -m viz.cli record ...`), with `bayeslab`'s error rule."""
-    parser = argparse.ArgumentParser(prog="python -m viz.cli", description=__doc__)
-    add_record_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    try:
-        return args.run(args)
-    except (ValueError, FileNotFoundError) as error:
-        print(f"{parser.prog}: error: {error}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
