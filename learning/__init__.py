@@ -9,7 +9,7 @@
 
 from learning.agent import Agent, Reconstruction
 from learning.config import TrainConfig
-from learning.evaluate import cross_play, episode_returns, random_prey
+from learning.evaluate import episode_returns, random_prey
 from learning.library import FORMAT_VERSION, Library, TrainedPair, load_library, save_library
 from learning.models import ActorCritic, ModelConfig, OpponentModel, build_models
 from learning.train import Observer, Trainer, train, train_library
@@ -27,7 +27,6 @@ __all__ = [
     "TrainedPair",
     "Trainer",
     "build_models",
-    "cross_play",
     "episode_returns",
     "load_library",
     "random_prey",

@@ -1,15 +1,14 @@
-"""Playing preys against the scripted predators: episodic rewards and the cross-play matrix."""
+"""Playing preys against the scripted predators: episodic rewards of a policy or a random prey."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 import numpy as np
 
 from learning.agent import Agent
-from learning.library import Library
 from sim.config import DEFAULT_CONFIG, WorldConfig
-from sim.opponents import OPPONENT_NAMES, opponent_index
+from sim.opponents import opponent_index
 from sim.vector import VectorPredatorPrey
 
 _EVAL = 7  # spawn-key branch of evaluation world seeds (training uses other branches)
@@ -66,65 +65,3 @@ def random_prey(seed: int = 0) -> Callable[[np.ndarray], np.ndarray]:
     """A uniformly random prey (the baseline), drawing from its own seeded generator."""
     rng = np.random.default_rng(seed)
     return lambda obs: rng.integers(0, 5, size=len(obs))
-
-
-def cross_play(
-    library: Library,
-    *,
-    opponents: Sequence[str] = OPPONENT_NAMES,
-    episodes: int = 64,
-    seed: int = 0,
-    greedy: bool = True,
-    world: WorldConfig = DEFAULT_CONFIG,
-) -> dict[str, dict[str, float]]:
-    """Mean episodic reward of every policy pi of the library against every opponent tau.
-
-    Every cell uses the same world seeds per opponent, so the policies face the same layouts.
-
-    Returns:
-        matrix[pi_name][tau_name] = mean reward.
-    """
-    matrix: dict[str, dict[str, float]] = {}
-    for name, pair in library.pairs.items():
-        agent = pair.agent(greedy=greedy, seed=seed)
-        matrix[name] = {tau: float(episode_returns(agent, tau, episodes=episodes, seed=seed,
-                                                   world=world).mean())
-                        for tau in opponents}
-    return matrix
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """`python -m learning evaluate LIBRARY`: the cross-play matrix and a random prey's row."""
-    import argparse
-    import sys
-
-    from learning.library import load_library
-
-    parser = argparse.ArgumentParser(prog="python -m learning evaluate", description=main.__doc__)
-    parser.add_argument("library", help="library folder")
-    parser.add_argument("--episodes", type=int, default=128, help="episodes per cell")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the evaluation worlds")
-    parser.add_argument("--sample", action="store_true", help="sampling agents (default greedy)")
-    args = parser.parse_args(argv)
-    try:
-        library = load_library(args.library)
-    except ValueError as error:
-        print(f"learning.evaluate: error: {error}", file=sys.stderr)
-        return 2
-    matrix = cross_play(library, episodes=args.episodes, seed=args.seed, greedy=not args.sample)
-    rows = dict(matrix)
-    rows["random prey"] = {tau: float(episode_returns(random_prey(args.seed), tau,
-                                                      episodes=args.episodes,
-                                                      seed=args.seed).mean())
-                           for tau in OPPONENT_NAMES}
-    print(f"mean episodic reward over {args.episodes} episodes (rows: prey policy, columns: "
-          f"predator policy)")
-    print(f"{'':>18}" + "".join(f"{tau:>18}" for tau in OPPONENT_NAMES))
-    for name, row in rows.items():
-        label = name if name == "random prey" else f"pi[{name}]"
-        print(f"{label:>18}" + "".join(f"{row[tau]:>18.2f}" for tau in OPPONENT_NAMES))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 from dataclasses import asdict, replace
@@ -12,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+import bayeslab
 from learning.agent import Agent
 from learning.config import TrainConfig
 from learning.evaluate import episode_returns, evaluation_seeds, random_prey
@@ -26,6 +26,7 @@ from learning.models import (
 )
 from learning.train import Trainer, derive_seed, train, train_library, world_seeds
 from sim.config import DEFAULT_CONFIG
+from sim.opponents import OPPONENT_NAMES
 from sim.vector import VectorPredatorPrey
 
 TINY_MODEL = ModelConfig(policy_hidden=16, embed_dim=16, encoder_hidden=16, latent_dim=4,
@@ -478,22 +479,14 @@ def test_library_refuses_corrupt_or_mismatched(tmp_path):
 # --------------------------------------------------------------------------- expensive
 
 
-def test_command_lines_train_save_and_evaluate(tmp_path, capsys):
-    evaluate = importlib.import_module("learning.evaluate")
-    train_module = importlib.import_module("learning.train")  # `learning.train` is the function
-
+def test_train_command_writes_a_library_with_its_command(tmp_path, capsys):
     out = tmp_path / "lib"
-    assert train_module.main([str(out), "--opponents", "clockwise", "--timesteps", "1",
-                              "--num-envs", "2"]) == 0
-    assert f"wrote {out}" in capsys.readouterr().out
-    assert load_library(out).names == ["clockwise"]
-    assert evaluate.main([str(out), "--episodes", "2"]) == 0
-    printed = capsys.readouterr().out
-    assert "pi[clockwise]" in printed and "random prey" in printed
-    assert evaluate.main([str(tmp_path / "nothing")]) == 2
-    error = capsys.readouterr().err
-    assert error.count("\n") == 1 and "no manifest.json" in error
-    assert importlib.import_module("learning.__main__").main(["nonsense"]) == 2
+    assert bayeslab.main(["train", "--out", str(out), "--steps", "1", "--workers", "1"]) == 0
+    assert f"wrote the library to {out}" in capsys.readouterr().out
+    library = load_library(out)
+    assert library.names == list(OPPONENT_NAMES)
+    assert library.extras["training"]["command"] == f"bayeslab train --out {out} --seed 0 --steps 1"
+    assert not out.with_name("lib.checkpoints").exists()
 
 
 # --------------------------------------------------------------------------- expensive
