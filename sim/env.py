@@ -111,9 +111,9 @@ class PredatorPreyEnv(gym.Env):
     ## Physics state
     `env.unwrapped.world` is the live `sim.physics.PhysicsWorld` (`positions()`, `velocities()`,
     `radii()`). `snapshot()` returns an immutable `Snapshot`; `snapshot.fork()` a new env in
-    exactly that state. Taking a snapshot rebuilds this env's Pymunk space from the snapshot (so
-    the solver's contact cache is dropped here as in every fork): from then on this env and every
-    fork agree bit for bit.
+    exactly that state. Taking a snapshot rebuilds this env's Pymunk space from the snapshot once
+    it has been stepped (so the solver's contact cache is dropped here as in every fork): from
+    then on this env and every fork agree bit for bit.
 
     ## Version history
     - v0: first release.
@@ -170,9 +170,7 @@ class PredatorPreyEnv(gym.Env):
     def snapshot(self) -> Snapshot:
         """An immutable snapshot of the complete state; see the class docstring."""
         rng_state = pickle.dumps(self.np_random.bit_generator.state)
-        snap = Snapshot(self.config, self._batch.state(0), rng_state)
-        self.restore(snap)
-        return snap
+        return Snapshot(self.config, self._batch.settle(0), rng_state)
 
     def restore(self, snapshot: Snapshot) -> None:
         """Put this env in exactly the state of `snapshot` (same config required)."""

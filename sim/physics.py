@@ -60,6 +60,8 @@ class PhysicsWorld:
         self.space = space
 
         self._positions = np.asarray(agent_positions, dtype=np.float64).reshape(-1).tolist()
+        self.stepped = False
+        """Whether the space has been stepped since it was built (and may cache contacts)."""
         self._bodies: list[pymunk.Body] = []
         for i in range(N_AGENTS):
             body = pymunk.Body(config.agent_mass, math.inf)
@@ -117,6 +119,7 @@ class PhysicsWorld:
             agents' new positions flattened as [x_prey, y_prey, x_0, y_0, ...] (m) followed by
             the prey's new velocity (m/s, capped at `max_speed`): 10 numbers.
         """
+        self.stepped = True
         self._hits[:] = self.touching
         set_velocity = lib.cpBodySetVelocity
         for body, target in zip(self._c_bodies, targets, strict=True):

@@ -115,14 +115,14 @@ class VectorPredatorPrey(VectorEnv):
     def fork(self, worlds: Sequence[int] | None = None) -> VectorPredatorPrey:
         """A new vector in exactly the state of `worlds` (all by default): bodies, contacts,
         noise, step count and generator. As with `PredatorPreyEnv.snapshot`, the forked worlds'
-        Pymunk spaces are rebuilt here from the same state, so they step bit-identically."""
+        Pymunk spaces are rebuilt here from the same state (unless never stepped), so they step
+        bit-identically."""
         if not self._started:
             raise RuntimeError("call reset() before fork()")
         rows = list(range(self.num_envs)) if worlds is None else [int(i) for i in worlds]
         other = VectorPredatorPrey(len(rows), [self.opponents[i] for i in rows], self.config)
         for j, i in enumerate(rows):
-            state = self.batch.state(i)
-            self.batch.load(i, state)
+            state = self.batch.settle(i)
             other.batch.load(j, state)
             other._rngs[j].bit_generator.state = self._rngs[i].bit_generator.state
         other._started = True

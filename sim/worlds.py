@@ -91,6 +91,14 @@ class WorldBatch:
         self._shared_opponent = None
         self.t = state.step
 
+    def settle(self, i: int) -> WorldState:
+        """World i's state, with its space rebuilt from it unless still as built: from here it
+        steps exactly as any world built from the returned state (a snapshot's fork)."""
+        state = self.state(i)
+        if self.worlds[i].stepped:
+            self.load(i, state)
+        return state
+
     def state(self, i: int) -> WorldState:
         """The complete state of world i, read exactly from its Pymunk space."""
         world = self.worlds[i]
