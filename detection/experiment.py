@@ -1,9 +1,11 @@
 """Algorithm 2, the paper's online experiment: switching predators, every detector, many runs.
 
 A run is 100 episodes of 100 steps; the predators switch policy every `interval` episodes. For
-each interval, all (detector, run) pairs play at once as the worlds of one `sim.vector`; world
-layouts depend on (seed, interval, run, episode) only, so every detector meets the same worlds
-(common random numbers) and the same schedule.
+each interval, all (detector, run) pairs play at once in one `sim.vector`; world layouts depend
+on (seed, interval, run, episode) only, so every detector meets the same worlds (common random
+numbers) and the same schedule. An episode is then fixed by (run, episode, policy played), so
+the detectors of a run that choose the same policy share one played episode: the results are
+those of playing every detector's episode separately, at a fraction of the cost.
 """
 
 from __future__ import annotations
@@ -122,7 +124,6 @@ def run_interval(
     needs = np.array([sorted(DETECTORS[d].needs) for d in detector_of], dtype=object)
     wants = {s: np.array([s in n for n in needs]) for s in ("accuracy", "similarity", "sightings")}
     agents = [library[name].agent() for name in names]
-    vec = VectorPredatorPrey(len(worlds), config=library.world)
     n = len(worlds)
     rewards = np.zeros((n, episodes))
     detected = np.zeros((n, episodes), dtype=bool)
@@ -136,10 +137,20 @@ def run_interval(
             if hasattr(det, "reveal"):
                 det.reveal(int(tau))
         policies = np.array([det.choose() for det in detectors])
-        similarity_rows = np.flatnonzero(wants["similarity"])
-        played = play_episodes(vec, agents, policies, layout_seeds[run_of, e].tolist(),
-                               [names[t] for t in true], fork_worlds=similarity_rows)
-        signals = _signals(played, agents, policies, wants, similarity_rows, rho, library)
+        # An episode is a function of (run, episode, policy) alone: the layout, the schedule and
+        # the predators' noise come from the run's seeds and the agents are deterministic. So
+        # the detectors of a run that choose the same policy share one played episode.
+        keys, key_of = np.unique(run_of * n_types + policies, return_inverse=True)
+        key_run, key_policy = keys // n_types, keys % n_types
+        key_wants = {s: np.zeros(len(keys), dtype=bool) for s in wants}
+        for s, rows in wants.items():
+            np.logical_or.at(key_wants[s], key_of, rows)
+        key_fork = np.flatnonzero(key_wants["similarity"])
+        played = play_episodes(VectorPredatorPrey(len(keys), config=library.world), agents,
+                               key_policy, layout_seeds[key_run, e].tolist(),
+                               [names[t] for t in schedules[key_run, e]], fork_worlds=key_fork)
+        signals = _signals(played, agents, key_policy, key_wants, key_fork, rho, library)
+        signals = _per_world(signals, key_of, key_fork, wants)
         beliefs = np.empty((n, n_types))
         for w, det in enumerate(detectors):
             det.update(EpisodeSignals(
@@ -151,10 +162,12 @@ def run_interval(
         rewards[:, e] = signals["reward"]
         detected[:, e] = beliefs.argmax(axis=1) == true
         right_policy[:, e] = policies == true
-        record = EpisodeRecord(interval, e, detector_of, run_of, true, policies, beliefs, played,
-                               signals)
-        for observer in observers:
-            observer(record)
+        if observers:
+            record = EpisodeRecord(interval, e, detector_of, run_of, true, policies, beliefs,
+                                   _per_world_episodes(played, key_of, wants["similarity"]),
+                                   signals)
+            for observer in observers:
+                observer(record)
 
     results = {}
     for d in config.detectors:
@@ -204,6 +217,33 @@ def _signals(
         for w in np.flatnonzero(wants["sightings"]).tolist():
             signals["sightings"][w] = l_t[w]
     return signals
+
+
+def _per_world(
+    signals: dict[str, np.ndarray], key_of: np.ndarray, key_fork: np.ndarray,
+    wants: dict[str, np.ndarray],
+) -> dict[str, np.ndarray]:
+    """The signals of the played (run, policy) episodes, given to every world that played one;
+    a signal a world's detector does not need is NaN (None for sightings) there."""
+    out = {"reward": signals["reward"][key_of], "caught": signals["caught"][key_of],
+           "accuracy": np.where(wants["accuracy"], signals["accuracy"][key_of], math.nan),
+           "similarity": np.where(wants["similarity"], signals["similarity"][key_of], math.nan),
+           "sightings": np.where(wants["sightings"], signals["sightings"][key_of], None)}
+    if "planning_prey_positions" in signals:
+        forked = np.searchsorted(key_fork, key_of[wants["similarity"]])
+        out["planning_prey_positions"] = signals["planning_prey_positions"][:, forked]
+    return out
+
+
+def _per_world_episodes(
+    played: PlayedEpisodes, key_of: np.ndarray, forked: np.ndarray
+) -> PlayedEpisodes:
+    """The played episodes as every world saw them (for observers); `forked` marks the worlds
+    whose planning world is drawn (their rows of `planning_prey_positions`, in order)."""
+    return PlayedEpisodes(played.obs[:, key_of], played.actions[:, key_of],
+                          played.predator_actions[:, key_of], played.rewards[:, key_of],
+                          played.collisions[:, key_of], played.vision[:, key_of],
+                          played.positions[:, key_of], None, np.flatnonzero(forked))
 
 
 def _interval_worker(library: Library, config: ExperimentConfig, interval: int, progress: bool,

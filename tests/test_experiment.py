@@ -77,3 +77,15 @@ def test_processes_give_the_results_of_one(library):
     one = run_experiment(lib, config, progress=False)
     two = run_experiment(lib, config, progress=False, workers=2)
     assert json.dumps(one) == json.dumps(two)
+
+
+def test_a_detector_plays_alone_as_it_plays_beside_others(library):
+    # Detectors that choose the same policy in a run share one played episode; a detector's
+    # results must still be exactly those it gets when it is the only one playing.
+    lib, _ = library
+    base = {"runs": 2, "intervals": (3,), "episodes": 6, "seed": 4}
+    together = run_experiment(lib, ExperimentConfig(**base), progress=False)["results"]["3"]
+    for name in ("bayes-lab", "bayes-lab-a", "deep-bpr-plus", "lag1-oracle"):
+        alone = run_experiment(lib, ExperimentConfig(**base, detectors=(name,)),
+                               progress=False)["results"]["3"]
+        assert alone[name] == together[name], name
