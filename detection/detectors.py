@@ -41,6 +41,8 @@ class EpisodeSignals:
     """Whether any predator touched the prey in the episode (a loss, for Bayes-ToMoP)."""
     accuracy: float = math.nan
     """w: fraction of the predators' actions that x_policy reconstructed (needs their actions)."""
+    library_accuracy: np.ndarray | None = None
+    """(n_x,) w of every opponent model x of the library on this episode."""
     similarity: float = math.nan
     """q: mean squared error between the prey's observations in the parallel planning world and
     in the real one."""
@@ -118,6 +120,24 @@ class BayesLabA(_BPRFamily):
 
     def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
         omega = self.models.accuracy.log_likelihood(signals.accuracy, signals.policy)
+        return [*super()._log_likelihoods(signals), omega]
+
+
+class BayesLabAAll(_BPRFamily):
+    """Bayes-Lab (A) with every opponent model: P with Omega(W | tau, pi, x) for all x of the
+    library, not only the x paired with the policy played (this project's variant, not the
+    paper's equation (9)). Each x_i reconstructs tau_i's actions best whatever the prey plays,
+    so the w of all x together point at the type even when the policy played is not its
+    response. Needs the predators' actions, as Bayes-Lab (A) does."""
+
+    name = "bayes-lab-a-all"
+    needs = frozenset({"library_accuracy"})
+
+    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        if signals.library_accuracy is None:
+            raise ValueError("bayes-lab-a-all needs the reconstruction accuracy of every model")
+        omega = self.models.library_accuracy.log_likelihood(signals.library_accuracy,
+                                                            signals.policy)
         return [*super()._log_likelihoods(signals), omega]
 
 
@@ -292,7 +312,8 @@ class Lag1Oracle(Oracle):
 
 DETECTORS: dict[str, type[Detector]] = {
     cls.name: cls
-    for cls in (BayesLab, BayesLabA, BPRPlus, DeepBPRPlus, BayesToMoP, Oracle, Lag1Oracle)
+    for cls in (BayesLab, BayesLabA, BayesLabAAll, BPRPlus, DeepBPRPlus, BayesToMoP, Oracle,
+                Lag1Oracle)
 }
 """Every detector and reference, by its command-line name."""
 

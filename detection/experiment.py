@@ -24,6 +24,7 @@ from detection.detectors import DETECTORS, Detector, EpisodeSignals, make_detect
 from detection.offline import load_offline
 from detection.rollouts import (
     PlayedEpisodes,
+    library_accuracies,
     planning_similarity,
     play_episodes,
     reconstruction_accuracy,
@@ -122,7 +123,8 @@ def run_interval(
     run_of = np.array([r for _, r in worlds])
     detectors: list[Detector] = [make_detector(d, models) for d in detector_of]
     needs = np.array([sorted(DETECTORS[d].needs) for d in detector_of], dtype=object)
-    wants = {s: np.array([s in n for n in needs]) for s in ("accuracy", "similarity", "sightings")}
+    wants = {s: np.array([s in n for n in needs])
+             for s in ("accuracy", "library_accuracy", "similarity", "sightings")}
     agents = [library[name].agent() for name in names]
     n = len(worlds)
     rewards = np.zeros((n, episodes))
@@ -157,6 +159,7 @@ def run_interval(
                 policy=int(policies[w]), reward=float(signals["reward"][w]),
                 caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
                 similarity=float(signals["similarity"][w]),
+                library_accuracy=signals["library_accuracy"][w],
                 sighting_log_likelihood=signals["sightings"][w]))
             beliefs[w] = det.belief()
         rewards[:, e] = signals["reward"]
@@ -164,7 +167,7 @@ def run_interval(
         right_policy[:, e] = policies == true
         if observers:
             record = EpisodeRecord(interval, e, detector_of, run_of, true, policies, beliefs,
-                                   _per_world_episodes(played, key_of, wants["similarity"]),
+                                   _select_worlds(played, key_of, wants["similarity"]),
                                    signals)
             for observer in observers:
                 observer(record)
@@ -200,7 +203,7 @@ def _signals(
     signals: dict[str, np.ndarray] = {
         "reward": played.episodic_rewards, "caught": played.caught,
         "accuracy": np.full(n, math.nan), "similarity": np.full(n, math.nan),
-        "sightings": np.empty(n, dtype=object)}
+        "sightings": np.empty(n, dtype=object), "library_accuracy": np.empty(n, dtype=object)}
     if wants["accuracy"].any() or wants["similarity"].any():
         recon = reconstructions(agents, played, policies)
         accuracy = reconstruction_accuracy(played, recon)
@@ -209,6 +212,10 @@ def _signals(
             q, predicted = planning_similarity(played, recon)
             signals["similarity"][similarity_rows] = q
             signals["planning_prey_positions"] = predicted  # (T, len(similarity_rows), 2)
+    rows = np.flatnonzero(wants["library_accuracy"])
+    if len(rows):
+        signals["library_accuracy"][rows] = list(library_accuracies(
+            agents, _select_worlds(played, rows)))
     if wants["sightings"].any():
         world = library.world
         owner, features, actions = sightings(played, world.predator_speed * world.dt)
@@ -228,22 +235,26 @@ def _per_world(
     out = {"reward": signals["reward"][key_of], "caught": signals["caught"][key_of],
            "accuracy": np.where(wants["accuracy"], signals["accuracy"][key_of], math.nan),
            "similarity": np.where(wants["similarity"], signals["similarity"][key_of], math.nan),
-           "sightings": np.where(wants["sightings"], signals["sightings"][key_of], None)}
+           "sightings": np.where(wants["sightings"], signals["sightings"][key_of], None),
+           "library_accuracy": np.where(wants["library_accuracy"],
+                                        signals["library_accuracy"][key_of], None)}
     if "planning_prey_positions" in signals:
         forked = np.searchsorted(key_fork, key_of[wants["similarity"]])
         out["planning_prey_positions"] = signals["planning_prey_positions"][:, forked]
     return out
 
 
-def _per_world_episodes(
-    played: PlayedEpisodes, key_of: np.ndarray, forked: np.ndarray
+def _select_worlds(
+    played: PlayedEpisodes, rows: np.ndarray, forked: np.ndarray | None = None
 ) -> PlayedEpisodes:
-    """The played episodes as every world saw them (for observers); `forked` marks the worlds
-    whose planning world is drawn (their rows of `planning_prey_positions`, in order)."""
-    return PlayedEpisodes(played.obs[:, key_of], played.actions[:, key_of],
-                          played.predator_actions[:, key_of], played.rewards[:, key_of],
-                          played.collisions[:, key_of], played.vision[:, key_of],
-                          played.positions[:, key_of], None, np.flatnonzero(forked))
+    """The episodes of worlds `rows` of `played` (with repeats: as every world saw them, for
+    observers); `forked` marks the selected worlds whose planning world is drawn (their rows of
+    `planning_prey_positions`, in order)."""
+    start_worlds = np.flatnonzero(forked) if forked is not None else np.zeros(0, np.int64)
+    return PlayedEpisodes(played.obs[:, rows], played.actions[:, rows],
+                          played.predator_actions[:, rows], played.rewards[:, rows],
+                          played.collisions[:, rows], played.vision[:, rows],
+                          played.positions[:, rows], None, start_worlds)
 
 
 def _interval_worker(library: Library, config: ExperimentConfig, interval: int, progress: bool,

@@ -14,6 +14,9 @@ class SignalModel:
     """Gaussians N(mean[tau, pi], std[tau, pi]^2) of one episodic signal.
 
     Rows are the opponent types tau (the predators' policies), columns the response policies pi.
+    A third axis, when present, is the opponent model x that measured the signal
+    (Omega(W | tau, pi, x) for every x of the library, not only the one paired with pi): the
+    signal is then one value per x, independent given (tau, pi), and their log-likelihoods add.
     """
 
     mean: np.ndarray
@@ -21,21 +24,23 @@ class SignalModel:
 
     def __post_init__(self) -> None:
         mean, std = np.asarray(self.mean, dtype=np.float64), np.asarray(self.std, dtype=np.float64)
-        if mean.shape != std.shape or mean.ndim != 2:
-            raise ValueError(f"mean and std must be equal (n_tau, n_pi) arrays: {mean.shape}, "
-                             f"{std.shape}")
+        if mean.shape != std.shape or mean.ndim not in (2, 3):
+            raise ValueError(f"mean and std must be equal (n_tau, n_pi[, n_x]) arrays: "
+                             f"{mean.shape}, {std.shape}")
         object.__setattr__(self, "mean", mean)
         object.__setattr__(self, "std", std)
 
-    def log_likelihood(self, value: float, policy: int) -> np.ndarray:
-        """(n_tau,) log N(value; mean[tau, policy], std[tau, policy]^2) for every tau."""
-        return log_pdf(value, self.mean[:, policy], self.std[:, policy])
+    def log_likelihood(self, value: float | np.ndarray, policy: int) -> np.ndarray:
+        """(n_tau,) log N(value; mean[tau, policy], std[tau, policy]^2) for every tau; with the
+        x axis, `value` holds one signal per x and the result is the sum over x."""
+        log_p = log_pdf(value, self.mean[:, policy], self.std[:, policy])
+        return log_p if self.mean.ndim == 2 else log_p.sum(axis=1)
 
-    def to_dict(self) -> dict[str, list[list[float]]]:
+    def to_dict(self) -> dict[str, list]:
         return {"mean": self.mean.tolist(), "std": self.std.tolist()}
 
     @classmethod
-    def from_dict(cls, data: dict[str, list[list[float]]]) -> SignalModel:
+    def from_dict(cls, data: dict[str, list]) -> SignalModel:
         return cls(np.array(data["mean"]), np.array(data["std"]))
 
 
@@ -47,6 +52,8 @@ class OfflineModels:
     performance: SignalModel
     accuracy: SignalModel
     similarity: SignalModel
+    library_accuracy: SignalModel
+    """Omega over every opponent model x: (n_tau, n_pi, n_x); `accuracy` is its x = pi slice."""
     win_rate: np.ndarray
     """(n_tau, n_pi) fraction of offline episodes in which the prey was never caught."""
     u_max: float
@@ -54,12 +61,14 @@ class OfflineModels:
 
     def to_dict(self) -> dict[str, object]:
         return {"performance": self.performance.to_dict(), "accuracy": self.accuracy.to_dict(),
-                "similarity": self.similarity.to_dict(), "win_rate": self.win_rate.tolist(),
-                "u_max": self.u_max}
+                "similarity": self.similarity.to_dict(),
+                "library_accuracy": self.library_accuracy.to_dict(),
+                "win_rate": self.win_rate.tolist(), "u_max": self.u_max}
 
     @classmethod
     def from_dict(cls, data: dict) -> OfflineModels:
         return cls(SignalModel.from_dict(data["performance"]),
                    SignalModel.from_dict(data["accuracy"]),
-                   SignalModel.from_dict(data["similarity"]), np.array(data["win_rate"]),
+                   SignalModel.from_dict(data["similarity"]),
+                   SignalModel.from_dict(data["library_accuracy"]), np.array(data["win_rate"]),
                    float(data["u_max"]))

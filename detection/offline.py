@@ -2,7 +2,9 @@
 
 For every tau_i and every library pair (pi_j, x_j), K episodes of pi_j against tau_i give K
 samples of the episodic reward u, of x_j's reconstruction accuracy w and of the planning
-similarity q; a Gaussian is fitted to each (48 in all, with stated std floors). The same episodes
+similarity q; a Gaussian is fitted to each (48 in all, with stated std floors). The
+reconstruction accuracy of every other x of the library is fitted too (Omega(W | tau, pi, x) for
+all x: 64 Gaussians, for the `bayes-lab-a-all` detector). The same episodes
 train Deep BPR+'s opponent models on what the prey saw. Everything is stored in the library's
 `extras["offline"]`.
 """
@@ -17,6 +19,7 @@ from tqdm import tqdm
 from detection.gaussian import fit_gaussian
 from detection.models import OfflineModels, SignalModel
 from detection.rollouts import (
+    library_accuracies,
     planning_similarity,
     play_episodes,
     reconstruction_accuracy,
@@ -59,6 +62,7 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
     agents = [library[name].agent() for name in names]
     world = library.world
     samples = {s: np.zeros((n, n, k)) for s in ("reward", "accuracy", "similarity", "caught")}
+    samples["library_accuracy"] = np.zeros((n, n, k, n))
     sight_features, sight_actions = [], []
     for i in tqdm(range(n), desc="offline models (per tau)", disable=not progress):
         policies = np.repeat(np.arange(n), k)  # world j * K + e plays pi_j
@@ -70,20 +74,26 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
         signals = {"reward": episodes.episodic_rewards,
                    "accuracy": reconstruction_accuracy(episodes, recon),
                    "similarity": planning_similarity(episodes, recon)[0],
-                   "caught": episodes.caught.astype(float)}
+                   "caught": episodes.caught.astype(float),
+                   "library_accuracy": library_accuracies(agents, episodes)}
         for name, values in signals.items():
-            samples[name][i] = values.reshape(n, k)
+            samples[name][i] = values.reshape(n, k, *values.shape[1:])
         _, features, actions = sightings(episodes, world.predator_speed * world.dt)
         sight_features.append(features)
         sight_actions.append(actions)
 
-    def model(signal: str) -> SignalModel:
-        fits = [[fit_gaussian(samples[signal][i, j], STD_FLOORS[signal]) for j in range(n)]
-                for i in range(n)]
-        return SignalModel(np.array([[g.mean for g in row] for row in fits]),
-                           np.array([[g.std for g in row] for row in fits]))
+    def model(signal: str, floor: str) -> SignalModel:
+        x = samples[signal]  # (n_tau, n_pi, K) or, one value per opponent model, (..., K, n_x)
+        per_x = x if x.ndim == 4 else x[..., None]
+        fits = [[[fit_gaussian(per_x[i, j, :, m], STD_FLOORS[floor])
+                  for m in range(per_x.shape[3])] for j in range(n)] for i in range(n)]
+        mean = np.array([[[g.mean for g in cell] for cell in row] for row in fits])
+        std = np.array([[[g.std for g in cell] for cell in row] for row in fits])
+        return SignalModel(mean, std) if x.ndim == 4 else SignalModel(mean[..., 0], std[..., 0])
 
-    models = OfflineModels(model("reward"), model("accuracy"), model("similarity"),
+    models = OfflineModels(model("reward", "reward"), model("accuracy", "accuracy"),
+                           model("similarity", "similarity"),
+                           model("library_accuracy", "accuracy"),
                            win_rate=1.0 - samples["caught"].mean(axis=2),
                            u_max=0.1 * world.episode_steps)
     rho = SightingModels(n, world.half_size, seed=config.seed)

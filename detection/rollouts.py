@@ -142,6 +142,15 @@ def reconstruction_accuracy(episodes: PlayedEpisodes, reconstructed: np.ndarray)
     return (reconstructed == episodes.predator_actions).mean(axis=(0, 2))
 
 
+def library_accuracies(agents: Sequence[Agent], episodes: PlayedEpisodes) -> np.ndarray:
+    """(N, n_x) the reconstruction accuracy w of every opponent model x of the library on every
+    world's episode, whatever policy the world played."""
+    n = episodes.actions.shape[1]
+    return np.stack([reconstruction_accuracy(episodes,
+                                             reconstructions(agents, episodes, np.full(n, x)))
+                     for x in range(len(agents))], axis=1)
+
+
 def planning_similarity(
     episodes: PlayedEpisodes, reconstructed: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -135,8 +135,11 @@ def save_library(library: Library, path: str | os.PathLike[str]) -> Path:
         pairs = []
         for name, pair in library.pairs.items():
             filename = f"{name}.safetensors"
+            # One metadata key: safetensors writes a dict's keys in no fixed order, and the
+            # file's bytes (and the manifest's sha256) must not depend on the process.
             save_file(pair.state_dict(), str(tmp / filename),
-                      metadata={"opponent": name, "format_version": str(FORMAT_VERSION)})
+                      metadata={"bayes-lab": json.dumps({"format_version": FORMAT_VERSION,
+                                                         "opponent": name})})
             pairs.append({
                 "opponent": name,
                 "weights": filename,
@@ -154,6 +157,7 @@ def save_library(library: Library, path: str | os.PathLike[str]) -> Path:
             "extras": library.extras,
         }
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, allow_nan=False) + "\n")
+        _default_permissions(tmp)
         old = None
         if target.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
@@ -165,6 +169,16 @@ def save_library(library: Library, path: str | os.PathLike[str]) -> Path:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return target
+
+
+def _default_permissions(folder: Path) -> None:
+    """Give a folder made by mkdtemp (0700) and its files the modes a plain mkdir and open
+    would have (0777 and 0666 less the umask)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    folder.chmod(0o777 & ~umask)
+    for file in folder.iterdir():
+        file.chmod(0o666 & ~umask)
 
 
 def _load_pair(folder: Path, entry: dict[str, Any], world: WorldConfig) -> TrainedPair:

@@ -1,5 +1,8 @@
 """Detectors on synthetic offline models with hand-chosen Gaussians."""
 
+import math
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -26,6 +29,10 @@ def models() -> OfflineModels:
         performance=_model(9.5, -20.0, 1.0, 15.0),
         accuracy=_model(0.8, 0.4, 0.05, 0.08),
         similarity=_model(0.05, 0.8, 0.03, 0.3),
+        # x_i reconstructs tau_i's actions best whatever pi is played: [tau, pi, x]
+        library_accuracy=SignalModel(
+            np.where(np.eye(N, dtype=bool)[:, None, :], 0.7, 0.35).repeat(N, axis=1),
+            np.full((N, N, N), 0.08)),
         win_rate=np.where(np.eye(N, dtype=bool), 0.8, 0.1),
         u_max=10.0,
     )
@@ -34,8 +41,11 @@ def models() -> OfflineModels:
 def _signals(models: OfflineModels, tau: int, policy: int, rng) -> EpisodeSignals:
     draw = lambda m: rng.normal(m.mean[tau, policy], m.std[tau, policy])  # noqa: E731
     reward = draw(models.performance)
+    library = models.library_accuracy
     return EpisodeSignals(policy=policy, reward=reward, caught=reward < 9.0,
                           accuracy=draw(models.accuracy), similarity=draw(models.similarity),
+                          library_accuracy=rng.normal(library.mean[tau, policy],
+                                                      library.std[tau, policy]),
                           sighting_log_likelihood=np.zeros(N))
 
 
@@ -53,8 +63,8 @@ def _play(name: str, models: OfflineModels, schedule: list[int], seed: int = 0) 
 
 
 def test_every_name_is_registered_and_unknown_names_are_refused(models):
-    assert set(DETECTORS) == {"bayes-lab", "bayes-lab-a", "bpr-plus", "deep-bpr-plus",
-                              "bayes-tomop", "oracle", "lag1-oracle"}
+    assert set(DETECTORS) == {"bayes-lab", "bayes-lab-a", "bayes-lab-a-all", "bpr-plus",
+                              "deep-bpr-plus", "bayes-tomop", "oracle", "lag1-oracle"}
     with pytest.raises(ValueError, match="unknown detector 'bpr'"):
         make_detector("bpr", models)
 
@@ -82,6 +92,31 @@ def test_signals_with_more_information_detect_better_than_rewards_alone(models):
         )
         return right / (30 * len(schedule))
     assert accuracy("bayes-lab-a") > accuracy("bpr-plus") + 0.05
+
+
+def test_library_model_likelihood_sums_over_the_opponent_models():
+    # Two types, two policies, two models; by hand: log N(x; m, s) = -((x-m)/s)^2/2 - log s
+    # - log(2 pi)/2, summed over the two models x.
+    mean = np.array([[[0.5, 0.2], [0.0, 0.0]], [[0.1, 0.6], [0.0, 0.0]]])
+    std = np.array([[[0.1, 0.2], [1.0, 1.0]], [[0.1, 0.1], [1.0, 1.0]]])
+    w = np.array([0.4, 0.4])
+    got = SignalModel(mean, std).log_likelihood(w, 0)
+    c = math.log(2 * math.pi)
+    tau0 = (-0.5 * 1.0 - math.log(0.1) - c / 2) + (-0.5 * 1.0 - math.log(0.2) - c / 2)
+    tau1 = (-0.5 * 9.0 - math.log(0.1) - c / 2) + (-0.5 * 4.0 - math.log(0.1) - c / 2)
+    assert got == pytest.approx([tau0, tau1], abs=1e-12)
+
+
+def test_every_opponent_model_detects_better_than_the_played_ones_alone(models):
+    # The played x_pi's own w only says "tau_pi or not"; all models together name the type.
+    blunt = replace(models, accuracy=_model(0.7, 0.35, 0.08, 0.08),
+                    performance=_model(9.0, 8.0, 1.0, 1.0))
+    schedule = [1, 1, 1, 2, 2, 2, 0, 0, 0, 3, 3, 3] * 2
+    def accuracy(name):
+        right = sum(np.sum(np.array(_play(name, blunt, schedule, seed)) == schedule)
+                    for seed in range(30))
+        return right / (30 * len(schedule))
+    assert accuracy("bayes-lab-a-all") > accuracy("bayes-lab-a") + 0.1
 
 
 def test_deep_bpr_plus_without_sightings_is_bpr_plus(models):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -399,6 +401,22 @@ def test_library_save_load_round_trip(tmp_path):
     assert load_library(path).names == ["vertical"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["lib"]
     assert sorted(p.name for p in path.iterdir()) == ["manifest.json", "vertical.safetensors"]
+
+
+def test_library_saves_are_byte_identical_and_readable_by_others(tmp_path):
+    library = _library()
+    old_umask = os.umask(0o022)
+    try:
+        paths = [save_library(library, tmp_path / f"lib{k}") for k in range(4)]
+    finally:
+        os.umask(old_umask)
+    files = sorted(p.name for p in paths[0].iterdir())
+    for path in paths[1:]:
+        assert sorted(p.name for p in path.iterdir()) == files
+        for name in files:
+            assert (path / name).read_bytes() == (paths[0] / name).read_bytes(), name
+    assert stat.S_IMODE(paths[0].stat().st_mode) == 0o755
+    assert {stat.S_IMODE((paths[0] / name).stat().st_mode) for name in files} == {0o644}
 
 
 def _refused(path: Path, match: str, **kwargs) -> None:
