@@ -6,7 +6,7 @@ from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.env import PredatorPreyEnv, Snapshot
 from sim.opponents import OPPONENT_NAMES, OPPONENTS
 
-ENV_ID = "BayesLab/PredatorPrey-v0"
+ENV_ID = "BayesLab/PredatorPrey-v1"
 
 if ENV_ID not in registry:
     register(id=ENV_ID, entry_point="sim.env:PredatorPreyEnv",

@@ -23,7 +23,7 @@ class WorldConfig:
     """Mass of the prey and of each predator (kg); equal masses share contact impulses evenly."""
     prey_speed: float = 1.2
     """Target speed of the prey when it moves (m/s)."""
-    predator_speed: float = 0.7
+    predator_speed: float = 0.55
     """Target speed of a predator when it moves (m/s)."""
     max_speed: float = 1.6
     """Largest speed reported for a body after a step (m/s): contacts can push a body past its
@@ -50,11 +50,11 @@ class WorldConfig:
     """Steps per episode; the episode is truncated after this many."""
     align_threshold: float = 0.3
     """`vertical` / `horizontal`: the priority axis counts as closed below this distance (m)."""
-    greedy_noise: float = 0.1
+    greedy_noise: float = 0.05
     """`vertical` / `horizontal`: probability of a uniformly random action instead."""
-    circling_noise: float = 0.3
+    circling_noise: float = 0.15
     """`clockwise` / `counterclockwise`: probability of a uniformly random action instead."""
-    circling_angle_deg: float = 50.0
+    circling_angle_deg: float = 35.0
     """`clockwise` / `counterclockwise`: angle (degrees) between the heading and the line to the
     prey; 0 is straight pursuit, 90 a pure orbit."""
 

@@ -116,6 +116,9 @@ class PredatorPreyEnv(gym.Env):
     then on this env and every fork agree bit for bit.
 
     ## Version history
+    - v1: predators at 0.55 m/s (was 0.7), greedy noise 0.05 (was 0.1), circling noise 0.15 at
+      35 degrees (was 0.3 at 50): with v0's constants the circling predators were so weak that
+      one evasive policy answered all of them, and no policy library was worth reusing.
     - v0: first release.
     """
 

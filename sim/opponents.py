@@ -68,7 +68,7 @@ def _circling(
 def clockwise(offsets: np.ndarray, noise: np.ndarray, config: WorldConfig) -> np.ndarray:
     """tau_3, clockwise pursuit: spiral in on the prey while orbiting it clockwise, so that a
     predator's moves come in the sequence right, down, left, up. Takes a random action with
-    probability `circling_noise`, so it is far more random than tau_1 and tau_2."""
+    probability `circling_noise`, so it is more random than tau_1 and tau_2."""
     return _circling(offsets, noise, config, +1.0)
 
 

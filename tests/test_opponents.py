@@ -27,13 +27,16 @@ def test_horizontal_closes_horizontal_distance_first():
 
 
 def test_circling_policies_cycle_in_their_orders():
-    # A predator north, east, south and west of the prey (offsets point from it to the prey).
-    around = [[0.0, -1.0], [-1.0, 0.0], [0.0, 1.0], [1.0, 0.0]]
+    # A predator north-east, south-east, south-west and north-west of the prey (offsets point
+    # from it to the prey). The heading is the line to the prey turned by the circling angle,
+    # so for any angle in (0, 90) degrees the diagonal's move is the axis on the turned side.
+    around = [[-1.0, -1.0], [-1.0, 1.0], [1.0, 1.0], [1.0, -1.0]]
     cw = OPPONENTS["clockwise"](np.array(around)[None], np.full((1, 4, 2), 0.999), CONFIG)
     ccw = OPPONENTS["counterclockwise"](np.array(around)[None], np.full((1, 4, 2), 0.999), CONFIG)
-    # Clockwise: north -> right, east -> down, south -> left, west -> up.
-    assert cw[0].tolist() == [RIGHT, DOWN, LEFT, UP]
-    # Counterclockwise: north -> left, west -> down, south -> right, east -> up.
+    # Clockwise: north-east -> down, south-east -> left, south-west -> up, north-west -> right.
+    assert cw[0].tolist() == [DOWN, LEFT, UP, RIGHT]
+    # Counterclockwise: north-east -> left, south-east -> up, south-west -> right, north-west
+    # -> down.
     assert ccw[0].tolist() == [LEFT, UP, RIGHT, DOWN]
 
 
