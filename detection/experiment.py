@@ -214,8 +214,9 @@ def _signals(
             signals["planning_prey_positions"] = predicted  # (T, len(similarity_rows), 2)
     rows = np.flatnonzero(wants["library_accuracy"])
     if len(rows):
-        signals["library_accuracy"][rows] = list(library_accuracies(
-            agents, _select_worlds(played, rows)))
+        for w, values in zip(rows, library_accuracies(agents, _select_worlds(played, rows)),
+                             strict=True):
+            signals["library_accuracy"][w] = values
     if wants["sightings"].any():
         world = library.world
         owner, features, actions = sightings(played, world.predator_speed * world.dt)
