@@ -23,6 +23,11 @@ def test_offline_models_are_stored_and_reloaded(library):
     assert (models.performance.std >= 0.1).all() and (models.similarity.std >= 1e-3).all()
     assert np.array_equal(models.accuracy.mean, load_offline(lib)[0].accuracy.mean)
     assert ((models.win_rate >= 0) & (models.win_rate <= 1)).all()
+    # Omega of every model x: its x = pi slice is the paper's Omega, from the same episodes.
+    assert models.library_accuracy.mean.shape == (4, 4, 4)
+    for j in range(4):
+        assert models.library_accuracy.mean[:, j, j] == pytest.approx(models.accuracy.mean[:, j],
+                                                                      abs=1e-3)
 
 
 def test_experiment_is_deterministic_and_complete(library):
