@@ -52,8 +52,10 @@ class TrainConfig:
     """Encoder samples (and as many prior samples) per MMD estimate."""
     obs_coef: float = 1.0
     """Weight of the predator-observation MSE in the opponent model's loss."""
-    action_coef: float = 1.0
-    """Weight of the predator-action cross-entropy in the opponent model's loss."""
+    action_coef: float = 3.0
+    """Weight of the predator-action cross-entropy in the opponent model's loss (the actions
+    are what the detectors read: with 3.0, x_2 reconstructed 0.81 of them against 0.76 with
+    1.0, at 3M steps and latent_dim 16)."""
     checkpoint_every: int = 50
     """Batches of episodes between checkpoints (when a checkpoint path is given)."""
     torch_threads: int = 1
