@@ -7,11 +7,13 @@ count too). The reference, measured in the same run, steps a bare `sim.vector` o
 size with a random prey for as many world-steps: the ratio experiment / reference is the cost of
 everything that is not physics (the agents' networks, the signals, the detectors).
 
-It also extrapolates to the paper's scale, 500 runs at 4 intervals on `--workers` processes
-(one interval each at a time), from the time per run measured here.
+The time does not scale linearly down from the paper's 500 runs: small runs pay the networks'
+per-call overhead on small batches (10 runs here cost 3.8 s a run; the 500-run experiment at 4
+intervals took 27 minutes on 2 processes, 1.6 s a run and interval), so time the paper's scale
+itself with `bayeslab evaluate --runs 500`.
 
 Usage:
-    .venv/bin/python benchmarks/experiment_scale.py [--runs 25] [--library PATH] [--workers 2]
+    .venv/bin/python benchmarks/experiment_scale.py [--runs 25] [--library PATH]
 """
 
 from __future__ import annotations
@@ -36,7 +38,6 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=25)
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
-    parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -72,13 +73,11 @@ def main() -> None:
     reference = time.perf_counter() - start
 
     every = len(DETECTORS) * args.runs * played["episodes"] * steps
-    full = elapsed / args.runs * 500 * 4 / min(args.workers, 4) / 60
     print(f"experiment: {args.runs} runs x {len(DETECTORS)} detectors, interval 10: "
           f"{elapsed:.1f} s, {world_steps:,} world-steps played "
           f"({world_steps / every:.2f} of one episode per detector and run, planning included)")
     print(f"reference: the same world-steps in a bare vector of {mean_size} worlds: "
           f"{reference:.1f} s; ratio experiment / reference = {elapsed / reference:.2f}")
-    print(f"paper scale (500 runs x 4 intervals, {args.workers} processes): about {full:.0f} min")
 
 
 if __name__ == "__main__":
