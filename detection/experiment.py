@@ -198,7 +198,8 @@ def _signals(
     rho: SightingModels,
     library: Library,
 ) -> dict[str, np.ndarray]:
-    """The signals of every world's episode that some detector needs (NaN elsewhere)."""
+    """The signals of every world's episode that some detector needs (NaN elsewhere; None for
+    the per-world arrays, sightings and library accuracies)."""
     n = len(policies)
     signals: dict[str, np.ndarray] = {
         "reward": played.episodic_rewards, "caught": played.caught,
