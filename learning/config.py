@@ -18,8 +18,9 @@ class TrainConfig:
     """Run seed: weights, sampling, the VAE's noise and every world layout derive from it."""
     num_envs: int = 64
     """Worlds stepped together; one update uses num_envs * rollout_steps transitions."""
-    total_timesteps: int = 4_000_000
-    """World steps of experience, rounded up to whole batches of num_envs episodes."""
+    total_timesteps: int = 8_000_000
+    """World steps of experience, rounded up to whole batches of num_envs episodes (against
+    `vertical`, 4M steps gave 8.63 and 6M 8.97 mean reward)."""
     rollout_steps: int = 10
     """Steps per world between updates; must divide the episode length (100)."""
     gamma: float = 0.99

@@ -36,8 +36,9 @@ from learning.models import ActorCritic, ModelConfig, OpponentModel, build_model
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAMES
 
-FORMAT_VERSION = 1
-"""Version of the on-disk layout; `load_library` accepts only this one."""
+FORMAT_VERSION = 2
+"""Version of the on-disk layout; `load_library` accepts only this one (2: the policies read
+`learning.models.PolicyFeatures`, so format 1's weights have another input width)."""
 
 MANIFEST = "manifest.json"
 

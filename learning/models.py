@@ -26,6 +26,12 @@ from sim.scenario import OBS_DIM, PREDATOR_OBS_DIM
 FEATURE_DIM = OBS_DIM + 2 * N_PREDATORS + N_PREDATORS + 2 * N_OBSTACLES
 """Width of `ObservationFeatures`' output: 14 + 6 + 3 + 4 = 27."""
 
+PROXIMITY_DIM = 5 * N_PREDATORS + 4 + 3 * N_OBSTACLES
+"""Width of what `PolicyFeatures` appends: 15 (predators) + 4 (walls) + 6 (obstacles) = 25."""
+
+POLICY_FEATURE_DIM = FEATURE_DIM + PROXIMITY_DIM
+"""Width of `PolicyFeatures`' output: 27 + 25 = 52."""
+
 LOGVAR_RANGE = (-10.0, 4.0)
 """The encoder's log-variance is clamped to this range (numerical safety of exp)."""
 
@@ -80,6 +86,56 @@ class ObservationFeatures(nn.Module):
                           obstacle_offsets.flatten(-2)], dim=-1)
 
 
+class PolicyFeatures(ObservationFeatures):
+    """`ObservationFeatures` followed by how close the bodies around the prey are (the policy's
+    input; the opponent model keeps the plain features).
+
+    A body at centre distance d from the prey has closeness c = max(0, 1 - d / vision_radius):
+    1 at the prey's centre, 0 at the edge of its sight and beyond. Appended (25 numbers):
+
+    * the seen predators sorted nearest first: c, the unit direction from the prey (2) and c
+      times it (2); zeros for an unseen predator (15);
+    * c of the four walls' faces, at +x, +y, -x, -y (distance from the prey's centre) (4);
+    * each obstacle's c (2), and c times its unit direction (4).
+
+    Why: on the offsets alone, a policy trained 2M steps against `vertical` ran into a predator it
+    could see and pushed it for ten steps (5.97 mean reward, 0.71 of the episodes untouched);
+    with these features, the same training reached 8.38 (0.91). Sorting puts the nearest
+    predator in the same slot whichever predator it is, so one reaction is learned, not three.
+
+    Args:
+        world: the world's constants.
+    """
+
+    def __init__(self, world: WorldConfig = DEFAULT_CONFIG) -> None:
+        super().__init__(world)
+        self.reach = float(world.vision_radius) / self.half_size  # in units of half_size
+
+    def _closeness(self, distance: Tensor) -> Tensor:
+        return (1.0 - distance / self.reach).clamp(min=0.0)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        """(..., 14) observations in metres -> (..., POLICY_FEATURE_DIM) features."""
+        base = super().forward(obs)
+        offsets = base[..., 14:20].unflatten(-1, (N_PREDATORS, 2))
+        seen = base[..., 20:23]
+        distance = offsets.norm(dim=-1).clamp(min=1e-6)
+        close = self._closeness(distance) * seen
+        unit = offsets / distance.unsqueeze(-1) * seen.unsqueeze(-1)
+        order = torch.argsort(close, dim=-1, descending=True, stable=True)
+        close = close.gather(-1, order).unsqueeze(-1)
+        unit = unit.gather(-2, order.unsqueeze(-1).expand(*order.shape, 2))
+        predators = torch.cat([close, unit, close * unit], dim=-1).flatten(-2)
+        prey = base[..., 0:2]
+        walls = self._closeness(torch.cat([1.0 - prey, 1.0 + prey], dim=-1))
+        obstacles = base[..., 23:27].unflatten(-1, (N_OBSTACLES, 2))
+        gap = obstacles.norm(dim=-1).clamp(min=1e-6)
+        obstacle_close = self._closeness(gap)
+        obstacle_dirs = obstacles / gap.unsqueeze(-1) * obstacle_close.unsqueeze(-1)
+        return torch.cat([base, predators, walls, obstacle_close, obstacle_dirs.flatten(-2)],
+                         dim=-1)
+
+
 def _layer(n_in: int, n_out: int, std: float = math.sqrt(2.0)) -> nn.Linear:
     """A linear layer with orthogonal weights of gain `std` and zero bias (CleanRL's init)."""
     layer = nn.Linear(n_in, n_out)
@@ -89,7 +145,8 @@ def _layer(n_in: int, n_out: int, std: float = math.sqrt(2.0)) -> nn.Linear:
 
 
 class ActorCritic(nn.Module):
-    """The response policy pi(a | o, z) and its critic V(o, z): two separate tanh MLPs.
+    """The response policy pi(a | o, z) and its critic V(o, z): two separate tanh MLPs on
+    `PolicyFeatures` of o and on z.
 
     `forward` detaches z, so the A2C loss can never send gradients into the opponent model that
     produced it (paper, section 3.1).
@@ -101,8 +158,8 @@ class ActorCritic(nn.Module):
 
     def __init__(self, config: ModelConfig, world: WorldConfig = DEFAULT_CONFIG) -> None:
         super().__init__()
-        self.features = ObservationFeatures(world)
-        n_in = FEATURE_DIM + config.latent_dim
+        self.features = PolicyFeatures(world)
+        n_in = POLICY_FEATURE_DIM + config.latent_dim
         h = config.policy_hidden
         self.actor = nn.Sequential(_layer(n_in, h), nn.Tanh(), _layer(h, h), nn.Tanh(),
                                    _layer(h, N_ACTIONS, std=0.01))

@@ -21,9 +21,11 @@ from learning.library import FORMAT_VERSION, Library, TrainedPair, load_library,
 from learning.losses import a2c_loss, gae, mmd2, rbf_kernel, reconstruction_loss, vae_loss
 from learning.models import (
     FEATURE_DIM,
+    POLICY_FEATURE_DIM,
     ModelConfig,
     ObservationFeatures,
     OpponentModel,
+    PolicyFeatures,
     build_models,
 )
 from learning.train import Trainer, derive_seed, train, train_library, world_seeds
@@ -185,6 +187,24 @@ def test_features_normalise_and_flag_unseen_predators():
                           atol=1e-6)
     assert f[20:23].tolist() == [1.0, 0.0, 1.0]
     assert torch.allclose(f[23:27], torch.tensor([-1.8, -0.6, 2.1, 1.8]) / half, atol=1e-6)
+
+
+def test_policy_features_say_how_close_bodies_are_nearest_predator_first():
+    # Vision 2.5 m, so closeness c = 1 - d / 2.5. Prey at (2.5, -3); predator 0 at (2.5, -1)
+    # (d 2, c 0.2, up), predator 1 unseen, predator 2 at (1.5, -3) (d 1, c 0.6, left); walls
+    # +x 1.5 (c 0.4) and -y 1.0 (c 0.6) away, the others out of sight; obstacle 0 at (2.5, -0.5)
+    # (d 2.5, c 0), obstacle 1 at (0.5, -3) (d 2, c 0.2, left).
+    obs = torch.tensor([[2.5, -3.0, 0.0, 0.0, 2.5, -1.0, -5.0, -5.0, 1.5, -3.0,
+                         2.5, -0.5, 0.5, -3.0]])
+    f = PolicyFeatures(DEFAULT_CONFIG)(obs)[0]
+    assert f.shape == (POLICY_FEATURE_DIM,)
+    assert torch.equal(f[:FEATURE_DIM], ObservationFeatures(DEFAULT_CONFIG)(obs)[0])
+    expected = [0.6, -1, 0, -0.6, 0,  # predator 2, the nearest
+                0.2, 0, 1, 0, 0.2,  # predator 0
+                0, 0, 0, 0, 0,  # predator 1, not seen
+                0.4, 0, 0, 0.6,  # walls +x, +y, -x, -y
+                0, 0.2, 0, 0, -0.2, 0]  # obstacles' closeness, then closeness * direction
+    assert torch.allclose(f[FEATURE_DIM:], torch.tensor(expected), atol=1e-6)
 
 
 def test_build_models_is_seeded_and_leaves_global_rng_alone():
