@@ -96,7 +96,7 @@ class Agent:
                              f"got {tuple(o.shape)}")
         mean, logvar, self._state = self.model.encode_step(o, self._prev, self._state)
         z = mean if self.greedy else self.model.sample(mean, logvar, self.generator)
-        logits, _ = self.policy(o, z)
+        logits = self.policy.logits(o, z)
         if self.greedy:
             actions = logits.argmax(-1)
         else:

@@ -20,7 +20,8 @@ class TrainConfig:
     """Worlds stepped together; one update uses num_envs * rollout_steps transitions."""
     total_timesteps: int = 8_000_000
     """World steps of experience, rounded up to whole batches of num_envs episodes (against
-    `vertical`, 4M steps gave 8.63 and 6M 8.97 mean reward)."""
+    `vertical`, on 512 held-out episodes: 8.63 mean reward after 4M steps, 8.97 after 6M and
+    9.10 after 8M)."""
     rollout_steps: int = 10
     """Steps per world between updates; must divide the episode length (100)."""
     gamma: float = 0.99

@@ -176,8 +176,15 @@ class ActorCritic(nn.Module):
         Returns:
             logits (..., 5) and values (...).
         """
-        x = torch.cat([self.features(obs), z.detach()], dim=-1)
+        x = self._inputs(obs, z)
         return self.actor(x), self.critic(x).squeeze(-1)
+
+    def logits(self, obs: Tensor, z: Tensor) -> Tensor:
+        """Policy logits alone (acting needs no value): `forward(obs, z)[0]`, bit for bit."""
+        return self.actor(self._inputs(obs, z))
+
+    def _inputs(self, obs: Tensor, z: Tensor) -> Tensor:
+        return torch.cat([self.features(obs), z.detach()], dim=-1)
 
 
 class OpponentModel(nn.Module):

@@ -219,6 +219,13 @@ def test_build_models_is_seeded_and_leaves_global_rng_alone():
     assert not _states_equal(p1.state_dict(), p3.state_dict())
 
 
+def test_policy_logits_alone_are_forwards_logits_bit_for_bit():
+    policy, _ = build_models(TINY_MODEL, seed=0)
+    g = torch.Generator().manual_seed(1)
+    obs, z = torch.randn(32, 14, generator=g), torch.randn(32, TINY_MODEL.latent_dim, generator=g)
+    assert torch.equal(policy.logits(obs, z), policy(obs, z)[0])
+
+
 def test_a2c_loss_never_reaches_the_vae_weights():
     policy, model = build_models(TINY_MODEL, seed=0)
     g = torch.Generator().manual_seed(0)
