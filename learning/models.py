@@ -121,7 +121,7 @@ class PolicyFeatures(ObservationFeatures):
         seen = base[..., 20:23]
         distance = offsets.norm(dim=-1).clamp(min=1e-6)
         close = self._closeness(distance) * seen
-        unit = offsets / distance.unsqueeze(-1) * seen.unsqueeze(-1)
+        unit = offsets / distance.unsqueeze(-1)  # zero for an unseen one: its offset is zero
         order = torch.argsort(close, dim=-1, descending=True, stable=True)
         close = close.gather(-1, order).unsqueeze(-1)
         unit = unit.gather(-2, order.unsqueeze(-1).expand(*order.shape, 2))
