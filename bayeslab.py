@@ -151,7 +151,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.order:
         order = tuple(opponent_index(name) for name in args.order.split(","))
     config = ExperimentConfig(runs=args.runs, intervals=args.intervals,
-                              detectors=tuple(args.detectors), seed=args.seed, order=order)
+                              detectors=tuple(args.detectors), seed=args.seed, order=order,
+                              reward_likelihood=args.reward_likelihood)
     from viz.cli import experiment_observers
 
     _, library = _load_library(args.library)
@@ -234,6 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
     offline.set_defaults(run=_offline)
 
     from detection.detectors import DETECTORS
+    from detection.models import REWARD_LIKELIHOODS
 
     evaluate = commands.add_parser("evaluate", help="Algorithm 2: the paper's experiment")
     evaluate.add_argument("--runs", type=int, default=10, help="runs per interval and detector")
@@ -244,6 +246,10 @@ def build_parser() -> argparse.ArgumentParser:
                           help=f"detectors to compare (default all: {', '.join(DETECTORS)})")
     evaluate.add_argument("--order", help="explicit switching order, comma-separated names")
     evaluate.add_argument("--seed", type=int, default=0, help="seed of schedules and worlds")
+    evaluate.add_argument("--reward-likelihood", default="split", choices=REWARD_LIKELIHOODS,
+                          help="how the BPR-family beliefs read the episodic reward: split "
+                               "(caught or not, then a Gaussian; default) or gaussian (the "
+                               "paper's P)")
     evaluate.add_argument("--library", help="policy library folder (default: the shipped one)")
     evaluate.add_argument("--workers", type=int, default=os.cpu_count() or 1,
                           help="processes (intervals in parallel; same results as one)")

@@ -18,7 +18,7 @@ import numpy as np
 
 from detection.belief import belief_probs, uniform_log_belief, update_log_belief
 from detection.gaussian import log_pdf, normal_cdf
-from detection.models import OfflineModels
+from detection.models import OfflineModels, RewardLikelihood
 from detection.selection import bpr_pi
 
 BELIEF_FLOOR = 0.01
@@ -56,9 +56,12 @@ class Detector(ABC):
     name: ClassVar[str]
     needs: ClassVar[frozenset[str]] = frozenset()
 
-    def __init__(self, models: OfflineModels) -> None:
+    def __init__(self, models: OfflineModels, *,
+                 reward_likelihood: RewardLikelihood = "split") -> None:
         self.models = models
         self.n_types = models.performance.mean.shape[0]
+        # How the BPR family's belief update reads u; Bayes-ToMoP keeps its paper's Gaussian.
+        self.reward_likelihood = reward_likelihood
         self.reset()
 
     @abstractmethod
@@ -79,7 +82,8 @@ class Detector(ABC):
 
 
 class _BPRFamily(Detector):
-    """Belief in log space, BPR-EI (equation (8), a probability of improvement) over P."""
+    """Belief in log space, BPR-EI (equation (8), a probability of improvement) over P. The
+    belief reads u by `reward_likelihood` (`OfflineModels.reward_log_likelihood`)."""
 
     def reset(self) -> None:
         self._log_belief = uniform_log_belief(self.n_types)
@@ -92,7 +96,8 @@ class _BPRFamily(Detector):
         return belief_probs(self._log_belief)
 
     def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
-        return [self.models.performance.log_likelihood(signals.reward, signals.policy)]
+        return [self.models.reward_log_likelihood(signals.reward, signals.caught, signals.policy,
+                                                  self.reward_likelihood)]
 
     def update(self, signals: EpisodeSignals) -> None:
         self._log_belief = update_log_belief(self._log_belief, self._log_likelihoods(signals),
@@ -206,10 +211,10 @@ class BayesToMoP(Detector):
     likelihood_floor: ClassVar[float] = 1e-4
     window: ClassVar[int] = 26
 
-    def __init__(self, models: OfflineModels) -> None:
+    def __init__(self, models: OfflineModels, **kwargs) -> None:
         best_win = np.diag(models.win_rate).mean()
         self.delta = 0.8 * float(best_win)
-        super().__init__(models)
+        super().__init__(models, **kwargs)
 
     def reset(self) -> None:
         n = self.n_types
@@ -318,8 +323,9 @@ DETECTORS: dict[str, type[Detector]] = {
 """Every detector and reference, by its command-line name."""
 
 
-def make_detector(name: str, models: OfflineModels) -> Detector:
+def make_detector(name: str, models: OfflineModels, *,
+                  reward_likelihood: RewardLikelihood = "split") -> Detector:
     """A fresh detector by name; a clear ValueError for an unknown one."""
     if name not in DETECTORS:
         raise ValueError(f"unknown detector {name!r}; known: {', '.join(DETECTORS)}")
-    return DETECTORS[name](models)
+    return DETECTORS[name](models, reward_likelihood=reward_likelihood)

@@ -21,6 +21,7 @@ import torch
 from tqdm import tqdm
 
 from detection.detectors import DETECTORS, Detector, EpisodeSignals, make_detector
+from detection.models import REWARD_LIKELIHOODS, RewardLikelihood
 from detection.offline import load_offline
 from detection.rollouts import (
     PlayedEpisodes,
@@ -57,6 +58,9 @@ class ExperimentConfig:
     order: tuple[int, ...] | None = None
     """Explicit switching order (policy indices); default: the paper's at interval 10, else a
     seeded draw per run that never repeats a policy twice in a row."""
+    reward_likelihood: RewardLikelihood = "split"
+    """How the BPR-family detectors' beliefs read u: "split" (caught or not, then a Gaussian of
+    u if caught) or "gaussian" (the paper's P); see `OfflineModels.reward_log_likelihood`."""
 
     def __post_init__(self) -> None:
         unknown = [d for d in self.detectors if d not in DETECTORS]
@@ -64,6 +68,9 @@ class ExperimentConfig:
             raise ValueError(f"unknown detector {unknown[0]!r}; known: {', '.join(DETECTORS)}")
         if not self.detectors:
             raise ValueError("no detector to run")
+        if self.reward_likelihood not in REWARD_LIKELIHOODS:
+            raise ValueError(f"unknown reward likelihood {self.reward_likelihood!r}; known: "
+                             f"{', '.join(REWARD_LIKELIHOODS)}")
         if self.runs < 1 or self.episodes < 1:
             raise ValueError("runs and episodes must be at least 1")
         for interval in self.intervals:
@@ -121,7 +128,9 @@ def run_interval(
     worlds = [(d, r) for d in config.detectors for r in range(runs)]
     detector_of = [d for d, _ in worlds]
     run_of = np.array([r for _, r in worlds])
-    detectors: list[Detector] = [make_detector(d, models) for d in detector_of]
+    detectors: list[Detector] = [make_detector(d, models,
+                                               reward_likelihood=config.reward_likelihood)
+                                 for d in detector_of]
     needs = np.array([sorted(DETECTORS[d].needs) for d in detector_of], dtype=object)
     wants = {s: np.array([s in n for n in needs])
              for s in ("accuracy", "library_accuracy", "similarity", "sightings")}

@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
 from detection.gaussian import log_pdf
+
+RewardLikelihood = Literal["split", "gaussian"]
+"""How a belief update reads the episodic reward u (`OfflineModels.reward_log_likelihood`)."""
+REWARD_LIKELIHOODS: tuple[str, ...] = ("split", "gaussian")
 
 
 @dataclass(frozen=True)
@@ -58,12 +63,43 @@ class OfflineModels:
     """(n_tau, n_pi) fraction of offline episodes in which the prey was never caught."""
     u_max: float
     """The largest episodic reward (every step uncaught), the upper end of BPR-EI's integral."""
+    win_probability: np.ndarray
+    """(n_tau, n_pi) P(never caught | tau, pi) by the rule of succession, (wins + 1) / (K + 2):
+    never 0 or 1, so one surprising episode cannot rule a type out."""
+    caught_reward: SignalModel
+    """Gaussians of u over the offline episodes in which the prey was caught."""
+
+    def reward_log_likelihood(self, reward: float, caught: bool, policy: int,
+                              kind: RewardLikelihood = "split") -> np.ndarray:
+        """(n_tau,) log-likelihood of one episode's reward u under every type, after playing
+        `policy`.
+
+        "gaussian" is the paper's performance model, log N(u; mu[tau, pi], sigma[tau, pi]^2).
+        "split" reads u as the two things it is. With the shipped library the prey is never
+        caught in most episodes of every pair, and then u is exactly U_max whatever the type;
+        a Gaussian density at U_max would instead favour the type whose Gaussian is narrowest,
+        the played response's own, and keep the belief where it is. So:
+            log P(u | tau, pi) = log p_win(tau, pi)                        if never caught,
+                                 log(1 - p_win) + log N(u; mu_c, sigma_c^2)  otherwise,
+        with p_win = `win_probability` and (mu_c, sigma_c) = `caught_reward`.
+        """
+        if kind == "gaussian":
+            return self.performance.log_likelihood(reward, policy)
+        if kind != "split":
+            raise ValueError(f"unknown reward likelihood {kind!r}; known: "
+                             f"{', '.join(REWARD_LIKELIHOODS)}")
+        p_win = self.win_probability[:, policy]
+        if not caught:
+            return np.log(p_win)
+        return np.log1p(-p_win) + self.caught_reward.log_likelihood(reward, policy)
 
     def to_dict(self) -> dict[str, object]:
         return {"performance": self.performance.to_dict(), "accuracy": self.accuracy.to_dict(),
                 "similarity": self.similarity.to_dict(),
                 "library_accuracy": self.library_accuracy.to_dict(),
-                "win_rate": self.win_rate.tolist(), "u_max": self.u_max}
+                "win_rate": self.win_rate.tolist(), "u_max": self.u_max,
+                "win_probability": self.win_probability.tolist(),
+                "caught_reward": self.caught_reward.to_dict()}
 
     @classmethod
     def from_dict(cls, data: dict) -> OfflineModels:
@@ -71,4 +107,5 @@ class OfflineModels:
                    SignalModel.from_dict(data["accuracy"]),
                    SignalModel.from_dict(data["similarity"]),
                    SignalModel.from_dict(data["library_accuracy"]), np.array(data["win_rate"]),
-                   float(data["u_max"]))
+                   float(data["u_max"]), np.array(data["win_probability"]),
+                   SignalModel.from_dict(data["caught_reward"]))

@@ -2,7 +2,9 @@
 
 For every tau_i and every library pair (pi_j, x_j), K episodes of pi_j against tau_i give K
 samples of the episodic reward u, of x_j's reconstruction accuracy w and of the planning
-similarity q; a Gaussian is fitted to each (48 in all, with stated std floors). The
+similarity q; a Gaussian is fitted to each (48 in all, with stated std floors). For the
+belief's reading of u (`OfflineModels.reward_log_likelihood`), the probability that the prey is
+never caught and a Gaussian of u over the episodes in which it is are fitted too. The
 reconstruction accuracy of every other x of the library is fitted too (Omega(W | tau, pi, x) for
 all x: 64 Gaussians, for the `bayes-lab-a-all` detector). The same episodes
 train Deep BPR+'s opponent models on what the prey saw. Everything is stored in the library's
@@ -48,6 +50,32 @@ class OfflineConfig:
     """Seed of the episodes' world layouts and of the sighting models' weights."""
 
 
+def fit_caught_reward(
+    rewards: np.ndarray, caught: np.ndarray, std_floor: float
+) -> tuple[np.ndarray, SignalModel]:
+    """The "split" reward model of `OfflineModels.reward_log_likelihood` from K episodes a pair.
+
+    Args:
+        rewards: (n_tau, n_pi, K) episodic rewards u.
+        caught: (n_tau, n_pi, K) bool, whether the prey was caught in the episode.
+        std_floor: the smallest std of the caught episodes' Gaussians.
+
+    Returns:
+        (n_tau, n_pi) p_win = (wins + 1) / (K + 2), and the Gaussians of u over each pair's
+        caught episodes. A pair caught fewer than twice gets the Gaussian of all the caught
+        episodes of the library (of all its episodes, if fewer than two were caught).
+    """
+    k = rewards.shape[2]
+    win_probability = ((~caught).sum(axis=2) + 1.0) / (k + 2.0)
+    pooled = fit_gaussian(rewards[caught] if caught.sum() >= 2 else rewards, std_floor)
+    mean, std = np.empty(rewards.shape[:2]), np.empty(rewards.shape[:2])
+    for index in np.ndindex(*rewards.shape[:2]):
+        lost = rewards[index][caught[index]]
+        fit = fit_gaussian(lost, std_floor) if len(lost) >= 2 else pooled
+        mean[index], std[index] = fit.mean, fit.std
+    return win_probability, SignalModel(mean, std)
+
+
 def offline_seeds(seed: int, tau: int, n: int) -> list[int]:
     """World seeds of the offline episodes against tau_i (a branch of their own)."""
     sequence = np.random.SeedSequence(seed, spawn_key=(_OFFLINE, tau))
@@ -61,7 +89,8 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
     n, k = len(names), config.episodes
     agents = [library[name].agent() for name in names]
     world = library.world
-    samples = {s: np.zeros((n, n, k)) for s in ("reward", "accuracy", "similarity", "caught")}
+    samples = {s: np.zeros((n, n, k)) for s in ("reward", "accuracy", "similarity")}
+    samples["caught"] = np.zeros((n, n, k), dtype=bool)
     samples["library_accuracy"] = np.zeros((n, n, k, n))
     sight_features, sight_actions = [], []
     for i in tqdm(range(n), desc="offline models (per tau)", disable=not progress):
@@ -74,7 +103,7 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
         signals = {"reward": episodes.episodic_rewards,
                    "accuracy": reconstruction_accuracy(episodes, recon),
                    "similarity": planning_similarity(episodes, recon)[0],
-                   "caught": episodes.caught.astype(float),
+                   "caught": episodes.caught,
                    "library_accuracy": library_accuracies(agents, episodes)}
         for name, values in signals.items():
             samples[name][i] = values.reshape(n, k, *values.shape[1:])
@@ -91,11 +120,14 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
         std = np.array([[[g.std for g in cell] for cell in row] for row in fits])
         return SignalModel(mean, std) if x.ndim == 4 else SignalModel(mean[..., 0], std[..., 0])
 
+    win_probability, caught_reward = fit_caught_reward(samples["reward"], samples["caught"],
+                                                       STD_FLOORS["reward"])
     models = OfflineModels(model("reward", "reward"), model("accuracy", "accuracy"),
                            model("similarity", "similarity"),
                            model("library_accuracy", "accuracy"),
                            win_rate=1.0 - samples["caught"].mean(axis=2),
-                           u_max=0.1 * world.episode_steps)
+                           u_max=0.1 * world.episode_steps, win_probability=win_probability,
+                           caught_reward=caught_reward)
     rho = SightingModels(n, world.half_size, seed=config.seed)
     losses = rho.fit(sight_features, sight_actions)
     entry = {"config": asdict(config), "std_floors": STD_FLOORS, "models": models.to_dict(),

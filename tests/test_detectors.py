@@ -24,7 +24,8 @@ def _model(diag_mean, off_mean, diag_std, off_std) -> SignalModel:
 
 @pytest.fixture
 def models() -> OfflineModels:
-    # Rewards barely tell the off-diagonal pairs apart; w and q do.
+    # Rewards barely tell the off-diagonal pairs apart; w and q do. Signals are drawn from the
+    # "split" reward model (win or not, then the caught episode's reward).
     return OfflineModels(
         performance=_model(9.5, -20.0, 1.0, 15.0),
         accuracy=_model(0.8, 0.4, 0.05, 0.08),
@@ -35,14 +36,17 @@ def models() -> OfflineModels:
             np.full((N, N, N), 0.08)),
         win_rate=np.where(np.eye(N, dtype=bool), 0.8, 0.1),
         u_max=10.0,
+        win_probability=np.where(np.eye(N, dtype=bool), 0.8, 0.1),
+        caught_reward=_model(5.0, -20.0, 2.0, 15.0),
     )
 
 
 def _signals(models: OfflineModels, tau: int, policy: int, rng) -> EpisodeSignals:
     draw = lambda m: rng.normal(m.mean[tau, policy], m.std[tau, policy])  # noqa: E731
-    reward = draw(models.performance)
+    caught = bool(rng.random() >= models.win_probability[tau, policy])
+    reward = draw(models.caught_reward) if caught else models.u_max
     library = models.library_accuracy
-    return EpisodeSignals(policy=policy, reward=reward, caught=reward < 9.0,
+    return EpisodeSignals(policy=policy, reward=reward, caught=caught,
                           accuracy=draw(models.accuracy), similarity=draw(models.similarity),
                           library_accuracy=rng.normal(library.mean[tau, policy],
                                                       library.std[tau, policy]),
@@ -190,3 +194,43 @@ def test_sighting_log_likelihoods_are_tempered_sums_per_world():
     assert np.allclose(l_t[0], logp[:, :3].sum(axis=1))
     assert np.array_equal(l_t[1], np.zeros(N))  # no sighting: plain BPR+
     assert np.allclose(l_t[2], logp[:, 3:].sum(axis=1) * MAX_FACTORS / 25)
+
+
+def test_split_reward_likelihood_by_hand(models):
+    # Policy 1 played: p_win = (0.1, 0.8, 0.1, 0.1); caught rewards N(-20, 15^2), but N(5, 2^2)
+    # for tau_2. log N(x; m, s) = -((x - m) / s)^2 / 2 - log s - log(2 pi) / 2.
+    won = models.reward_log_likelihood(10.0, False, 1)
+    assert won == pytest.approx(np.log([0.1, 0.8, 0.1, 0.1]), abs=1e-12)
+    c = 0.5 * math.log(2 * math.pi)
+    off = math.log(0.9) - 0.5 * (23.0 / 15.0) ** 2 - math.log(15.0) - c
+    own = math.log(0.2) - 0.5 * 1.0 - math.log(2.0) - c
+    lost = models.reward_log_likelihood(3.0, True, 1)
+    assert lost == pytest.approx([off, own, off, off], abs=1e-12)
+    gaussian = models.reward_log_likelihood(3.0, True, 1, "gaussian")
+    assert np.array_equal(gaussian, models.performance.log_likelihood(3.0, 1))
+    with pytest.raises(ValueError, match="unknown reward likelihood 'tobit'"):
+        models.reward_log_likelihood(3.0, True, 1, "tobit")
+
+
+def test_an_uncaught_episode_moves_the_belief_by_the_win_probabilities_alone(models):
+    # From the uniform belief, one uncaught episode of policy 1: beta ∝ p_win(., 1); the
+    # Gaussian P would also weigh each type by how narrow its Gaussian is at u = U_max.
+    flat = replace(models, performance=_model(9.5, 9.5, 1.0, 1.0))
+    detector = make_detector("bpr-plus", flat)
+    detector.update(EpisodeSignals(policy=1, reward=10.0, caught=False))
+    assert detector.belief() == pytest.approx(np.array([0.1, 0.8, 0.1, 0.1]) / 1.1, abs=1e-12)
+    paper = make_detector("bpr-plus", flat, reward_likelihood="gaussian")
+    paper.update(EpisodeSignals(policy=1, reward=10.0, caught=False))
+    assert paper.belief() == pytest.approx(np.full(N, 0.25), abs=1e-12)
+
+
+def test_fit_caught_reward_by_hand():
+    from detection.offline import fit_caught_reward
+
+    rewards = np.array([[[10.0, 10.0, 10.0, 4.0], [10.0, 2.0, 6.0, 10.0]]])
+    caught = rewards < 10.0
+    p_win, lost = fit_caught_reward(rewards, caught, std_floor=0.1)
+    assert p_win == pytest.approx(np.array([[4 / 6, 3 / 6]]), abs=1e-12)
+    # Pair 1 was caught once: it takes the Gaussian of all caught episodes, u = 4, 2, 6.
+    assert lost.mean == pytest.approx(np.array([[4.0, 4.0]]), abs=1e-12)
+    assert lost.std == pytest.approx(np.array([[math.sqrt(8 / 3), 2.0]]), abs=1e-12)
