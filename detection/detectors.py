@@ -211,10 +211,11 @@ class BayesToMoP(Detector):
     likelihood_floor: ClassVar[float] = 1e-4
     window: ClassVar[int] = 26
 
-    def __init__(self, models: OfflineModels, **kwargs) -> None:
+    def __init__(self, models: OfflineModels, *,
+                 reward_likelihood: RewardLikelihood = "split") -> None:
         best_win = np.diag(models.win_rate).mean()
         self.delta = 0.8 * float(best_win)
-        super().__init__(models, **kwargs)
+        super().__init__(models, reward_likelihood=reward_likelihood)
 
     def reset(self) -> None:
         n = self.n_types

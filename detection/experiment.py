@@ -21,7 +21,7 @@ import torch
 from tqdm import tqdm
 
 from detection.detectors import DETECTORS, Detector, EpisodeSignals, make_detector
-from detection.models import REWARD_LIKELIHOODS, RewardLikelihood
+from detection.models import RewardLikelihood, check_reward_likelihood
 from detection.offline import load_offline
 from detection.rollouts import (
     PlayedEpisodes,
@@ -68,9 +68,7 @@ class ExperimentConfig:
             raise ValueError(f"unknown detector {unknown[0]!r}; known: {', '.join(DETECTORS)}")
         if not self.detectors:
             raise ValueError("no detector to run")
-        if self.reward_likelihood not in REWARD_LIKELIHOODS:
-            raise ValueError(f"unknown reward likelihood {self.reward_likelihood!r}; known: "
-                             f"{', '.join(REWARD_LIKELIHOODS)}")
+        check_reward_likelihood(self.reward_likelihood)
         if self.runs < 1 or self.episodes < 1:
             raise ValueError("runs and episodes must be at least 1")
         for interval in self.intervals:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -11,7 +11,14 @@ from detection.gaussian import log_pdf
 
 RewardLikelihood = Literal["split", "gaussian"]
 """How a belief update reads the episodic reward u (`OfflineModels.reward_log_likelihood`)."""
-REWARD_LIKELIHOODS: tuple[str, ...] = ("split", "gaussian")
+REWARD_LIKELIHOODS: tuple[str, ...] = get_args(RewardLikelihood)
+
+
+def check_reward_likelihood(kind: str) -> None:
+    """A clear ValueError for a reward likelihood that is not one of `REWARD_LIKELIHOODS`."""
+    if kind not in REWARD_LIKELIHOODS:
+        raise ValueError(f"unknown reward likelihood {kind!r}; known: "
+                         f"{', '.join(REWARD_LIKELIHOODS)}")
 
 
 @dataclass(frozen=True)
@@ -83,11 +90,9 @@ class OfflineModels:
                                  log(1 - p_win) + log N(u; mu_c, sigma_c^2)  otherwise,
         with p_win = `win_probability` and (mu_c, sigma_c) = `caught_reward`.
         """
+        check_reward_likelihood(kind)
         if kind == "gaussian":
             return self.performance.log_likelihood(reward, policy)
-        if kind != "split":
-            raise ValueError(f"unknown reward likelihood {kind!r}; known: "
-                             f"{', '.join(REWARD_LIKELIHOODS)}")
         p_win = self.win_probability[:, policy]
         if not caught:
             return np.log(p_win)

@@ -55,6 +55,8 @@ def test_bad_experiment_inputs_are_clear_errors():
         ExperimentConfig(detectors=("nope",))
     with pytest.raises(ValueError, match="at least 1"):
         ExperimentConfig(intervals=(0,))
+    with pytest.raises(ValueError, match="reward likelihood 'tobit'; known: split, gaussian"):
+        ExperimentConfig(reward_likelihood="tobit")
 
 
 def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, capsys):
