@@ -75,6 +75,11 @@ def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, capsys):
     assert bayeslab.main(["evaluate", "--order", "vertical,diagonal", "--out",
                           str(tmp_path)]) == 2
     assert "unknown opponent policy 'diagonal'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        bayeslab.main(["evaluate", "--reward-likelihood", "tobit", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'tobit'" in err[0]
 
 
 def test_processes_give_the_results_of_one(library):
