@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
 
 import numpy as np
 import torch
@@ -36,6 +34,7 @@ from detection.schedule import schedule
 from detection.sighting_models import SightingModels
 from learning.agent import Agent
 from learning.library import Library
+from learning.processes import worker_pool
 from sim.vector import VectorPredatorPrey
 
 _SCHEDULE, _WORLDS = 21, 22  # seed-tree branches
@@ -291,7 +290,7 @@ def run_experiment(
         results = [run_interval(library, config, interval, observers=observers,
                                 progress=progress) for interval in config.intervals]
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        with worker_pool(workers) as pool:
             futures = [pool.submit(_interval_worker, library, config, interval, progress,
                                    1 + k % workers)
                        for k, interval in enumerate(config.intervals)]

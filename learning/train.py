@@ -24,9 +24,7 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, replace
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +38,7 @@ from learning.config import TrainConfig
 from learning.library import Library, TrainedPair
 from learning.losses import a2c_loss, gae, vae_loss
 from learning.models import build_models
+from learning.processes import worker_pool
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAMES, opponent_index
 from sim.vector import VectorPredatorPrey
@@ -486,7 +485,7 @@ def train_library(
         pairs = [train(c, world=world, checkpoint=p, progress=progress, observers=observers)
                  for c, p in zip(configs, checkpoints, strict=True)]
         return Library({p.opponent: p for p in pairs}, world)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with worker_pool(workers) as pool:
         futures = [pool.submit(_train_worker, c, world, p, progress, i % workers)
                    for i, (c, p) in enumerate(zip(configs, checkpoints, strict=True))]
         results = [f.result() for f in futures]

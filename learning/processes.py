@@ -1,0 +1,29 @@
+"""Worker processes that end with the command that started them."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+
+
+def worker_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of `workers` spawned processes, each of which exits once its parent is gone.
+
+    A pool's workers outlive a parent killed by a signal it cannot clean up after (SIGTERM,
+    SIGKILL) and would go on computing what nobody will read, holding the machine's cores; so
+    each worker checks once a second that the process that started it still runs.
+    """
+    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                               initializer=_exit_with_parent, initargs=(os.getpid(),))
+
+
+def _exit_with_parent(parent: int) -> None:
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)  # no cleanup to wait for: the results have no reader any more
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
