@@ -54,6 +54,8 @@ def _offline(args: argparse.Namespace) -> int:
                    "rows": "tau (predators)", "columns": "pi (prey policy)"},
         "reconstruction_accuracy": dict(zip(library.names, diag_accuracy.tolist(), strict=True)),
         "win_rate": models["win_rate"],
+        "win_probability": models["win_probability"],
+        "caught_reward": models["caught_reward"],
         "std_floors": entry["std_floors"],
     }
     _write_atomic(out / "offline.json", json.dumps(report, indent=2))

@@ -23,6 +23,9 @@ def test_offline_models_are_stored_and_reloaded(library):
     assert (models.performance.std >= 0.1).all() and (models.similarity.std >= 1e-3).all()
     assert np.array_equal(models.accuracy.mean, load_offline(lib)[0].accuracy.mean)
     assert ((models.win_rate >= 0) & (models.win_rate <= 1)).all()
+    k = lib.extras["offline"]["config"]["episodes"]
+    assert models.win_probability == pytest.approx((models.win_rate * k + 1) / (k + 2))
+    assert (models.caught_reward.std >= 0.1).all() and (models.caught_reward.mean < 10).all()
     # Omega of every model x: its x = pi slice is the paper's Omega, from the same episodes.
     assert models.library_accuracy.mean.shape == (4, 4, 4)
     for j in range(4):
