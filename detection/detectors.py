@@ -18,7 +18,7 @@ import numpy as np
 
 from detection.belief import belief_probs, uniform_log_belief, update_log_belief
 from detection.gaussian import log_pdf, normal_cdf
-from detection.models import OfflineModels, RewardLikelihood
+from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
 from detection.selection import bpr_pi
 
 BELIEF_FLOOR = 0.01
@@ -61,6 +61,7 @@ class Detector(ABC):
         self.models = models
         self.n_types = models.performance.mean.shape[0]
         # How the BPR family's belief update reads u; Bayes-ToMoP keeps its paper's Gaussian.
+        check_reward_likelihood(reward_likelihood)
         self.reward_likelihood = reward_likelihood
         self.reset()
 

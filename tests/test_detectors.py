@@ -210,6 +210,8 @@ def test_split_reward_likelihood_by_hand(models):
     assert np.array_equal(gaussian, models.performance.log_likelihood(3.0, 1))
     with pytest.raises(ValueError, match="unknown reward likelihood 'tobit'"):
         models.reward_log_likelihood(3.0, True, 1, "tobit")
+    with pytest.raises(ValueError, match="unknown reward likelihood 'tobit'"):
+        make_detector("bayes-lab-a", models, reward_likelihood="tobit")
 
 
 def test_an_uncaught_episode_moves_the_belief_by_the_win_probabilities_alone(models):
