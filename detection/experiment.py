@@ -35,6 +35,7 @@ from detection.sighting_models import SightingModels
 from learning.agent import Agent
 from learning.library import Library
 from learning.processes import worker_pool
+from sim.garbage import collect_when_told
 from sim.vector import VectorPredatorPrey
 
 _SCHEDULE, _WORLDS = 21, 22  # seed-tree branches
@@ -139,44 +140,47 @@ def run_interval(
 
     bar = tqdm(range(episodes), desc=f"interval {interval}", disable=not progress,
                position=bar_position, leave=bar_position == 0)
-    for e in bar:
-        true = schedules[run_of, e]
-        for det, tau in zip(detectors, true, strict=True):
-            if hasattr(det, "reveal"):
-                det.reveal(int(tau))
-        policies = np.array([det.choose() for det in detectors])
-        # An episode is a function of (run, episode, policy) alone: the layout, the schedule and
-        # the predators' noise come from the run's seeds and the agents are deterministic. So
-        # the detectors of a run that choose the same policy share one played episode.
-        keys, key_of = np.unique(run_of * n_types + policies, return_inverse=True)
-        key_run, key_policy = keys // n_types, keys % n_types
-        key_wants = {s: np.zeros(len(keys), dtype=bool) for s in wants}
-        for s, rows in wants.items():
-            np.logical_or.at(key_wants[s], key_of, rows)
-        key_fork = np.flatnonzero(key_wants["similarity"])
-        played = play_episodes(VectorPredatorPrey(len(keys), config=library.world), agents,
-                               key_policy, layout_seeds[key_run, e].tolist(),
-                               [names[t] for t in schedules[key_run, e]], fork_worlds=key_fork)
-        signals = _signals(played, agents, key_policy, key_wants, key_fork, rho, library)
-        signals = _per_world(signals, key_of, key_fork, wants)
-        beliefs = np.empty((n, n_types))
-        for w, det in enumerate(detectors):
-            det.update(EpisodeSignals(
-                policy=int(policies[w]), reward=float(signals["reward"][w]),
-                caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
-                similarity=float(signals["similarity"][w]),
-                library_accuracy=signals["library_accuracy"][w],
-                sighting_log_likelihood=signals["sightings"][w]))
-            beliefs[w] = det.belief()
-        rewards[:, e] = signals["reward"]
-        detected[:, e] = beliefs.argmax(axis=1) == true
-        right_policy[:, e] = policies == true
-        if observers:
-            record = EpisodeRecord(interval, e, detector_of, run_of, true, policies, beliefs,
-                                   _select_worlds(played, key_of, wants["similarity"]),
-                                   signals)
-            for observer in observers:
-                observer(record)
+    with collect_when_told() as collect:  # worlds are cyclic garbage: see sim.garbage
+        for e in bar:
+            true = schedules[run_of, e]
+            for det, tau in zip(detectors, true, strict=True):
+                if hasattr(det, "reveal"):
+                    det.reveal(int(tau))
+            policies = np.array([det.choose() for det in detectors])
+            # An episode is a function of (run, episode, policy) alone: the layout, the schedule and
+            # the predators' noise come from the run's seeds and the agents are deterministic. So
+            # the detectors of a run that choose the same policy share one played episode.
+            keys, key_of = np.unique(run_of * n_types + policies, return_inverse=True)
+            key_run, key_policy = keys // n_types, keys % n_types
+            key_wants = {s: np.zeros(len(keys), dtype=bool) for s in wants}
+            for s, rows in wants.items():
+                np.logical_or.at(key_wants[s], key_of, rows)
+            key_fork = np.flatnonzero(key_wants["similarity"])
+            played = play_episodes(VectorPredatorPrey(len(keys), config=library.world), agents,
+                                   key_policy, layout_seeds[key_run, e].tolist(),
+                                   [names[t] for t in schedules[key_run, e]], fork_worlds=key_fork)
+            signals = _signals(played, agents, key_policy, key_wants, key_fork, rho, library)
+            signals = _per_world(signals, key_of, key_fork, wants)
+            beliefs = np.empty((n, n_types))
+            for w, det in enumerate(detectors):
+                det.update(EpisodeSignals(
+                    policy=int(policies[w]), reward=float(signals["reward"][w]),
+                    caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
+                    similarity=float(signals["similarity"][w]),
+                    library_accuracy=signals["library_accuracy"][w],
+                    sighting_log_likelihood=signals["sightings"][w]))
+                beliefs[w] = det.belief()
+            rewards[:, e] = signals["reward"]
+            detected[:, e] = beliefs.argmax(axis=1) == true
+            right_policy[:, e] = policies == true
+            if observers:
+                record = EpisodeRecord(interval, e, detector_of, run_of, true, policies, beliefs,
+                                       _select_worlds(played, key_of, wants["similarity"]),
+                                       signals)
+                for observer in observers:
+                    observer(record)
+            del played, signals  # this episode's worlds, freed by the next line
+            collect()
 
     results = {}
     for d in config.detectors:

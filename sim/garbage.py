@@ -1,0 +1,39 @@
+"""Collecting the worlds' garbage once an episode instead of by allocation counts.
+
+A Pymunk space is a web of reference cycles (a body holds its shapes and each shape its body; the
+collision handlers hold the world that owns the space), so a discarded world is freed only by
+Python's cyclic garbage collector. Loops that build thousands of worlds an episode (the online
+experiment plays ~1,700 a step at the paper's scale) make the collector run by allocation count
+hundreds of times an episode, each time walking every live object: 14% of the experiment's time
+at 150 runs, growing with the number of worlds. One collection per episode, with everything
+that existed before the loop frozen out of it, frees the same garbage for a fraction of the cost.
+Collection never changes what the worlds compute.
+"""
+
+from __future__ import annotations
+
+import gc
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+
+@contextmanager
+def collect_when_told() -> Iterator[Callable[[], int]]:
+    """Inside the block the collector runs only when the yielded function is called.
+
+    On entry, automatic collection is switched off and every object alive is moved to the
+    collector's permanent generation (`gc.freeze`), so a call walks only what the block created.
+    On exit both are undone and automatic collection is restored as it was.
+
+    Yields:
+        `gc.collect`: call it once per episode, when the last episode's worlds are unreferenced.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    gc.freeze()
+    try:
+        yield gc.collect
+    finally:
+        gc.unfreeze()
+        if was_enabled:
+            gc.enable()
