@@ -215,8 +215,10 @@ def _signals(
         "reward": played.episodic_rewards, "caught": played.caught,
         "accuracy": np.full(n, math.nan), "similarity": np.full(n, math.nan),
         "sightings": np.empty(n, dtype=object), "library_accuracy": np.empty(n, dtype=object)}
-    if wants["accuracy"].any() or wants["similarity"].any():
-        recon = reconstructions(agents, played, policies)
+    own = np.flatnonzero(wants["accuracy"] | wants["similarity"])  # x of the policy played
+    if len(own):
+        recon = np.zeros_like(played.predator_actions)
+        recon[:, own] = reconstructions(agents, _select_worlds(played, own), policies[own])
         accuracy = reconstruction_accuracy(played, recon)
         signals["accuracy"] = np.where(wants["accuracy"], accuracy, math.nan)
         if len(similarity_rows):
