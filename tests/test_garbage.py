@@ -1,0 +1,45 @@
+import gc
+import weakref
+
+import numpy as np
+import pytest
+
+from sim.config import DEFAULT_CONFIG
+from sim.garbage import collect_when_told
+from sim.physics import PhysicsWorld
+
+
+def _world() -> PhysicsWorld:
+    agents = np.array([[0.0, 0.0], [2.0, 2.0], [-2.0, 2.0], [2.0, -2.0]])
+    return PhysicsWorld(DEFAULT_CONFIG, agents, np.zeros((4, 2)),
+                        np.array([[-2.0, -2.0], [3.0, 0.0]]), np.zeros(3, dtype=bool))
+
+
+def test_a_dropped_world_is_garbage_only_the_collector_frees():
+    with collect_when_told() as collect:
+        world = _world()
+        alive = weakref.ref(world)
+        del world
+        assert alive() is not None  # a reference cycle: dropping it does not free it
+        collect()
+        assert alive() is None
+
+
+def test_automatic_collection_is_off_inside_and_restored_after():
+    assert gc.isenabled()
+    with collect_when_told():
+        assert not gc.isenabled()
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+    with pytest.raises(RuntimeError), collect_when_told():
+        raise RuntimeError("the block failed")
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_a_disabled_collector_stays_disabled():
+    gc.disable()
+    try:
+        with collect_when_told():
+            pass
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
