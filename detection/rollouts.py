@@ -46,8 +46,9 @@ class PlayedEpisodes:
 
     @property
     def episodic_rewards(self) -> np.ndarray:
-        """(N,) u."""
-        return self.rewards.sum(axis=0)
+        """(N,) u, summed step after step: `sum(axis=0)` sums a one-world batch pairwise, which
+        rounds differently from the same world in a wider batch."""
+        return np.cumsum(self.rewards, axis=0)[-1]
 
     @property
     def caught(self) -> np.ndarray:
