@@ -10,6 +10,7 @@ those of playing every detector's episode separately, at a fraction of the cost.
 
 from __future__ import annotations
 
+import gc
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -101,6 +102,7 @@ def _seed_tree(seed: int, *key: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(seed, spawn_key=key)
 
 
+@collect_when_told()  # the worlds are cyclic garbage: see sim.garbage
 def run_interval(
     library: Library,
     config: ExperimentConfig,
@@ -140,47 +142,46 @@ def run_interval(
 
     bar = tqdm(range(episodes), desc=f"interval {interval}", disable=not progress,
                position=bar_position, leave=bar_position == 0)
-    with collect_when_told() as collect:  # worlds are cyclic garbage: see sim.garbage
-        for e in bar:
-            true = schedules[run_of, e]
-            for det, tau in zip(detectors, true, strict=True):
-                if hasattr(det, "reveal"):
-                    det.reveal(int(tau))
-            policies = np.array([det.choose() for det in detectors])
-            # An episode is a function of (run, episode, policy) alone: the layout, the schedule and
-            # the predators' noise come from the run's seeds and the agents are deterministic. So
-            # the detectors of a run that choose the same policy share one played episode.
-            keys, key_of = np.unique(run_of * n_types + policies, return_inverse=True)
-            key_run, key_policy = keys // n_types, keys % n_types
-            key_wants = {s: np.zeros(len(keys), dtype=bool) for s in wants}
-            for s, rows in wants.items():
-                np.logical_or.at(key_wants[s], key_of, rows)
-            key_fork = np.flatnonzero(key_wants["similarity"])
-            played = play_episodes(VectorPredatorPrey(len(keys), config=library.world), agents,
-                                   key_policy, layout_seeds[key_run, e].tolist(),
-                                   [names[t] for t in schedules[key_run, e]], fork_worlds=key_fork)
-            signals = _signals(played, agents, key_policy, key_wants, key_fork, rho, library)
-            signals = _per_world(signals, key_of, key_fork, wants)
-            beliefs = np.empty((n, n_types))
-            for w, det in enumerate(detectors):
-                det.update(EpisodeSignals(
-                    policy=int(policies[w]), reward=float(signals["reward"][w]),
-                    caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
-                    similarity=float(signals["similarity"][w]),
-                    library_accuracy=signals["library_accuracy"][w],
-                    sighting_log_likelihood=signals["sightings"][w]))
-                beliefs[w] = det.belief()
-            rewards[:, e] = signals["reward"]
-            detected[:, e] = beliefs.argmax(axis=1) == true
-            right_policy[:, e] = policies == true
-            if observers:
-                record = EpisodeRecord(interval, e, detector_of, run_of, true, policies, beliefs,
-                                       _select_worlds(played, key_of, wants["similarity"]),
-                                       signals)
-                for observer in observers:
-                    observer(record)
-            del played, signals  # this episode's worlds, freed by the next line
-            collect()
+    for e in bar:
+        true = schedules[run_of, e]
+        for det, tau in zip(detectors, true, strict=True):
+            if hasattr(det, "reveal"):
+                det.reveal(int(tau))
+        policies = np.array([det.choose() for det in detectors])
+        # An episode is a function of (run, episode, policy) alone: the layout, the schedule and
+        # the predators' noise come from the run's seeds and the agents are deterministic. So
+        # the detectors of a run that choose the same policy share one played episode.
+        keys, key_of = np.unique(run_of * n_types + policies, return_inverse=True)
+        key_run, key_policy = keys // n_types, keys % n_types
+        key_wants = {s: np.zeros(len(keys), dtype=bool) for s in wants}
+        for s, rows in wants.items():
+            np.logical_or.at(key_wants[s], key_of, rows)
+        key_fork = np.flatnonzero(key_wants["similarity"])
+        played = play_episodes(VectorPredatorPrey(len(keys), config=library.world), agents,
+                               key_policy, layout_seeds[key_run, e].tolist(),
+                               [names[t] for t in schedules[key_run, e]], fork_worlds=key_fork)
+        signals = _signals(played, agents, key_policy, key_wants, key_fork, rho, library)
+        signals = _per_world(signals, key_of, key_fork, wants)
+        beliefs = np.empty((n, n_types))
+        for w, det in enumerate(detectors):
+            det.update(EpisodeSignals(
+                policy=int(policies[w]), reward=float(signals["reward"][w]),
+                caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
+                similarity=float(signals["similarity"][w]),
+                library_accuracy=signals["library_accuracy"][w],
+                sighting_log_likelihood=signals["sightings"][w]))
+            beliefs[w] = det.belief()
+        rewards[:, e] = signals["reward"]
+        detected[:, e] = beliefs.argmax(axis=1) == true
+        right_policy[:, e] = policies == true
+        if observers:
+            record = EpisodeRecord(interval, e, detector_of, run_of, true, policies, beliefs,
+                                   _select_worlds(played, key_of, wants["similarity"]),
+                                   signals)
+            for observer in observers:
+                observer(record)
+        del played, signals  # this episode's worlds, freed by the next line
+        gc.collect()
 
     results = {}
     for d in config.detectors:

@@ -19,14 +19,15 @@ from contextlib import contextmanager
 
 @contextmanager
 def collect_when_told() -> Iterator[Callable[[], int]]:
-    """Inside the block the collector runs only when the yielded function is called.
+    """Inside the block (or the decorated function) the collector runs only when `gc.collect`
+    is called: once per episode, when the last episode's worlds are unreferenced.
 
     On entry, automatic collection is switched off and every object alive is moved to the
-    collector's permanent generation (`gc.freeze`), so a call walks only what the block created.
-    On exit both are undone and automatic collection is restored as it was.
+    collector's permanent generation (`gc.freeze`), so a collection walks only what the block
+    created. On exit both are undone and automatic collection is restored as it was.
 
     Yields:
-        `gc.collect`: call it once per episode, when the last episode's worlds are unreferenced.
+        `gc.collect`.
     """
     was_enabled = gc.isenabled()
     gc.disable()

@@ -43,3 +43,12 @@ def test_a_disabled_collector_stays_disabled():
         assert not gc.isenabled()
     finally:
         gc.enable()
+
+
+def test_as_a_decorator_the_collector_is_off_during_every_call():
+    @collect_when_told()
+    def collector_enabled() -> bool:
+        return gc.isenabled()
+
+    assert collector_enabled() is False and collector_enabled() is False
+    assert gc.isenabled()
