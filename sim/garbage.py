@@ -4,11 +4,10 @@ A Pymunk space is a web of reference cycles (a body holds its shapes and each sh
 collision handlers hold the world that owns the space), so a discarded world is freed only by
 Python's cyclic garbage collector. Loops that build thousands of worlds an episode (the online
 experiment at the paper's scale: one per run and policy played, and the planning forks) make
-the collector run by allocation count
-hundreds of times an episode, each time walking every live object: 14% of the experiment's time
-at 150 runs, growing with the number of worlds. One collection per episode, with everything
-that existed before the loop frozen out of it, frees the same garbage for a fraction of the cost.
-Collection never changes what the worlds compute.
+the collector run by allocation count hundreds of times an episode, each time walking every live
+object: 14% of the experiment's time at 150 runs, growing with the number of worlds. One
+collection per episode, with everything that existed before the loop frozen out of it, frees the
+same garbage for a fraction of the cost. Collection never changes what the worlds compute.
 """
 
 from __future__ import annotations
