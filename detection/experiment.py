@@ -216,10 +216,9 @@ def _signals(
         "reward": played.episodic_rewards, "caught": played.caught,
         "accuracy": np.full(n, math.nan), "similarity": np.full(n, math.nan),
         "sightings": np.empty(n, dtype=object), "library_accuracy": np.empty(n, dtype=object)}
-    own = np.flatnonzero(wants["accuracy"] | wants["similarity"])  # x of the policy played
-    if len(own):
-        recon = np.zeros_like(played.predator_actions)
-        recon[:, own] = reconstructions(agents, _select_worlds(played, own), policies[own])
+    own = wants["accuracy"] | wants["similarity"]  # read with x of the policy played
+    if own.any():
+        recon = reconstructions(agents, played, np.where(own, policies, -1))
         accuracy = reconstruction_accuracy(played, recon)
         signals["accuracy"] = np.where(wants["accuracy"], accuracy, math.nan)
         if len(similarity_rows):

@@ -90,9 +90,10 @@ class OfflineModels:
                                  log(1 - p_win) + log N(u; mu_c, sigma_c^2)  otherwise,
         with p_win = `win_probability` and (mu_c, sigma_c) = `caught_reward`.
         """
-        check_reward_likelihood(kind)
         if kind == "gaussian":
             return self.performance.log_likelihood(reward, policy)
+        if kind != "split":
+            check_reward_likelihood(kind)
         p_win = self.win_probability[:, policy]
         if not caught:
             return np.log(p_win)

@@ -129,9 +129,9 @@ def reconstructions(
     agents: Sequence[Agent], episodes: PlayedEpisodes, models_of: np.ndarray
 ) -> np.ndarray:
     """(T, N, 3) reconstructed predator actions of world i by the opponent model of
-    `agents[models_of[i]]`."""
-    out = np.empty_like(episodes.predator_actions)
-    for j in np.unique(models_of).tolist():
+    `agents[models_of[i]]`; a world with models_of[i] = -1 is not reconstructed (all -1)."""
+    out = np.full_like(episodes.predator_actions, -1)
+    for j in np.unique(models_of[models_of >= 0]).tolist():
         rows = np.flatnonzero(models_of == j)
         out[:, rows] = reconstruct_actions(agents[j].model, episodes.obs[:-1, rows],
                                            episodes.actions[:, rows])

@@ -13,27 +13,24 @@ same garbage for a fraction of the cost. Collection never changes what the world
 from __future__ import annotations
 
 import gc
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 
 
 @contextmanager
-def collect_when_told() -> Iterator[Callable[[], int]]:
+def collect_when_told() -> Iterator[None]:
     """Inside the block (or the decorated function) the collector runs only when `gc.collect`
     is called: once per episode, when the last episode's worlds are unreferenced.
 
     On entry, automatic collection is switched off and every object alive is moved to the
     collector's permanent generation (`gc.freeze`), so a collection walks only what the block
     created. On exit both are undone and automatic collection is restored as it was.
-
-    Yields:
-        `gc.collect`.
     """
     was_enabled = gc.isenabled()
     gc.disable()
     gc.freeze()
     try:
-        yield gc.collect
+        yield
     finally:
         gc.unfreeze()
         if was_enabled:

@@ -16,12 +16,12 @@ def _world() -> PhysicsWorld:
 
 
 def test_a_dropped_world_is_garbage_only_the_collector_frees():
-    with collect_when_told() as collect:
+    with collect_when_told():
         world = _world()
         alive = weakref.ref(world)
         del world
         assert alive() is not None  # a reference cycle: dropping it does not free it
-        collect()
+        gc.collect()
         assert alive() is None
 
 
