@@ -21,6 +21,15 @@ def _write_atomic(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _output_folder(path: str) -> Path:
+    """Create (if need be) the folder a command writes into; one-line error if it is a file."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def _load_library(path: str | None):
     import torch
 
@@ -39,10 +48,10 @@ def _offline(args: argparse.Namespace) -> int:
     from viz import figures
 
     where, library = _load_library(args.library)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _output_folder(args.out)
     entry = fit_offline(library, OfflineConfig(episodes=args.episodes, seed=args.seed))
-    library.save(where)
+    if args.library:
+        library.save(where)
     models = entry["models"]
     perf_mean, perf_std = np.array(models["performance"]["mean"]), np.array(
         models["performance"]["std"])
@@ -75,7 +84,9 @@ def _offline(args: argparse.Namespace) -> int:
         print(f"  {name:>16}: " + " ".join(f"{v:7.2f}" for v in row))
     print("reconstruction accuracy of x_i with pi_i against tau_i: "
           + ", ".join(f"{v:.3f}" for v in diag_accuracy))
-    print(f"offline models stored in the library at {where}")
+    print(f"offline models stored in the library at {where}" if args.library else
+          f"the shipped library at {where} is left as it is (give --library to store the "
+          "models in a library)")
     print(f"wrote {out / 'offline.json'} and " + ", ".join(p.name for p in written))
     return 0
 
@@ -85,9 +96,11 @@ def _train(args: argparse.Namespace) -> int:
     import shutil
 
     from learning.config import TrainConfig
+    from learning.library import check_library_target
     from learning.train import train_library
 
     out = Path(args.out)
+    check_library_target(out)  # before hours of training, not after
     checkpoints = out.with_name(out.name + ".checkpoints")  # survives an interruption
     checkpoints.mkdir(parents=True, exist_ok=True)
     config = TrainConfig(seed=args.seed)
@@ -158,8 +171,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from viz.cli import experiment_observers
 
     _, library = _load_library(args.library)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _output_folder(args.out)
     workers = 1 if args.record else args.workers  # the recorder lives in this process
     observers = experiment_observers(args, names=library.names, config=library.world)
     try:
@@ -211,28 +223,34 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from viz.cli import positive_int, seed_int
+
     parser = _Parser(prog="bayeslab", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser("demo", help="seeded demo rollouts of the world")
-    demo.add_argument("--episodes", type=int, default=5, help="episodes per opponent policy")
-    demo.add_argument("--seed", type=int, default=0, help="seed of layouts and prey actions")
+    demo.add_argument("--episodes", type=positive_int, default=5,
+                      help="episodes per opponent policy")
+    demo.add_argument("--seed", type=seed_int, default=0, help="seed of layouts and prey actions")
     demo.set_defaults(run=_demo)
 
     train = commands.add_parser("train", help="train the policy library (offline stage)")
     train.add_argument("--out", required=True, help="library folder to write")
-    train.add_argument("--seed", type=int, default=0, help="run seed")
-    train.add_argument("--steps", type=int, help="world steps per pair (default: the config's)")
-    train.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+    train.add_argument("--seed", type=seed_int, default=0, help="run seed")
+    train.add_argument("--steps", type=positive_int,
+                       help="world steps per pair (default: the config's)")
+    train.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                        help="processes (pairs in parallel; same library as one)")
     train.add_argument("--record", metavar="FILE.rrd", help="record a sample of training episodes")
-    train.add_argument("--record-every", type=int, default=50, metavar="K",
+    train.add_argument("--record-every", type=positive_int, default=50, metavar="K",
                        help="with --record: one episode per K batches of each pair")
     train.set_defaults(run=_train)
 
     offline = commands.add_parser("offline", help="Algorithm 1: fit the offline models")
-    offline.add_argument("--library", help="policy library folder (default: the shipped one)")
-    offline.add_argument("--episodes", type=int, default=100, help="episodes per (tau, pi)")
-    offline.add_argument("--seed", type=int, default=0, help="seed of the episodes")
+    offline.add_argument("--library", help="policy library folder to fit and store the models "
+                                           "in (default: read the shipped one, store nothing)")
+    offline.add_argument("--episodes", type=positive_int, default=100,
+                         help="episodes per (tau, pi)")
+    offline.add_argument("--seed", type=seed_int, default=0, help="seed of the episodes")
     offline.add_argument("--out", required=True, help="folder for offline.json and figures")
     offline.set_defaults(run=_offline)
 
@@ -240,20 +258,21 @@ def build_parser() -> argparse.ArgumentParser:
     from detection.models import REWARD_LIKELIHOODS
 
     evaluate = commands.add_parser("evaluate", help="Algorithm 2: the paper's experiment")
-    evaluate.add_argument("--runs", type=int, default=10, help="runs per interval and detector")
+    evaluate.add_argument("--runs", type=positive_int, default=10,
+                          help="runs per interval and detector")
     evaluate.add_argument("--intervals", type=_intervals, default=(4, 8, 10, 12),
                           help="comma-separated switching intervals")
     evaluate.add_argument("--detectors", nargs="+", default=list(DETECTORS),
                           choices=list(DETECTORS), metavar="NAME",
                           help=f"detectors to compare (default all: {', '.join(DETECTORS)})")
     evaluate.add_argument("--order", help="explicit switching order, comma-separated names")
-    evaluate.add_argument("--seed", type=int, default=0, help="seed of schedules and worlds")
+    evaluate.add_argument("--seed", type=seed_int, default=0, help="seed of schedules and worlds")
     evaluate.add_argument("--reward-likelihood", default="split", choices=REWARD_LIKELIHOODS,
                           help="how the BPR-family beliefs read the episodic reward: split "
                                "(caught or not, then a Gaussian; default) or gaussian (the "
                                "paper's P)")
     evaluate.add_argument("--library", help="policy library folder (default: the shipped one)")
-    evaluate.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+    evaluate.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                           help="processes (intervals in parallel; same results as one)")
     evaluate.add_argument("--out", default="runs/evaluate", help="output folder")
     from viz.cli import add_evaluate_record_arguments
@@ -271,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except (ValueError, FileNotFoundError) as error:
+    except (ValueError, OSError) as error:  # bad input or an unwritable path: one line
         print(f"bayeslab: error: {error}", file=sys.stderr)
         return 2
 

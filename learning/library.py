@@ -115,12 +115,35 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def check_library_target(path: str | os.PathLike[str]) -> Path:
+    """Where `save_library` may write: a new path, an empty folder or a library folder.
+
+    Saving replaces the whole folder, so anything else at `path` (a file, a folder of other
+    things) is refused rather than deleted.
+
+    Returns:
+        `path`, resolved.
+
+    Raises:
+        ValueError: one line naming what is at `path`.
+    """
+    target = Path(path).resolve()
+    if target.exists() or target.is_symlink():
+        if not target.is_dir():
+            raise ValueError(f"{path} is a file, not a policy library folder; refusing to "
+                             "replace it")
+        if not (target / MANIFEST).is_file() and any(target.iterdir()):
+            raise ValueError(f"{path} is a folder with no {MANIFEST} (not a policy library); "
+                             "refusing to replace it")
+    return target
+
+
 def save_library(library: Library, path: str | os.PathLike[str]) -> Path:
     """Write a library folder atomically.
 
     Everything is written into a fresh temporary folder in the target's parent and then renamed
     to `path`. An existing library at `path` is first renamed aside and deleted only after the
-    new one is in place.
+    new one is in place; anything else at `path` is refused (`check_library_target`).
 
     Args:
         library: the pairs to store.
@@ -128,8 +151,11 @@ def save_library(library: Library, path: str | os.PathLike[str]) -> Path:
 
     Returns:
         The library folder.
+
+    Raises:
+        ValueError: `path` holds something other than a library or an empty folder.
     """
-    target = Path(path).resolve()
+    target = check_library_target(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
     try:

@@ -446,6 +446,24 @@ def test_library_saves_are_byte_identical_and_readable_by_others(tmp_path):
     assert {stat.S_IMODE((paths[0] / name).stat().st_mode) for name in files} == {0o644}
 
 
+def test_saving_never_replaces_what_is_not_a_library(tmp_path):
+    library = _library()
+    file = tmp_path / "notes.txt"
+    file.write_text("keep")
+    folder = tmp_path / "work"
+    folder.mkdir()
+    (folder / "data.csv").write_text("keep")
+    for target, what in ((file, "is a file"), (folder, "no manifest.json")):
+        with pytest.raises(ValueError, match=what) as info:
+            save_library(library, target)
+        assert "\n" not in str(info.value)
+    assert file.read_text() == "keep"
+    assert [p.name for p in folder.iterdir()] == ["data.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt", "work"]  # no leftovers
+    (tmp_path / "empty").mkdir()
+    assert load_library(save_library(library, tmp_path / "empty")).names == library.names
+
+
 def _refused(path: Path, match: str, **kwargs) -> None:
     with pytest.raises(ValueError, match=match) as info:
         load_library(path, **kwargs)

@@ -25,6 +25,26 @@ RANDOM_POLICY = "random"
 """`--policy` value of the uniformly random prey (no library needed)."""
 
 
+def _int_from(text: str, least: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < least:
+        raise argparse.ArgumentTypeError(f"must be at least {least}, got {value}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """argparse type of a count: an integer of at least 1 (else argparse's one-line error)."""
+    return _int_from(text, 1)
+
+
+def seed_int(text: str) -> int:
+    """argparse type of a seed: an integer of at least 0, as `numpy.random.SeedSequence` takes."""
+    return _int_from(text, 0)
+
+
 def default_record_path(opponent: str, seed: int, policy: str = RANDOM_POLICY) -> Path:
     """Where `record` writes when `--out` is not given."""
     played = "" if policy == RANDOM_POLICY else f"_{policy}"
@@ -171,9 +191,9 @@ def add_record_parser(subparsers: argparse._SubParsersAction) -> None:
     rec.add_argument("--library", metavar="PATH", default=None,
                      help="policy library folder (default: the shipped one, "
                           "learning/default_library)")
-    rec.add_argument("--episodes", type=int, default=5,
+    rec.add_argument("--episodes", type=positive_int, default=5,
                      help="number of episodes (default: %(default)s)")
-    rec.add_argument("--seed", type=int, default=0,
+    rec.add_argument("--seed", type=seed_int, default=0,
                      help="seed of the layouts (episode k: seed + k), the predators' noise and "
                           "the random prey's actions (default: %(default)s)")
     rec.add_argument("--out", metavar="FILE.rrd", default=None,
@@ -200,7 +220,7 @@ def add_evaluate_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--record", metavar="FILE.rrd", default=None,
                         help="also record the experiment into this rerun file (needs "
                              "--workers 1)")
-    parser.add_argument("--record-runs", metavar="K", type=int, default=1,
+    parser.add_argument("--record-runs", metavar="K", type=positive_int, default=1,
                         help="with --record: record the first K runs of every detector and "
                              "interval (default: %(default)s)")
 
