@@ -10,3 +10,20 @@ N_ACTIONS = len(ACTION_NAMES)
 
 # Unit direction of each action; standby commands zero velocity.
 DIRECTIONS = np.array([[0.0, 1.0], [1.0, 0.0], [0.0, -1.0], [-1.0, 0.0], [0.0, 0.0]])
+
+
+def as_actions(actions: object, shape: tuple[int, ...]) -> np.ndarray:
+    """`actions` as an int64 array of `shape`, each in [0, N_ACTIONS).
+
+    Raises:
+        ValueError: one line, for a wrong shape, a non-integer or an out-of-range action (numpy
+            would otherwise truncate 1.5 to 1 and read -1 as standby).
+    """
+    array = np.asarray(actions)
+    if array.shape != shape:
+        raise ValueError(f"expected actions of shape {shape}, got {array.shape}")
+    if array.dtype.kind not in "iu":
+        raise ValueError(f"actions must be integers, got dtype {array.dtype}")
+    if array.size and (array.min() < 0 or array.max() >= N_ACTIONS):
+        raise ValueError(f"actions must lie in 0..{N_ACTIONS - 1}, got {array.tolist()}")
+    return array.astype(np.int64, copy=False)

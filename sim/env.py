@@ -11,7 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 from sim import scenario
-from sim.actions import N_ACTIONS
+from sim.actions import N_ACTIONS, as_actions
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAMES, opponent_index
 from sim.physics import PhysicsWorld
@@ -69,7 +69,8 @@ class PredatorPreyEnv(gym.Env):
 
     ## Action space
     `Discrete(5)`: 0 up, 1 right, 2 down, 3 left, 4 standby. A move sets the prey's velocity to
-    `prey_speed` along that axis; standby sets it to zero.
+    `prey_speed` along that axis; standby sets it to zero. Anything else (5, -1, 1.5) raises a
+    ValueError and leaves the env as it was.
 
     ## Observation space
     `Box(14,)` float32, in metres and m/s, arena centre at the origin, y up:
@@ -162,7 +163,7 @@ class PredatorPreyEnv(gym.Env):
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._batch.worlds[0] is None:
             raise RuntimeError("call reset() before step()")
-        result = self._batch.step(np.array([action], dtype=np.int64))
+        result = self._batch.step(as_actions([action], (1,)))
         reward = float(result.rewards[0])
         return result.obs[0], reward, False, result.truncated, step_info(result, 0)
 

@@ -18,9 +18,10 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from sim import scenario
-from sim.actions import N_ACTIONS
+from sim.actions import N_ACTIONS, as_actions
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAMES, opponent_index
+from sim.physics import N_PREDATORS
 from sim.worlds import WorldBatch
 
 
@@ -99,7 +100,7 @@ class VectorPredatorPrey(VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        result = self.batch.step(np.asarray(actions, dtype=np.int64), predator_actions)
+        result = self.batch.step(as_actions(actions, (self.num_envs,)), predator_actions)
         infos = {"predator_actions": result.predator_actions, "collisions": result.collisions,
                  "vision": result.vision}
         return (result.obs, result.rewards, np.zeros(self.num_envs, dtype=bool),
@@ -110,7 +111,7 @@ class VectorPredatorPrey(VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """`step`, with the (N, 3) predator actions given instead of taken from their policy:
         how the parallel planning world (env_p) replays reconstructed predator actions."""
-        return self._step(actions, np.asarray(predator_actions, dtype=np.int64))
+        return self._step(actions, as_actions(predator_actions, (self.num_envs, N_PREDATORS)))
 
     def fork(self, worlds: Sequence[int] | None = None) -> VectorPredatorPrey:
         """A new vector in exactly the state of `worlds` (all by default): bodies, contacts,

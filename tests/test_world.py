@@ -43,6 +43,30 @@ def test_unknown_opponent_is_a_clear_error():
         env.reset(seed=0, options={"opponent": "diagonal"})
 
 
+@pytest.mark.parametrize(("action", "match"), [
+    (5, "0..4"), (-1, "0..4"), (1.5, "integers"), (True, "integers"), ([1, 2], "shape"),
+])
+def test_an_invalid_action_is_a_clear_error_and_changes_nothing(action, match):
+    env, fresh = sim.PredatorPreyEnv(), sim.PredatorPreyEnv()
+    env.reset(seed=0)
+    fresh.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+    assert env.snapshot().step == 0
+    assert np.array_equal(env.step(np.int64(4))[0], fresh.step(4)[0])
+
+
+def test_vector_step_checks_actions():
+    envs = VectorPredatorPrey(2, opponent="vertical")
+    envs.reset(seed=[1, 2])
+    for actions, match in (([0, 1, 2], "shape"), ([0, 9], "0..4"), ([0.0, 1.0], "integers")):
+        with pytest.raises(ValueError, match=match):
+            envs.step(np.array(actions))
+    with pytest.raises(ValueError, match="shape"):
+        envs.step_joint(np.array([0, 1]), np.zeros((2, 2), dtype=np.int64))
+    assert envs.batch.t == 0
+
+
 def test_episode_truncates_after_100_steps(rng):
     env = sim.PredatorPreyEnv()
     env.reset(seed=3)
