@@ -157,7 +157,9 @@ def _intervals(text: str) -> tuple[int, ...]:
 
 def _evaluate(args: argparse.Namespace) -> int:
     """Algorithm 2: every detector at every interval; results.json, Table 1, Figures 8-11."""
+    from detection.detectors import DETECTORS
     from detection.experiment import ExperimentConfig, run_experiment
+    from detection.plugins import load_plugins
     from detection.report import table1
     from sim.opponents import opponent_index
     from viz import figures
@@ -165,9 +167,12 @@ def _evaluate(args: argparse.Namespace) -> int:
     order = None
     if args.order:
         order = tuple(opponent_index(name) for name in args.order.split(","))
+    plugins = tuple(args.plugin)
+    load_plugins(plugins)  # before the default below: every detector registered by then
     config = ExperimentConfig(runs=args.runs, intervals=args.intervals,
-                              detectors=tuple(args.detectors), seed=args.seed, order=order,
-                              reward_likelihood=args.reward_likelihood)
+                              detectors=tuple(args.detectors or DETECTORS), seed=args.seed,
+                              order=order, reward_likelihood=args.reward_likelihood,
+                              plugins=plugins)
     from viz.cli import experiment_observers
 
     _, library = _load_library(args.library)
@@ -262,9 +267,12 @@ def build_parser() -> argparse.ArgumentParser:
                           help="runs per interval and detector")
     evaluate.add_argument("--intervals", type=_intervals, default=(4, 8, 10, 12),
                           help="comma-separated switching intervals")
-    evaluate.add_argument("--detectors", nargs="+", default=list(DETECTORS),
-                          choices=list(DETECTORS), metavar="NAME",
-                          help=f"detectors to compare (default all: {', '.join(DETECTORS)})")
+    evaluate.add_argument("--detectors", nargs="+", metavar="NAME",
+                          help=f"detectors to compare (default all: {', '.join(DETECTORS)}, "
+                               "and those of the plugins)")
+    evaluate.add_argument("--plugin", action="append", default=[], metavar="MODULE",
+                          help="a module (dotted name, or a .py file) that registers detectors "
+                               "of your own with detection.detectors.register; repeatable")
     evaluate.add_argument("--order", help="explicit switching order, comma-separated names")
     evaluate.add_argument("--seed", type=seed_int, default=0, help="seed of schedules and worlds")
     evaluate.add_argument("--reward-likelihood", default="split", choices=REWARD_LIKELIHOODS,

@@ -50,11 +50,23 @@ class EpisodeSignals:
     """(n_tau,) tempered log rho_tau of the predator moves the prey saw (Deep BPR+)."""
 
 
+SIGNALS = ("accuracy", "library_accuracy", "similarity", "sightings")
+"""What a detector may list in `needs`, each computed only for the detectors that need it:
+`EpisodeSignals.accuracy`, `.library_accuracy`, `.similarity` and `.sighting_log_likelihood`
+(policy, reward and caught are always given)."""
+
+
 class Detector(ABC):
-    """Chooses a response policy per episode and updates a belief over the opponent types."""
+    """Chooses a response policy per episode and updates a belief over the opponent types.
+
+    A detector of your own subclasses this, sets `name` and `needs`, and is made known to the
+    experiment with `register`.
+    """
 
     name: ClassVar[str]
+    """Its name in `DETECTORS`, ExperimentConfig.detectors and on the command line."""
     needs: ClassVar[frozenset[str]] = frozenset()
+    """The optional signals (of `SIGNALS`) its updates read."""
 
     def __init__(self, models: OfflineModels, *,
                  reward_likelihood: RewardLikelihood = "split") -> None:
@@ -322,7 +334,30 @@ DETECTORS: dict[str, type[Detector]] = {
     for cls in (BayesLab, BayesLabA, BayesLabAAll, BPRPlus, DeepBPRPlus, BayesToMoP, Oracle,
                 Lag1Oracle)
 }
-"""Every detector and reference, by its command-line name."""
+"""Every detector and reference, by its command-line name (and any added with `register`)."""
+
+
+def register(cls: type[Detector]) -> type[Detector]:
+    """Class decorator: make a detector of your own known by its `name` to `make_detector`,
+    `detection.experiment.ExperimentConfig` and `bayeslab evaluate --plugin`.
+
+    Raises:
+        ValueError: no name, a name already taken by another class, or an unknown need.
+    """
+    if not (isinstance(cls, type) and issubclass(cls, Detector)):
+        raise ValueError(f"{cls!r} is not a subclass of detection.detectors.Detector")
+    name = getattr(cls, "name", None)
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"detector class {cls.__qualname__} has no name")
+    if DETECTORS.get(name, cls) is not cls:
+        raise ValueError(f"a detector named {name!r} is already registered "
+                         f"({DETECTORS[name].__module__}.{DETECTORS[name].__qualname__})")
+    unknown = sorted(set(cls.needs) - set(SIGNALS))
+    if unknown:
+        raise ValueError(f"detector {name!r} needs unknown signals {unknown}; known: "
+                         f"{', '.join(SIGNALS)}")
+    DETECTORS[name] = cls
+    return cls
 
 
 def make_detector(name: str, models: OfflineModels, *,

@@ -19,9 +19,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from detection.detectors import DETECTORS, Detector, EpisodeSignals, make_detector
+from detection.detectors import DETECTORS, SIGNALS, Detector, EpisodeSignals, make_detector
 from detection.models import RewardLikelihood, check_reward_likelihood
 from detection.offline import load_offline
+from detection.plugins import load_plugins
 from detection.rollouts import (
     PlayedEpisodes,
     library_accuracies,
@@ -62,8 +63,12 @@ class ExperimentConfig:
     reward_likelihood: RewardLikelihood = "split"
     """How the BPR-family detectors' beliefs read u: "split" (caught or not, then a Gaussian of
     u if caught) or "gaussian" (the paper's P); see `OfflineModels.reward_log_likelihood`."""
+    plugins: tuple[str, ...] = ()
+    """Modules (dotted names or .py files) that register detectors of your own; imported here
+    and in every worker process (`detection.plugins`)."""
 
     def __post_init__(self) -> None:
+        load_plugins(self.plugins)
         unknown = [d for d in self.detectors if d not in DETECTORS]
         if unknown:
             raise ValueError(f"unknown detector {unknown[0]!r}; known: {', '.join(DETECTORS)}")
@@ -133,7 +138,7 @@ def run_interval(
                                  for d in detector_of]
     needs = np.array([sorted(DETECTORS[d].needs) for d in detector_of], dtype=object)
     wants = {s: np.array([s in n for n in needs])
-             for s in ("accuracy", "library_accuracy", "similarity", "sightings")}
+             for s in SIGNALS}
     agents = [library[name].agent() for name in names]
     n = len(worlds)
     rewards = np.zeros((n, episodes))
@@ -274,6 +279,7 @@ def _select_worlds(
 def _interval_worker(library: Library, config: ExperimentConfig, interval: int, progress: bool,
                      bar_position: int) -> dict:
     torch.set_num_threads(1)
+    load_plugins(config.plugins)  # a spawned process starts with the built-in detectors only
     return run_interval(library, config, interval, progress=progress, bar_position=bar_position)
 
 

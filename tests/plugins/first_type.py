@@ -1,0 +1,24 @@
+"""A test detector whose numbers are known by hand: it always believes tau_1 and plays pi_1."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from detection.detectors import Detector, EpisodeSignals, register
+
+
+@register
+class FirstType(Detector):
+    name = "first-type"
+
+    def reset(self) -> None:
+        self.updates = 0
+
+    def belief(self) -> np.ndarray:
+        return np.eye(self.n_types)[0]
+
+    def choose(self) -> int:
+        return 0
+
+    def update(self, signals: EpisodeSignals) -> None:
+        self.updates += 1

@@ -1,0 +1,86 @@
+"""Detectors of your own: registered, loaded in every process, played beside the paper's."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bayeslab
+from detection import plugins
+from detection.detectors import DETECTORS, Detector, EpisodeSignals, register
+from detection.experiment import ExperimentConfig, run_experiment
+from detection.plugins import load_plugins
+
+EXAMPLE = str(Path(__file__).parent / "plugins" / "forgetful_omega.py")
+
+
+@pytest.fixture(autouse=True)
+def _forget_plugins():
+    """Each test starts from the built-in detectors, as a new `bayeslab` process would."""
+    detectors = dict(DETECTORS)
+    yield
+    DETECTORS.clear()
+    DETECTORS.update(detectors)
+    for name in [m for m in sys.modules if m.startswith(("tests.plugins.", "bayeslab_plugin_"))]:
+        del sys.modules[name]
+    plugins._load.cache_clear()
+
+
+class _Unnamed(Detector):
+    def reset(self) -> None: ...
+    def choose(self) -> int: return 0
+    def update(self, signals: EpisodeSignals) -> None: ...
+    def belief(self) -> np.ndarray: return np.ones(4) / 4
+
+
+def test_register_refuses_what_it_cannot_run():
+    with pytest.raises(ValueError, match="has no name"):
+        register(_Unnamed)
+    with pytest.raises(ValueError, match="already registered"):
+        register(type("Impostor", (_Unnamed,), {"name": "bayes-lab"}))
+    with pytest.raises(ValueError, match="unknown signals \\['predator_observations'\\]"):
+        register(type("Peeker", (_Unnamed,), {"name": "peeker",
+                                               "needs": frozenset({"predator_observations"})}))
+    with pytest.raises(ValueError, match="not a subclass"):
+        register(dict)
+    assert "peeker" not in DETECTORS and DETECTORS["bayes-lab"].__name__ == "BayesLab"
+
+
+def test_a_plugin_detector_plays_in_the_experiment_with_hand_worked_numbers(untrained_library):
+    lib, _ = untrained_library
+    # Interval 2 over types 0, 1, 0, 1: tau_1 in half of the 8 episodes.
+    config = ExperimentConfig(runs=2, intervals=(2,), episodes=8, seed=3, order=(0, 1),
+                              detectors=("first-type", "oracle"),
+                              plugins=("tests.plugins.first_type",))
+    result = run_experiment(lib, config, progress=False)
+    assert result["config"]["plugins"] == ("tests.plugins.first_type",)
+    mine = result["results"]["2"]["first-type"]
+    assert mine["detection_accuracy"] == {"mean": 0.5, "std": 0.0}
+    assert mine["response_accuracy"]["mean"] == 0.5
+    assert result["results"]["2"]["oracle"]["detection_accuracy"]["mean"] == 1.0
+
+
+def test_worker_processes_load_the_plugin_and_give_the_results_of_one(untrained_library):
+    lib, _ = untrained_library
+    config = ExperimentConfig(runs=1, intervals=(2, 3), episodes=4, seed=2,
+                              detectors=("forgetful-omega", "bayes-lab-a"), plugins=(EXAMPLE,))
+    one = run_experiment(lib, config, progress=False)
+    two = run_experiment(lib, config, progress=False, workers=2)
+    assert json.dumps(one) == json.dumps(two)
+    assert set(one["results"]["3"]) == {"forgetful-omega", "bayes-lab-a"}
+
+
+def test_missing_plugins_are_one_line(tmp_path, capsys):
+    for plugin in ("no_such_module_here", str(tmp_path / "missing.py")):
+        with pytest.raises(ValueError, match="cannot load detector plugin") as info:
+            load_plugins([plugin])
+        assert "\n" not in str(info.value)
+        assert bayeslab.main(["evaluate", "--plugin", plugin, "--out", str(tmp_path)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "cannot load detector plugin" in err[0]
+    assert bayeslab.main(["evaluate", "--detectors", "nope", "--out", str(tmp_path)]) == 2
+    assert "unknown detector 'nope'" in capsys.readouterr().err
