@@ -16,7 +16,8 @@ from pathlib import Path
 
 
 def load_plugins(plugins: Iterable[str]) -> None:
-    """Import each plugin once per process: a dotted module name, or a path ending in .py.
+    """Import each plugin once per process: a dotted module name (looked up from the current
+    folder too, as `python -m` does), or a path ending in .py.
 
     Raises:
         ValueError: one line, for a module that cannot be found or a file that cannot be read
@@ -41,6 +42,8 @@ def _load(plugin: str) -> None:
                 del sys.modules[name]
                 raise
         else:
+            if "" not in sys.path and str(Path.cwd()) not in sys.path:
+                sys.path.insert(0, str(Path.cwd()))  # as `python -m` would (uvicorn does too)
             importlib.import_module(plugin)
     except (ImportError, OSError) as error:
         raise ValueError(f"cannot load detector plugin {plugin!r}: {error}") from None

@@ -84,3 +84,15 @@ def test_missing_plugins_are_one_line(tmp_path, capsys):
         assert len(err) == 1 and "cannot load detector plugin" in err[0]
     assert bayeslab.main(["evaluate", "--detectors", "nope", "--out", str(tmp_path)]) == 2
     assert "unknown detector 'nope'" in capsys.readouterr().err
+
+
+def test_evaluate_command_plays_a_plugin_in_a_worker(untrained_library, tmp_path, capsys):
+    _, path = untrained_library
+    argv = ["evaluate", "--plugin", "tests.plugins.first_type", "--detectors", "first-type",
+            "--runs", "1", "--intervals", "10", "--workers", "2", "--library", str(path),
+            "--out", str(tmp_path)]
+    assert bayeslab.main(argv) == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    # The paper's order at interval 10 holds tau_1 in 4 of its 10 segments.
+    assert results["results"]["10"]["first-type"]["detection_accuracy"]["mean"] == 0.4
+    assert results["config"]["plugins"] == ["tests.plugins.first_type"]
