@@ -137,8 +137,7 @@ def run_interval(
                                                reward_likelihood=config.reward_likelihood)
                                  for d in detector_of]
     needs = np.array([sorted(DETECTORS[d].needs) for d in detector_of], dtype=object)
-    wants = {s: np.array([s in n for n in needs])
-             for s in SIGNALS}
+    wants = {s: np.array([s in n for n in needs]) for s in SIGNALS}
     agents = [library[name].agent() for name in names]
     n = len(worlds)
     rewards = np.zeros((n, episodes))
