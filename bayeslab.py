@@ -145,14 +145,9 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _intervals(text: str) -> tuple[int, ...]:
-    try:
-        values = tuple(int(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a comma-separated list of integers: {text!r}") \
-            from None
-    if any(v < 1 for v in values):
-        raise argparse.ArgumentTypeError(f"a switching interval must be at least 1: {text!r}")
-    return values
+    from viz.cli import positive_int
+
+    return tuple(positive_int(v) for v in text.split(","))
 
 
 def _evaluate(args: argparse.Namespace) -> int:

@@ -237,14 +237,11 @@ def experiment_observers(args: argparse.Namespace, **options: Any) -> list:
         options: passed to `ExperimentRecorder` (e.g. `config`, `names`).
 
     Raises:
-        ValueError: a bad `--record` path or `--record-runs` below 1.
+        ValueError: a bad `--record` path (`ExperimentRecorder` checks `--record-runs`).
     """
     if getattr(args, "record", None) is None:
         return []
     path = _rrd_path(args.record, "--record")
-    runs = getattr(args, "record_runs", 1)
-    if runs < 1:
-        raise ValueError(f"--record-runs must be at least 1, got {runs}")
     from viz.experiment_recording import ExperimentRecorder  # rerun only when recording
 
-    return [ExperimentRecorder(path, record_runs=runs, **options)]
+    return [ExperimentRecorder(path, record_runs=getattr(args, "record_runs", 1), **options)]

@@ -12,7 +12,7 @@ class FirstType(Detector):
     name = "first-type"
 
     def reset(self) -> None:
-        self.updates = 0
+        """Nothing to forget."""
 
     def belief(self) -> np.ndarray:
         return np.eye(self.n_types)[0]
@@ -21,4 +21,4 @@ class FirstType(Detector):
         return 0
 
     def update(self, signals: EpisodeSignals) -> None:
-        self.updates += 1
+        """Learns nothing."""
