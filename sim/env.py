@@ -112,9 +112,11 @@ class PredatorPreyEnv(gym.Env):
     ## Physics state
     `env.unwrapped.world` is the live `sim.physics.PhysicsWorld` (`positions()`, `velocities()`,
     `radii()`). `snapshot()` returns an immutable `Snapshot`; `snapshot.fork()` a new env in
-    exactly that state. Taking a snapshot rebuilds this env's Pymunk space from the snapshot once
-    it has been stepped (so the solver's contact cache is dropped here as in every fork): from
-    then on this env and every fork agree bit for bit.
+    exactly that state. Pymunk's solver caches contacts from step to step, which no array of
+    positions holds, so a snapshot also holds the space's history since the episode's reset (the
+    commanded velocities) and a fork replays it: every fork agrees bit for bit with this env,
+    mid-contact too, and taking a snapshot leaves this env's own future exactly as it was. A
+    fork taken t steps into an episode costs t steps of physics.
 
     ## Version history
     - v1: predators at 0.55 m/s (was 0.7), greedy noise 0.05 (was 0.1), circling noise 0.15 at
@@ -174,7 +176,7 @@ class PredatorPreyEnv(gym.Env):
     def snapshot(self) -> Snapshot:
         """An immutable snapshot of the complete state; see the class docstring."""
         rng_state = pickle.dumps(self.np_random.bit_generator.state)
-        return Snapshot(self.config, self._batch.settle(0), rng_state)
+        return Snapshot(self.config, self._batch.state(0), rng_state)
 
     def restore(self, snapshot: Snapshot) -> None:
         """Put this env in exactly the state of `snapshot` (same config required)."""

@@ -7,6 +7,7 @@ Nothing here knows about rewards, observations or policies (those are `sim.scena
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pymunk
@@ -23,6 +24,27 @@ _PREY_TYPE = 1
 _PREDATOR_TYPES = (2, 3, 4)  # one per predator, so a handler knows its predator without lookups
 
 
+@dataclass(frozen=True)
+class SolverHistory:
+    """How to rebuild a stepped world exactly: the arrays it was built from and the commanded
+    target velocities of every step since (`PhysicsWorld.history`)."""
+
+    agent_positions: np.ndarray
+    """(4, 2) positions the world was built with (m)."""
+    agent_velocities: np.ndarray
+    """(4, 2) velocities it was built with (m/s)."""
+    touching: np.ndarray
+    """(3,) its contact state when built."""
+    targets: np.ndarray
+    """(steps, 4, 2) the target velocities of every step since (m/s)."""
+
+    def __post_init__(self) -> None:
+        for name in ("agent_positions", "agent_velocities", "touching", "targets"):
+            array = np.array(getattr(self, name))
+            array.setflags(write=False)
+            object.__setattr__(self, name, array)
+
+
 class PhysicsWorld:
     """A Pymunk space holding the prey, three predators, two static obstacles and four walls.
 
@@ -32,7 +54,10 @@ class PhysicsWorld:
     substeps. A collision handler records which predators touch the prey during the step.
 
     A world is always built from plain arrays (never copied from another space), so two worlds
-    built from the same arrays hold identical Pymunk state and step bit-identically.
+    built from the same arrays hold identical Pymunk state and step bit-identically. Stepping
+    also changes state that the arrays do not hold (the solver's cached contacts and its
+    broad-phase tree), so a world remembers what it was built from and every command since
+    (`history`): `replay` of that history rebuilds it exactly, without touching this one.
 
     Args:
         config: the world's constants.
@@ -60,8 +85,10 @@ class PhysicsWorld:
         self.space = space
 
         self._positions = np.asarray(agent_positions, dtype=np.float64).reshape(-1).tolist()
-        self.stepped = False
-        """Whether the space has been stepped since it was built (and may cache contacts)."""
+        self._built_from = (np.array(agent_positions, dtype=np.float64),
+                            np.array(agent_velocities, dtype=np.float64),
+                            np.array(touching, dtype=bool))
+        self._commands: list[list[list[float]]] = []
         self._bodies: list[pymunk.Body] = []
         for i in range(N_AGENTS):
             body = pymunk.Body(config.agent_mass, math.inf)
@@ -119,7 +146,7 @@ class PhysicsWorld:
             agents' new positions flattened as [x_prey, y_prey, x_0, y_0, ...] (m) followed by
             the prey's new velocity (m/s, capped at `max_speed`): 10 numbers.
         """
-        self.stepped = True
+        self._commands.append(targets)
         self._hits[:] = self.touching
         set_velocity = lib.cpBodySetVelocity
         for body, target in zip(self._c_bodies, targets, strict=True):
@@ -133,6 +160,25 @@ class PhysicsWorld:
             flat += (p.x, p.y)
         self._positions = flat  # only `step` moves the bodies: readers need no Pymunk calls
         return list(self._hits), flat + list(self._capped_velocity(self._c_bodies[0]))
+
+    def history(self) -> SolverHistory:
+        """What this world was built from and every command since: enough to rebuild it exactly
+        (`replay`), cached contacts included."""
+        positions, velocities, touching = self._built_from
+        return SolverHistory(positions, velocities, touching,
+                             np.array(self._commands, dtype=np.float64).reshape(-1, N_AGENTS, 2))
+
+    @classmethod
+    def replay(cls, config: WorldConfig, obstacle_positions: np.ndarray,
+               history: SolverHistory) -> PhysicsWorld:
+        """A new world in exactly the Pymunk state of the world whose `history` this is: built
+        from the same arrays and given the same commands, it made the same calls to Chipmunk.
+        Costs one step per command."""
+        world = cls(config, history.agent_positions, history.agent_velocities,
+                    obstacle_positions, history.touching)
+        for targets in history.targets.tolist():
+            world.step(targets)
+        return world
 
     def _capped_velocity(self, body: object) -> tuple[float, float]:
         # Every step commands each agent's velocity afresh, so the velocity a step leaves behind

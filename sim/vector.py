@@ -115,16 +115,15 @@ class VectorPredatorPrey(VectorEnv):
 
     def fork(self, worlds: Sequence[int] | None = None) -> VectorPredatorPrey:
         """A new vector in exactly the state of `worlds` (all by default): bodies, contacts,
-        noise, step count and generator. As with `PredatorPreyEnv.snapshot`, the forked worlds'
-        Pymunk spaces are rebuilt here from the same state (unless never stepped), so they step
-        bit-identically."""
+        noise, step count and generator. As with `PredatorPreyEnv.snapshot`, the forks replay
+        their worlds' Pymunk history (one step per step taken since the episode's reset), so
+        they step bit-identically, and the worlds forked are left untouched."""
         if not self._started:
             raise RuntimeError("call reset() before fork()")
         rows = list(range(self.num_envs)) if worlds is None else [int(i) for i in worlds]
         other = VectorPredatorPrey(len(rows), [self.opponents[i] for i in rows], self.config)
         for j, i in enumerate(rows):
-            state = self.batch.settle(i)
-            other.batch.load(j, state)
+            other.batch.load(j, self.batch.state(i))
             other._rngs[j].bit_generator.state = self._rngs[i].bit_generator.state
         other._started = True
         return other

@@ -14,7 +14,7 @@ import numpy as np
 from sim import scenario
 from sim.config import WorldConfig
 from sim.opponents import NOISE_PER_PREDATOR, predator_actions
-from sim.physics import N_PREDATORS, PhysicsWorld
+from sim.physics import N_PREDATORS, PhysicsWorld, SolverHistory
 
 
 @dataclass(frozen=True)
@@ -29,6 +29,9 @@ class WorldState:
     """(episode_steps, 3, NOISE_PER_PREDATOR) the predators' uniforms for the whole episode."""
     opponent: int
     step: int
+    history: SolverHistory | None = None
+    """How the Pymunk space reached this state (its cached contacts and broad phase, which the
+    arrays do not hold); None: a fresh space built from the arrays."""
 
     def __post_init__(self) -> None:
         for name in ("agent_positions", "agent_velocities", "obstacle_positions", "touching",
@@ -80,9 +83,15 @@ class WorldBatch:
                                 np.zeros(N_PREDATORS, dtype=bool), noise, opponent, 0))
 
     def load(self, i: int, state: WorldState) -> None:
-        """Rebuild world i from a state (a fresh Pymunk space: no cached contacts)."""
-        self.worlds[i] = PhysicsWorld(self.config, state.agent_positions, state.agent_velocities,
-                                      state.obstacle_positions, state.touching)
+        """Put world i in a state: a fresh Pymunk space built from its arrays or, when the state
+        carries the space's history, that space replayed exactly (`PhysicsWorld.replay`)."""
+        if state.history is None or not len(state.history.targets):
+            self.worlds[i] = PhysicsWorld(self.config, state.agent_positions,
+                                          state.agent_velocities, state.obstacle_positions,
+                                          state.touching)
+        else:
+            self.worlds[i] = PhysicsWorld.replay(self.config, state.obstacle_positions,
+                                                 state.history)
         self.agent_positions[i] = state.agent_positions
         self.prey_velocity[i] = state.agent_velocities[0]
         self.obstacle_positions[i] = state.obstacle_positions
@@ -91,20 +100,13 @@ class WorldBatch:
         self._shared_opponent = None
         self.t = state.step
 
-    def settle(self, i: int) -> WorldState:
-        """World i's state, with its space rebuilt from it unless still as built: from here it
-        steps exactly as any world built from the returned state (a snapshot's fork)."""
-        state = self.state(i)
-        if self.worlds[i].stepped:
-            self.load(i, state)
-        return state
-
     def state(self, i: int) -> WorldState:
-        """The complete state of world i, read exactly from its Pymunk space."""
+        """The complete state of world i, read exactly from its Pymunk space, with the space's
+        history: a world loaded from it steps exactly as world i, which reading leaves as it was."""
         world = self.worlds[i]
         return WorldState(world.agent_positions(), world.agent_velocities(),
                           self.obstacle_positions[i], world.touching, self.noise[i],
-                          int(self.opponent[i]), self.t)
+                          int(self.opponent[i]), self.t, world.history())
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 14) prey observations and (N, 3) vision of the current positions."""

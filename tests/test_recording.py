@@ -188,7 +188,7 @@ def test_replay_spawns_the_viewer_when_a_display_exists(
 
 
 def test_buffer_follows_a_wrapped_env_through_a_snapshot() -> None:
-    """`snapshot()` rebuilds the physics world mid-episode; the buffer must follow it."""
+    """A snapshot taken mid-episode changes nothing the buffer reads."""
     env = gym.make(ENV_ID)
     rng = np.random.default_rng(SEED)
     buffer = EpisodeBuffer()

@@ -115,6 +115,30 @@ def test_fork_mid_episode_in_contact_is_bit_identical(rng):
     assert len(set(next_obs)) == 1
 
 
+def test_snapshots_leave_the_real_episode_as_it_was(rng):
+    """Snapshots every 10 steps, forked at once, change nothing of the env's own trajectory,
+    mid-contact too, and each fork follows the env bit for bit to the episode's end."""
+    in_contact = 0
+    for seed in range(40):
+        actions = np.random.default_rng(seed).integers(5, size=100)
+        plain = sim.PredatorPreyEnv(opponent=OPPONENT_NAMES[seed % 4])
+        plain.reset(seed=seed)
+        reference = rollout(plain, actions)
+        env = sim.PredatorPreyEnv(opponent=OPPONENT_NAMES[seed % 4])
+        env.reset(seed=seed)
+        steps, forks = [], []
+        for t, a in enumerate(actions):
+            if t % 10 == 5:
+                snap = env.snapshot()
+                in_contact += bool(snap.world.touching.any())
+                forks.append((t, snap.fork()))
+            steps += rollout(env, [a])
+        assert_same_rollouts(reference, steps)
+        for t, fork in forks:
+            assert_same_rollouts(reference[t:], rollout(fork, actions[t:]))
+    assert in_contact >= 5  # the random prey is caught often enough to test contacts
+
+
 def test_snapshot_is_immutable_and_forks_are_independent(rng):
     env = _env_in_contact()
     snap = env.snapshot()
