@@ -20,11 +20,14 @@ import torch
 from tqdm import tqdm
 
 from detection.detectors import DETECTORS, SIGNALS, Detector, EpisodeSignals, make_detector
-from detection.models import RewardLikelihood, check_reward_likelihood
+from detection.ideal import move_probabilities
+from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
 from detection.offline import load_offline
+from detection.planning import candidate_moves, move_log_likelihoods
 from detection.plugins import load_plugins
 from detection.rollouts import (
     PlayedEpisodes,
+    action_probabilities,
     library_accuracies,
     planning_similarity,
     play_episodes,
@@ -164,7 +167,8 @@ def run_interval(
         played = play_episodes(VectorPredatorPrey(len(keys), config=library.world), agents,
                                key_policy, layout_seeds[key_run, e].tolist(),
                                [names[t] for t in schedules[key_run, e]], fork_worlds=key_fork)
-        signals = _signals(played, agents, key_policy, key_wants, key_fork, rho, library)
+        signals = _signals(played, agents, key_policy, key_wants, key_fork, models, rho,
+                           library)
         signals = _per_world(signals, key_of, key_fork, wants)
         beliefs = np.empty((n, n_types))
         for w, det in enumerate(detectors):
@@ -173,7 +177,9 @@ def run_interval(
                 caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
                 similarity=float(signals["similarity"][w]),
                 library_accuracy=signals["library_accuracy"][w],
-                sighting_log_likelihood=signals["sightings"][w]))
+                sighting_log_likelihood=signals["sightings"][w],
+                move_log_likelihood=signals["moves"][w],
+                ideal_log_likelihood=signals["ideal"][w]))
             beliefs[w] = det.belief()
         rewards[:, e] = signals["reward"]
         detected[:, e] = beliefs.argmax(axis=1) == true
@@ -210,16 +216,18 @@ def _signals(
     policies: np.ndarray,
     wants: dict[str, np.ndarray],
     similarity_rows: np.ndarray,
+    models: OfflineModels,
     rho: SightingModels,
     library: Library,
 ) -> dict[str, np.ndarray]:
     """The signals of every world's episode that some detector needs (NaN elsewhere; None for
-    the per-world arrays, sightings and library accuracies)."""
+    the per-world arrays: sightings, library accuracies and move likelihoods)."""
     n = len(policies)
     signals: dict[str, np.ndarray] = {
         "reward": played.episodic_rewards, "caught": played.caught,
         "accuracy": np.full(n, math.nan), "similarity": np.full(n, math.nan),
-        "sightings": np.empty(n, dtype=object), "library_accuracy": np.empty(n, dtype=object)}
+        **{s: np.empty(n, dtype=object)
+           for s in ("sightings", "library_accuracy", "moves", "ideal")}}
     own = wants["accuracy"] | wants["similarity"]  # read with x of the policy played
     if own.any():
         recon = reconstructions(agents, played, np.where(own, policies, -1))
@@ -241,7 +249,46 @@ def _signals(
         l_t = rho.log_likelihoods(owner[mine], features[mine], actions[mine], n)
         for w in np.flatnonzero(wants["sightings"]).tolist():
             signals["sightings"][w] = l_t[w]
+    for signal, values in _move_signals(played, agents, wants, models, library).items():
+        for w, v in values.items():
+            signals[signal][w] = v
     return signals
+
+
+def _move_signals(
+    played: PlayedEpisodes,
+    agents: Sequence[Agent],
+    wants: dict[str, np.ndarray],
+    models: OfflineModels,
+    library: Library,
+) -> dict[str, dict[int, np.ndarray]]:
+    """The move log-likelihoods in the synced planning world, {signal: {world: (n,)}}: under
+    every opponent model of the library ("moves") and every type's scripted policy ("ideal"),
+    each for the worlds that want it. Both score the same planned moves."""
+    rows = np.flatnonzero(wants["moves"] | wants["ideal"])
+    if not len(rows):
+        return {}
+    world = library.world
+    obs, actions = played.obs[:, rows], played.actions[:, rows]
+    candidates = candidate_moves(obs, actions, world)
+    out: dict[str, dict[int, np.ndarray]] = {}
+    if wants["moves"][rows].any():
+        probs = np.stack([action_probabilities(a.model, obs[:-1], actions) for a in agents])
+        per_x = move_log_likelihoods(candidates, obs, probs, models.move_noise, world)
+        out["moves"] = {int(w): _over_steps(per_x[:, :, m])
+                        for m, w in enumerate(rows) if wants["moves"][w]}
+    if wants["ideal"][rows].any():
+        exact = move_probabilities(obs[:-1], library.names, world)
+        per_tau = move_log_likelihoods(candidates, obs, exact, models.move_noise, world,
+                                       floor=0.0)
+        out["ideal"] = {int(w): _over_steps(per_tau[:, :, m])
+                        for m, w in enumerate(rows) if wants["ideal"][w]}
+    return out
+
+
+def _over_steps(values: np.ndarray) -> np.ndarray:
+    """(n,) sums of (n, T) per-step values, in the same order whatever the batch's width."""
+    return np.ascontiguousarray(values).sum(axis=1)
 
 
 def _per_world(
@@ -254,8 +301,8 @@ def _per_world(
            "accuracy": np.where(wants["accuracy"], signals["accuracy"][key_of], math.nan),
            "similarity": np.where(wants["similarity"], signals["similarity"][key_of], math.nan),
            "sightings": np.where(wants["sightings"], signals["sightings"][key_of], None),
-           "library_accuracy": np.where(wants["library_accuracy"],
-                                        signals["library_accuracy"][key_of], None)}
+           **{s: np.where(wants[s], signals[s][key_of], None)
+              for s in ("library_accuracy", "moves", "ideal")}}
     if "planning_prey_positions" in signals:
         forked = np.searchsorted(key_fork, key_of[wants["similarity"]])
         out["planning_prey_positions"] = signals["planning_prey_positions"][:, forked]

@@ -8,6 +8,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from detection.gaussian import log_pdf
+from detection.planning import MoveNoise
 
 RewardLikelihood = Literal["split", "gaussian"]
 """How a belief update reads the episodic reward u (`OfflineModels.reward_log_likelihood`)."""
@@ -75,6 +76,9 @@ class OfflineModels:
     never 0 or 1, so one surprising episode cannot rule a type out."""
     caught_reward: SignalModel
     """Gaussians of u over the offline episodes in which the prey was caught."""
+    move_noise: MoveNoise | None = None
+    """How far a seen predator move lands from the synced planning world's prediction
+    (`detection.planning`); None in a library fitted before it existed."""
 
     def reward_log_likelihood(self, reward: float, caught: bool, policy: int,
                               kind: RewardLikelihood = "split") -> np.ndarray:
@@ -105,7 +109,8 @@ class OfflineModels:
                 "library_accuracy": self.library_accuracy.to_dict(),
                 "win_rate": self.win_rate.tolist(), "u_max": self.u_max,
                 "win_probability": self.win_probability.tolist(),
-                "caught_reward": self.caught_reward.to_dict()}
+                "caught_reward": self.caught_reward.to_dict(),
+                **({} if self.move_noise is None else {"move_noise": self.move_noise.to_dict()})}
 
     @classmethod
     def from_dict(cls, data: dict) -> OfflineModels:
@@ -114,4 +119,5 @@ class OfflineModels:
                    SignalModel.from_dict(data["similarity"]),
                    SignalModel.from_dict(data["library_accuracy"]), np.array(data["win_rate"]),
                    float(data["u_max"]), np.array(data["win_probability"]),
-                   SignalModel.from_dict(data["caught_reward"]))
+                   SignalModel.from_dict(data["caught_reward"]),
+                   MoveNoise.from_dict(data["move_noise"]) if "move_noise" in data else None)

@@ -7,8 +7,9 @@ belief's reading of u (`OfflineModels.reward_log_likelihood`), the probability t
 never caught and a Gaussian of u over the episodes in which it is are fitted too. The
 reconstruction accuracy of every other x of the library is fitted too (Omega(W | tau, pi, x) for
 all x: 64 Gaussians, for the `bayes-lab-a-all` detector). The same episodes
-train Deep BPR+'s opponent models on what the prey saw. Everything is stored in the library's
-`extras["offline"]`.
+train Deep BPR+'s opponent models on what the prey saw, and fit the synced planning world's move
+noise from the true predator moves (`detection.planning`). Everything is stored in the
+library's `extras["offline"]`.
 """
 
 from __future__ import annotations
@@ -20,6 +21,10 @@ from tqdm import tqdm
 
 from detection.gaussian import fit_gaussian
 from detection.models import OfflineModels, SignalModel
+from detection.planning import (
+    candidate_moves,
+    fit_move_noise,
+)
 from detection.rollouts import (
     library_accuracies,
     planning_similarity,
@@ -93,6 +98,7 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
     samples["caught"] = np.zeros((n, n, k), dtype=bool)
     samples["library_accuracy"] = np.zeros((n, n, k, n))
     sight_features, sight_actions = [], []
+    planned = []  # per tau: (observations, the synced planning world's candidates, true moves)
     for i in tqdm(range(n), desc="offline models (per tau)", disable=not progress):
         policies = np.repeat(np.arange(n), k)  # world j * K + e plays pi_j
         seeds = offline_seeds(config.seed, i, k) * n  # every pi meets the same K layouts
@@ -110,6 +116,8 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
         _, features, actions = sightings(episodes, world.predator_speed * world.dt)
         sight_features.append(features)
         sight_actions.append(actions)
+        planned.append((episodes.obs, candidate_moves(episodes.obs, episodes.actions, world),
+                        episodes.predator_actions))
 
     def model(signal: str, floor: str) -> SignalModel:
         x = samples[signal]  # (n_tau, n_pi, K) or, one value per opponent model, (..., K, n_x)
@@ -120,6 +128,9 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
         std = np.array([[[g.std for g in cell] for cell in row] for row in fits])
         return SignalModel(mean, std) if x.ndim == 4 else SignalModel(mean[..., 0], std[..., 0])
 
+    obs, candidates, true_moves = (np.concatenate(part, axis=1)
+                                   for part in zip(*planned, strict=True))
+    move_noise = fit_move_noise(candidates, obs, true_moves, world)
     win_probability, caught_reward = fit_caught_reward(samples["reward"], samples["caught"],
                                                        STD_FLOORS["reward"])
     models = OfflineModels(model("reward", "reward"), model("accuracy", "accuracy"),
@@ -127,7 +138,7 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
                            model("library_accuracy", "accuracy"),
                            win_rate=1.0 - samples["caught"].mean(axis=2),
                            u_max=0.1 * world.episode_steps, win_probability=win_probability,
-                           caught_reward=caught_reward)
+                           caught_reward=caught_reward, move_noise=move_noise)
     rho = SightingModels(n, world.half_size, seed=config.seed)
     losses = rho.fit(sight_features, sight_actions)
     entry = {"config": asdict(config), "std_floors": STD_FLOORS, "models": models.to_dict(),

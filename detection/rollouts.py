@@ -106,6 +106,24 @@ def play_episodes(
 
 
 @torch.no_grad()
+def action_probabilities(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """(T, N, 3, 5) x's probabilities of every predator's action at every step of N episodes,
+    from the prey's own trajectory only (the distributions whose argmax `reconstruct_actions`
+    gives), as float64.
+
+    Args:
+        obs: (T, N, 14) the prey's observations o_0..o_{T-1}.
+        actions: (T, N) the prey's actions.
+    """
+    o = torch.as_tensor(obs, dtype=torch.float32)
+    a = torch.as_tensor(actions, dtype=torch.int64)
+    prev = torch.cat([torch.full_like(a[:1], -1), a[:-1]])
+    mean, _, _ = model.encode(o, prev, model.initial_state(o.shape[1]))
+    _, logits = model.decode(mean)
+    return torch.softmax(logits.double(), -1).numpy()
+
+
+@torch.no_grad()
 def reconstruct_actions(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """x's most probable predator actions at every step of N episodes, from the prey's own
     trajectory only (as `learning.agent.Agent.reconstruct`, batched).

@@ -89,6 +89,7 @@ class PhysicsWorld:
                             np.array(agent_velocities, dtype=np.float64),
                             np.array(touching, dtype=bool))
         self._commands: list[list[list[float]]] = []
+        self._placed = False
         self._bodies: list[pymunk.Body] = []
         for i in range(N_AGENTS):
             body = pymunk.Body(config.agent_mass, math.inf)
@@ -161,9 +162,22 @@ class PhysicsWorld:
         self._positions = flat  # only `step` moves the bodies: readers need no Pymunk calls
         return list(self._hits), flat + list(self._capped_velocity(self._c_bodies[0]))
 
+    def place(self, agent_positions: list[float]) -> None:
+        """Move the prey and predators to [x_prey, y_prey, x_0, y_0, ...] (m) without stepping:
+        how a planning world is brought back in line with an observation. The solver keeps its
+        cached contacts, so the world stays a deterministic function of its calls, but it is no
+        longer a replica of any world that was only stepped."""
+        set_position = lib.cpBodySetPosition
+        for k, body in enumerate(self._c_bodies):
+            set_position(body, (agent_positions[2 * k], agent_positions[2 * k + 1]))
+        self._positions = list(agent_positions)
+        self._placed = True  # no history can replay this world now
+
     def history(self) -> SolverHistory:
         """What this world was built from and every command since: enough to rebuild it exactly
         (`replay`), cached contacts included."""
+        if self._placed:
+            raise ValueError("a placed planning world has no history to replay")
         positions, velocities, touching = self._built_from
         return SolverHistory(positions, velocities, touching,
                              np.array(self._commands, dtype=np.float64).reshape(-1, N_AGENTS, 2))
