@@ -21,7 +21,7 @@ log p(y_k | model) = log sum_a P_model(a) p(y_k | a). A move blocked by a wall o
 the same f_k for several a, and the likelihood sums them: nothing is read off a displacement.
 
 The planning worlds persist over an episode (one Pymunk space per world and move, placed anew
-every step; `sim.physics.PhysicsWorld.place`), so they are a deterministic function of the
+every step; `sim.physics.PhysicsWorld.step_from`), so they are a deterministic function of the
 prey's observations and actions only.
 """
 
@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sim.actions import DIRECTIONS, N_ACTIONS
+from sim.actions import DIRECTIONS, N_ACTIONS, STANDBY
 from sim.config import WorldConfig
 from sim.physics import N_AGENTS, N_PREDATORS, PhysicsWorld
 from sim.scenario import target_velocities
@@ -73,6 +73,7 @@ class SyncedPlanner:
                                       np.zeros(N_PREDATORS, dtype=bool))
                          for _ in range(N_ACTIONS)] for o in obs]
         self._parked = parked[1:]
+        self._velocities = (DIRECTIONS * config.predator_speed).tolist()  # per move (m/s)
         step = config.dt * config.predator_speed
         # Two bodies closer than this may touch during the step: two moves and a margin apart.
         self._reach = 2 * config.agent_radius + 2 * max(step, config.dt * config.prey_speed)
@@ -80,7 +81,8 @@ class SyncedPlanner:
     def predict(self, obs: np.ndarray, prey_actions: np.ndarray,
                 next_obs: np.ndarray) -> np.ndarray:
         """(N, 3, 5, 2) where each predator seen in `obs` (N, 14) would be after each of its
-        moves, the prey making `prey_actions` (N,); NaN for the predators not seen.
+        moves, the prey making `prey_actions` (N,); NaN for the predators not seen, and for
+        every predator of a world in which none is seen in both `obs` and `next_obs`.
 
         The other seen predators make the same move in a first pass. Where two seen predators
         may touch each other, or both the prey, during the step, the move of one changes where
@@ -97,8 +99,8 @@ class SyncedPlanner:
                                          np.zeros((len(obs), 3), dtype=np.int64), self.config)
         out = np.full((len(obs), N_PREDATORS, N_ACTIONS, 2), np.nan)
         for n, worlds in enumerate(self._worlds):
-            if not seen[n].any():
-                continue
+            if not (seen[n] & seen_next[n]).any():
+                continue  # no move of a predator the prey sees twice to score
             place = [float(obs[n, 0]), float(obs[n, 1]), *predators[n].reshape(-1).tolist()]
             prey = prey_targets[n, 0].tolist()
             for a, world in enumerate(worlds):
@@ -122,11 +124,10 @@ class SyncedPlanner:
               moves: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(3, 2) the predators' positions after one step of `world` placed at `place`, the
         seen predators making `moves` (the parked ones stand still)."""
-        targets = [prey] + [(DIRECTIONS[m] * self.config.predator_speed if s else (0.0, 0.0))
+        velocities = self._velocities
+        targets = [prey] + [velocities[m] if s else velocities[STANDBY]
                             for m, s in zip(moves.tolist(), seen.tolist(), strict=True)]
-        world.place(place)
-        _, flat = world.step([list(map(float, t)) for t in targets])
-        return np.array(flat[2:8]).reshape(3, 2)
+        return np.array(world.step_from(place, targets)[2:8]).reshape(3, 2)
 
     def _interacting(self, positions: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(3,) the seen predators whose move may change another seen predator's: within reach

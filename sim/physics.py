@@ -162,16 +162,26 @@ class PhysicsWorld:
         self._positions = flat  # only `step` moves the bodies: readers need no Pymunk calls
         return list(self._hits), flat + list(self._capped_velocity(self._c_bodies[0]))
 
-    def place(self, agent_positions: list[float]) -> None:
-        """Move the prey and predators to [x_prey, y_prey, x_0, y_0, ...] (m) without stepping:
-        how a planning world is brought back in line with an observation. The solver keeps its
-        cached contacts, so the world stays a deterministic function of its calls, but it is no
-        longer a replica of any world that was only stepped."""
-        set_position = lib.cpBodySetPosition
-        for k, body in enumerate(self._c_bodies):
+    def step_from(self, agent_positions: list[float], targets: list[list[float]]) -> list[float]:
+        """Move the prey and predators to [x_prey, y_prey, x_0, y_0, ...] (m), then take one
+        step with `targets`; returns their new positions (8 numbers). How a planning world is
+        brought back in line with an observation and asked one step ahead. The solver keeps
+        its cached contacts, so the world stays a deterministic function of its calls, but it
+        is no longer a replica of any world that was only stepped (`history` refuses it)."""
+        self._placed = True
+        set_position, set_velocity = lib.cpBodySetPosition, lib.cpBodySetVelocity
+        for k, (body, target) in enumerate(zip(self._c_bodies, targets, strict=True)):
             set_position(body, (agent_positions[2 * k], agent_positions[2 * k + 1]))
-        self._positions = list(agent_positions)
-        self._placed = True  # no history can replay this world now
+            set_velocity(body, target)
+        space, h = self._c_space, self._substep_dt
+        for _ in range(self.config.substeps):
+            lib.cpSpaceStep(space, h)
+        flat: list[float] = []
+        for body in self._c_bodies:
+            p = lib.cpBodyGetPosition(body)
+            flat += (p.x, p.y)
+        self._positions = flat
+        return flat
 
     def history(self) -> SolverHistory:
         """What this world was built from and every command since: enough to rebuild it exactly
