@@ -167,7 +167,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     config = ExperimentConfig(runs=args.runs, intervals=args.intervals,
                               detectors=tuple(args.detectors or DETECTORS), seed=args.seed,
                               order=order, reward_likelihood=args.reward_likelihood,
-                              plugins=plugins)
+                              plugins=plugins, switch_steps=args.switch_steps)
     from viz.cli import experiment_observers
 
     _, library = _load_library(args.library)
@@ -269,6 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
                           help="a module (dotted name, or a .py file) that registers detectors "
                                "of your own with detection.detectors.register; repeatable")
     evaluate.add_argument("--order", help="explicit switching order, comma-separated names")
+    evaluate.add_argument("--switch-steps", type=positive_int, metavar="K",
+                          help="the predators switch every K steps, across episode boundaries "
+                               "(instead of every interval episodes; --intervals is then unused)")
     evaluate.add_argument("--seed", type=seed_int, default=0, help="seed of schedules and worlds")
     evaluate.add_argument("--reward-likelihood", default="split", choices=REWARD_LIKELIHOODS,
                           help="how the BPR-family beliefs read the episodic reward: split "

@@ -55,6 +55,28 @@ class EpisodeSignals:
     """(n_tau,) the same under every type's true scripted policy (references only)."""
 
 
+@dataclass(frozen=True)
+class StepSignals:
+    """What a step-level detector may learn from one step it played (`StepDetector`).
+
+    Only the signals it lists in its `needs` are given; the others are None.
+    """
+
+    step: int
+    """t: the step within the episode, from 0."""
+    policy: int
+    """The response policy that acted at this step."""
+    reward: float
+    """The prey's reward at this step."""
+    move_log_likelihood: np.ndarray | None = None
+    """(n_x,) log-likelihood of this step's seen predator moves under every opponent model x
+    (`EpisodeSignals.move_log_likelihood` is their sum over the episode); 0 with none seen."""
+    ideal_log_likelihood: np.ndarray | None = None
+    """(n_tau,) the same under every type's scripted policy (references only)."""
+    sighting_log_probs: np.ndarray | None = None
+    """(M, n_tau) log rho_tau(a | o) of this step's M sightings (Deep BPR+'s models)."""
+
+
 SIGNALS = ("accuracy", "library_accuracy", "similarity", "sightings", "moves", "ideal")
 """What a detector may list in `needs`, each computed only for the detectors that need it:
 `EpisodeSignals.accuracy`, `.library_accuracy`, `.similarity`, `.sighting_log_likelihood`,
@@ -98,6 +120,38 @@ class Detector(ABC):
     @abstractmethod
     def belief(self) -> np.ndarray:
         """(n_tau,) current belief; its argmax is the detected type."""
+
+
+class StepDetector(Detector):
+    """A detector that also updates its belief and may switch the response at every step.
+
+    The experiment plays it in worlds of its own: `choose` at the episode's start, then at every
+    step `choose_step` (the response that acts now) and, after the step, `update_step`; at the
+    episode's end `update` with the episode's signals (policy: the last response played).
+    """
+
+    def _bpr_ei(self, belief: np.ndarray) -> int:
+        """BPR-EI's choice on `belief`, remembered for the last belief: most steps leave it as
+        it was, and the integral is the costliest thing a step does."""
+        key = belief.tobytes()
+        if getattr(self, "_last_choice", (None,))[0] != key:
+            p = self.models.performance
+            self._last_choice = (key, bpr_pi(belief, p.mean, p.std, self.models.u_max)[0])
+        return self._last_choice[1]
+
+    @abstractmethod
+    def choose_step(self) -> int:
+        """The response policy for the coming step."""
+
+    @abstractmethod
+    def update_step(self, signals: StepSignals) -> None:
+        """Update the belief with the signals of the step just played."""
+
+
+STEP_FLOOR = 0.001
+"""The belief floor of the step-level detectors, after every step's update (CBPR's 0.001):
+ten times lower than the episodes' BELIEF_FLOOR, as a step holds less evidence than an
+episode and a switch is rarer per step than per episode."""
 
 
 class _BPRFamily(Detector):
@@ -247,6 +301,117 @@ class BayesLabSync(_BPRFamily):
         return [*super()._log_likelihoods(signals), signals.move_log_likelihood]
 
 
+class _StepForm(StepDetector, _BPRFamily):
+    """The step-level form of a BPR-family detector whose evidence is per step: the belief takes
+    each step's log-likelihoods with the STEP_FLOOR, the episode's reward at its end, and the
+    response is BPR-EI's choice on the current belief at every step."""
+
+    step_signal: ClassVar[str]
+    step_floor: ClassVar[float] = STEP_FLOOR
+
+    def choose_step(self) -> int:
+        return self._bpr_ei(self.belief())
+
+    def update_step(self, signals: StepSignals) -> None:
+        log_likelihood = getattr(signals, self.step_signal)
+        if log_likelihood is None:
+            raise ValueError(f"{self.name} needs {self.step_signal}")
+        if np.any(log_likelihood != 0.0):  # a step with no move seen carries no evidence
+            self._log_belief = update_log_belief(self._log_belief, log_likelihood,
+                                                 self.step_floor)
+
+    def update(self, signals: EpisodeSignals) -> None:
+        self._log_belief = update_log_belief(
+            self._log_belief, _BPRFamily._log_likelihoods(self, signals), self.step_floor)
+
+
+class BayesLabSyncStep(_StepForm, BayesLabSync):
+    """`bayes-lab-sync` at every step: each step's seen moves, scored in the synced planning
+    world under every opponent model, update the belief at once, and the response follows the
+    belief within the episode (STEP_FLOOR after every step)."""
+
+    name = "bayes-lab-sync-step"
+    step_signal = "move_log_likelihood"
+
+
+class BayesOKR(StepDetector, _BPRFamily):
+    """The intra-episode belief of Bayes-OKR / CBPR (Chen et al., 2022), as its public code has
+    it ([C] `algorithms/cbpr.py`, `_update_xi`, `_update_zeta`, `_update_beta`; baselines.md).
+
+    Within an episode, a queue Q of the last `queue` predator moves the prey saw (each scored by
+    Deep BPR+'s learned models rho_tau, on the move read off the displacement):
+        P(Q | tau) = (prod_Q rho_tau(a | o) + eps) / (sum_tau' prod_Q rho_tau'(a | o) + n eps),
+        xi(tau) ∝ P(Q | tau) xi(tau)   (at every step a new move enters Q),
+        zeta = rho^t beta + (1 - rho^t) xi,   then xi <- zeta,
+    with t the step in the episode; the response is re-selected from zeta at every step (by
+    BPR-EI, the rule every detector here shares; [C] takes zeta's argmax). At the episode's
+    end beta <- xi, then the Bayes update with the episodic reward under P. Constants from
+    [C]: queue 20, rho 0.1, eps 1e-7, floor 0.001 after each normalisation.
+    """
+
+    name = "bayes-okr"
+    needs = frozenset({"sightings"})
+    queue: ClassVar[int] = 20
+    rho: ClassVar[float] = 0.1
+    eps: ClassVar[float] = 1e-7
+    floor: ClassVar[float] = 0.001
+
+    def reset(self) -> None:
+        super().reset()
+        self._start_episode()
+
+    def _start_episode(self) -> None:
+        self._beta = belief_probs(self._log_belief)
+        self._xi = self._beta.copy()
+        self._zeta = self._beta.copy()
+        self._queue: deque[np.ndarray] = deque(maxlen=self.queue)
+        self._t = 0
+
+    def _normalise(self, weights: np.ndarray) -> np.ndarray:
+        n = len(weights)
+        p = (weights + self.eps) / (weights.sum() + n * self.eps)
+        p = np.maximum(p, self.floor)
+        return p / p.sum()
+
+    def choose(self) -> int:
+        self._start_episode()
+        return self.choose_step()
+
+    def choose_step(self) -> int:
+        return self._bpr_ei(self._zeta)
+
+    def update_step(self, signals: StepSignals) -> None:
+        if signals.sighting_log_probs is None:
+            raise ValueError("bayes-okr needs the sightings' log-probabilities")
+        self._t += 1
+        if len(signals.sighting_log_probs):
+            self._queue.extend(signals.sighting_log_probs)
+            with np.errstate(over="ignore"):  # -1e308 + -1e308 -> -inf: a zero product
+                total = np.sum(self._queue, axis=0)
+            # prod_Q rho_tau divided by its largest entry, so that it cannot underflow; eps is
+            # divided by the same (capped where it would overflow: then it is negligible).
+            top = float(total.max())
+            if np.isfinite(top):
+                weights = np.exp(total - top)
+                eps = self.eps * math.exp(min(700.0, -top))
+                q = (weights + eps) / (weights.sum() + len(weights) * eps)
+            else:  # every product is 0: P(Q | tau) = eps / (n eps)
+                q = np.full(len(total), 1.0 / len(total))
+            self._xi = self._normalise(q * self._xi)
+        r = self.rho ** self._t
+        self._zeta = r * self._beta + (1.0 - r) * self._xi
+        self._xi = self._zeta.copy()
+
+    def update(self, signals: EpisodeSignals) -> None:
+        self._log_belief = np.log(self._xi)
+        self._log_belief = update_log_belief(self._log_belief, self._log_likelihoods(signals),
+                                             self.floor)
+        self._start_episode()
+
+    def belief(self) -> np.ndarray:
+        return self._zeta.copy()
+
+
 class BayesToMoP(Detector):
     """Bayes-ToMoP (Yang et al., 2019), in the order of its authors' code (baselines.md).
 
@@ -362,6 +527,17 @@ class IdealObserver(_BPRFamily):
         return [signals.ideal_log_likelihood]
 
 
+class IdealObserverStep(_StepForm, IdealObserver):
+    """Reference: `ideal-observer` at every step (STEP_FLOOR after every step), its response
+    following the belief within the episode."""
+
+    name = "ideal-observer-step"
+    step_signal = "ideal_log_likelihood"
+
+    def update(self, signals: EpisodeSignals) -> None:
+        pass  # the exact likelihood of the moves is all it reads
+
+
 class Lag1Oracle(Oracle):
     """Reference: plays the response to the previous episode's true type; in a run's first
     episode, the BPR-EI choice under a uniform belief."""
@@ -390,7 +566,8 @@ class Lag1Oracle(Oracle):
 DETECTORS: dict[str, type[Detector]] = {
     cls.name: cls
     for cls in (BayesLab, BayesLabA, BayesLabAAll, BPRPlus, DeepBPRPlus, BayesToMoP,
-                BayesLabSync, Oracle, Lag1Oracle, IdealObserver)
+                BayesLabSync, BayesLabSyncStep, BayesOKR, Oracle, Lag1Oracle, IdealObserver,
+                IdealObserverStep)
 }
 """Every detector and reference, by its command-line name (and any added with `register`)."""
 

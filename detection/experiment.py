@@ -19,7 +19,14 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from detection.detectors import DETECTORS, SIGNALS, Detector, EpisodeSignals, make_detector
+from detection.detectors import (
+    DETECTORS,
+    SIGNALS,
+    Detector,
+    EpisodeSignals,
+    StepDetector,
+    make_detector,
+)
 from detection.ideal import move_probabilities
 from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
 from detection.offline import load_offline
@@ -35,8 +42,10 @@ from detection.rollouts import (
     reconstructions,
     sightings,
 )
-from detection.schedule import schedule
+from detection.schedule import schedule, step_schedule
 from detection.sighting_models import SightingModels
+from detection.step_metrics import step_summary
+from detection.step_play import play_step_episode
 from learning.agent import Agent
 from learning.library import Library
 from learning.processes import worker_pool
@@ -69,6 +78,10 @@ class ExperimentConfig:
     plugins: tuple[str, ...] = ()
     """Modules (dotted names or .py files) that register detectors of your own; imported here
     and in every worker process (`detection.plugins`)."""
+    switch_steps: int | None = None
+    """If set, the predators switch every this many steps, across episode boundaries, instead
+    of every `interval` episodes at episode starts; each interval is then one more block of
+    runs with seeds of its own."""
 
     def __post_init__(self) -> None:
         load_plugins(self.plugins)
@@ -80,6 +93,8 @@ class ExperimentConfig:
         check_reward_likelihood(self.reward_likelihood)
         if self.runs < 1 or self.episodes < 1:
             raise ValueError("runs and episodes must be at least 1")
+        if self.switch_steps is not None and self.switch_steps < 1:
+            raise ValueError(f"switch_steps must be at least 1, got {self.switch_steps}")
         for interval in self.intervals:
             if interval < 1:
                 raise ValueError(f"the switching interval must be at least 1, got {interval}")
@@ -119,16 +134,18 @@ def run_interval(
     observers: Sequence[Observer] = (),
     progress: bool = True,
     bar_position: int = 0,
-) -> dict[str, dict]:
-    """Every detector's runs at one switching interval; returns results[detector]."""
+) -> tuple[dict[str, dict], dict[str, dict]]:
+    """Every detector's runs at one switching interval (or, with `config.switch_steps`, one
+    block of runs whose predators switch every so many steps, seeded by `interval`).
+
+    Returns:
+        results[detector] (the episode measures) and steps[detector] (`step_summary`).
+    """
     models, rho = load_offline(library)
     names = library.names
     n_types, runs, episodes = len(names), config.runs, config.episodes
-    schedules = np.stack([
-        schedule(episodes, interval, n_types,
-                 np.random.default_rng(_seed_tree(config.seed, _SCHEDULE, interval, r)),
-                 config.order)
-        for r in range(runs)])
+    steps = library.world.episode_steps
+    types = _true_types(config, interval, n_types, steps)  # (runs, episodes, steps)
     layout_seeds = np.stack([
         _seed_tree(config.seed, _WORLDS, interval, r).generate_state(episodes, np.uint32)
         for r in range(runs)]).astype(np.int64)
@@ -139,61 +156,88 @@ def run_interval(
     detectors: list[Detector] = [make_detector(d, models,
                                                reward_likelihood=config.reward_likelihood)
                                  for d in detector_of]
-    needs = np.array([sorted(DETECTORS[d].needs) for d in detector_of], dtype=object)
-    wants = {s: np.array([s in n for n in needs]) for s in SIGNALS}
+    stepwise = np.array([isinstance(d, StepDetector) for d in detectors], dtype=bool)
+    ep = np.flatnonzero(~stepwise)  # played by episodes, shared between detectors
+    ep_detectors = [detectors[w] for w in ep]
+    ep_detector_of = [detector_of[w] for w in ep]
+    ep_run_of = run_of[ep]
+    needs = np.array([sorted(DETECTORS[d].needs) for d in ep_detector_of], dtype=object)
+    wants = {s: np.array([s in n for n in needs], dtype=bool) for s in SIGNALS}
     agents = [library[name].agent() for name in names]
     n = len(worlds)
     rewards = np.zeros((n, episodes))
     detected = np.zeros((n, episodes), dtype=bool)
-    right_policy = np.zeros((n, episodes), dtype=bool)
+    right_policy = np.zeros((n, episodes))
+    detected_steps = np.zeros((n, episodes, steps), dtype=np.int8)  # belief argmax at each step
 
-    bar = tqdm(range(episodes), desc=f"interval {interval}", disable=not progress,
+    label = (f"interval {interval}" if config.switch_steps is None
+             else f"switching every {interval} steps")
+    bar = tqdm(range(episodes), desc=label, disable=not progress,
                position=bar_position, leave=bar_position == 0)
     for e in bar:
-        true = schedules[run_of, e]
-        for det, tau in zip(detectors, true, strict=True):
-            if hasattr(det, "reveal"):
-                det.reveal(int(tau))
-        policies = np.array([det.choose() for det in detectors])
-        # An episode is a function of (run, episode, policy) alone: the layout, the schedule and
-        # the predators' noise come from the run's seeds and the agents are deterministic. So
-        # the detectors of a run that choose the same policy share one played episode.
-        keys, key_of = np.unique(run_of * n_types + policies, return_inverse=True)
-        key_run, key_policy = keys // n_types, keys % n_types
-        key_wants = {s: np.zeros(len(keys), dtype=bool) for s in wants}
-        for s, rows in wants.items():
-            np.logical_or.at(key_wants[s], key_of, rows)
-        key_fork = np.flatnonzero(key_wants["similarity"])
-        played = play_episodes(VectorPredatorPrey(len(keys), config=library.world), agents,
-                               key_policy, layout_seeds[key_run, e].tolist(),
-                               [names[t] for t in schedules[key_run, e]], fork_worlds=key_fork)
-        signals = _signals(played, agents, key_policy, key_wants, key_fork, models, rho,
-                           library)
-        signals = _per_world(signals, key_of, key_fork, wants)
-        beliefs = np.empty((n, n_types))
-        for w, det in enumerate(detectors):
-            det.update(EpisodeSignals(
-                policy=int(policies[w]), reward=float(signals["reward"][w]),
-                caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
-                similarity=float(signals["similarity"][w]),
-                library_accuracy=signals["library_accuracy"][w],
-                sighting_log_likelihood=signals["sightings"][w],
-                move_log_likelihood=signals["moves"][w],
-                ideal_log_likelihood=signals["ideal"][w]))
-            beliefs[w] = det.belief()
-        rewards[:, e] = signals["reward"]
-        detected[:, e] = beliefs.argmax(axis=1) == true
-        right_policy[:, e] = policies == true
-        if observers:
-            record = EpisodeRecord(interval, e, detector_of, run_of, true, policies, beliefs,
-                                   _select_worlds(played, key_of, wants["similarity"]),
-                                   signals)
-            for observer in observers:
-                observer(record)
-        del played, signals  # this episode's worlds, freed by the next line
+        true = types[run_of, e, -1]  # the type that ends the episode (its only one, by default)
+        if len(ep):
+            ep_true = true[ep]
+            for det, tau in zip(ep_detectors, ep_true, strict=True):
+                if hasattr(det, "reveal"):
+                    det.reveal(int(tau))
+            detected_steps[ep, e] = np.array([d.belief().argmax() for d in ep_detectors])[:, None]
+            policies = np.array([det.choose() for det in ep_detectors])
+            # An episode is a function of (run, episode, policy) alone: the layout, the schedule
+            # and the predators' noise come from the run's seeds and the agents are
+            # deterministic. So the detectors of a run that choose the same policy share one
+            # played episode.
+            keys, key_of = np.unique(ep_run_of * n_types + policies, return_inverse=True)
+            key_run, key_policy = keys // n_types, keys % n_types
+            key_wants = {s: np.zeros(len(keys), dtype=bool) for s in wants}
+            for s, rows in wants.items():
+                np.logical_or.at(key_wants[s], key_of, rows)
+            key_fork = np.flatnonzero(key_wants["similarity"])
+            played = play_episodes(VectorPredatorPrey(len(keys), config=library.world), agents,
+                                   key_policy, layout_seeds[key_run, e].tolist(),
+                                   [names[t] for t in types[key_run, e, 0]],
+                                   fork_worlds=key_fork,
+                                   step_opponents=(None if config.switch_steps is None else
+                                                   [[names[t] for t in types[r, e]]
+                                                    for r in key_run]))
+            signals = _signals(played, agents, key_policy, key_wants, key_fork, models, rho,
+                               library)
+            signals = _per_world(signals, key_of, key_fork, wants)
+            beliefs = np.empty((len(ep), n_types))
+            for w, det in enumerate(ep_detectors):
+                det.update(EpisodeSignals(
+                    policy=int(policies[w]), reward=float(signals["reward"][w]),
+                    caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
+                    similarity=float(signals["similarity"][w]),
+                    library_accuracy=signals["library_accuracy"][w],
+                    sighting_log_likelihood=signals["sightings"][w],
+                    move_log_likelihood=signals["moves"][w],
+                    ideal_log_likelihood=signals["ideal"][w]))
+                beliefs[w] = det.belief()
+            rewards[ep, e] = signals["reward"]
+            detected[ep, e] = beliefs.argmax(axis=1) == ep_true
+            right_policy[ep, e] = (policies[:, None] == types[ep_run_of, e]).mean(axis=1)
+            if observers:
+                record = EpisodeRecord(interval, e, ep_detector_of, ep_run_of, ep_true, policies,
+                                       beliefs, _select_worlds(played, key_of,
+                                                               wants["similarity"]),
+                                       signals)
+                for observer in observers:
+                    observer(record)
+            del played, signals  # this episode's worlds, freed by the next line
+        st = np.flatnonzero(stepwise)
+        if len(st):
+            episode = play_step_episode([detectors[w] for w in st], agents, library, models,
+                                        rho, layout_seeds[run_of[st], e].tolist(),
+                                        types[run_of[st], e])
+            rewards[st, e] = episode.rewards
+            detected[st, e] = np.array([detectors[w].belief().argmax() for w in st]) == true[st]
+            right_policy[st, e] = (episode.policies == types[run_of[st], e]).mean(axis=1)
+            detected_steps[st, e] = episode.detected
         gc.collect()
 
-    results = {}
+    results, step_results = {}, {}
+    horizon = steps * interval if config.switch_steps is None else config.switch_steps
     for d in config.detectors:
         rows = np.array(detector_of) == d
         accumulated = rewards[rows].sum(axis=1)
@@ -207,7 +251,23 @@ def run_interval(
             "episodic_reward": rewards[rows].mean(axis=0).tolist(),
             "episodic_detection": detected[rows].mean(axis=0).tolist(),
         }
-    return results
+        step_results[d] = step_summary(detected_steps[rows].reshape(runs, -1),
+                                       types[run_of[rows]].reshape(runs, -1), horizon)
+    return results, step_results
+
+
+def _true_types(config: ExperimentConfig, interval: int, n_types: int, steps: int) -> np.ndarray:
+    """(runs, episodes, steps) the predators' policy at every step of every run."""
+    out = []
+    for r in range(config.runs):
+        rng = np.random.default_rng(_seed_tree(config.seed, _SCHEDULE, interval, r))
+        if config.switch_steps is None:
+            by_episode = schedule(config.episodes, interval, n_types, rng, config.order)
+            out.append(np.repeat(by_episode[:, None], steps, axis=1))
+        else:
+            out.append(step_schedule(config.episodes, steps, config.switch_steps, n_types, rng,
+                                     config.order))
+    return np.stack(out)
 
 
 def _signals(
@@ -323,10 +383,18 @@ def _select_worlds(
 
 
 def _interval_worker(library: Library, config: ExperimentConfig, interval: int, progress: bool,
-                     bar_position: int) -> dict:
+                     bar_position: int) -> tuple[dict, dict]:
     torch.set_num_threads(1)
     load_plugins(config.plugins)  # a spawned process starts with the built-in detectors only
     return run_interval(library, config, interval, progress=progress, bar_position=bar_position)
+
+
+def blocks(config: ExperimentConfig) -> list[tuple[str, int]]:
+    """(results key, the `interval` argument of `run_interval`) of every block of runs: the
+    intervals, or the one block "K steps" when the predators switch every K steps."""
+    if config.switch_steps is not None:
+        return [(f"{config.switch_steps} steps", config.switch_steps)]
+    return [(str(i), i) for i in config.intervals]
 
 
 def run_experiment(
@@ -337,21 +405,24 @@ def run_experiment(
     progress: bool = True,
     workers: int = 1,
 ) -> dict:
-    """All intervals; the JSON-ready results.json content.
+    """All intervals; the JSON-ready results.json content: the config, the episode measures
+    ("results") and the step measures ("steps"), each by block (`blocks`) and detector.
 
     Intervals are independent given the seed, so `workers` processes (one interval each at a
     time) give exactly the results of one process; observers need `workers=1`.
     """
     if workers > 1 and observers:
         raise ValueError("observers (recording) need workers=1")
+    keys = blocks(config)
     if workers <= 1:
         results = [run_interval(library, config, interval, observers=observers,
-                                progress=progress) for interval in config.intervals]
+                                progress=progress) for _, interval in keys]
     else:
         with worker_pool(workers) as pool:
             futures = [pool.submit(_interval_worker, library, config, interval, progress,
                                    1 + k % workers)
-                       for k, interval in enumerate(config.intervals)]
+                       for k, (_, interval) in enumerate(keys)]
             results = [f.result() for f in tqdm(futures, desc="intervals", disable=not progress)]
     return {"config": asdict(config),
-            "results": {str(i): r for i, r in zip(config.intervals, results, strict=True)}}
+            "results": {key: r for (key, _), (r, _) in zip(keys, results, strict=True)},
+            "steps": {key: st for (key, _), (_, st) in zip(keys, results, strict=True)}}

@@ -21,14 +21,14 @@ def table1(results: dict) -> str:
     """Markdown: accumulated reward and detection accuracy per detector and interval, with the
     paper's accumulated reward beside ours where it reports one."""
     per_interval = results["results"]
-    intervals = sorted(per_interval, key=int)
+    intervals = sorted(per_interval, key=block_order)
     detectors = list(per_interval[intervals[0]])
     runs = results["config"]["runs"]
     lines = [
         f"# Table 1: accumulated reward over {results['config']['episodes']} episodes "
         f"(mean ± std over {runs} runs)",
         "",
-        "| detector | " + " | ".join(f"interval {i}: ours | paper" for i in intervals) + " |",
+        "| detector | " + " | ".join(f"{_label(i)}: ours | paper" for i in intervals) + " |",
         "|---|" + "---|---|" * len(intervals),
     ]
     for d in detectors:
@@ -40,7 +40,7 @@ def table1(results: dict) -> str:
             cells.append("—" if paper is None else f"{paper[0]:.1f} ± {paper[1]:.1f}")
         lines.append(f"| {d} | " + " | ".join(cells) + " |")
     lines += ["", "## Detection accuracy (argmax of the belief after each episode's update)", "",
-              "| detector | " + " | ".join(f"interval {i}" for i in intervals) + " |",
+              "| detector | " + " | ".join(_label(i) for i in intervals) + " |",
               "|---|" + "---|" * len(intervals)]
     for d in detectors:
         cells = [f"{per_interval[i][d]['detection_accuracy']['mean']:.3f} ± "
@@ -49,4 +49,41 @@ def table1(results: dict) -> str:
     lines += ["", "The paper's runs may not all have 100 episodes: its accumulated rewards grow "
               "with the interval as if a run held ten switches; ours hold 100 episodes at every "
               "interval, as the issue fixes.", ""]
+    if "steps" in results:
+        lines += _step_table(results["steps"], intervals)
     return "\n".join(lines)
+
+
+def block_order(key: str) -> tuple[int, int]:
+    """Intervals in increasing order, then the blocks that switch every K steps."""
+    return (0, int(key)) if key.isdigit() else (1, int(key.split()[0]))
+
+
+def _label(key: str) -> str:
+    return f"interval {key}" if key.isdigit() else f"switch every {key}"
+
+
+def _step_table(steps: dict, blocks: list[str]) -> list[str]:
+    def latency(x: float | None) -> str:
+        return "never" if x is None else f"{x:.0f}"
+
+    lines = ["## Detection step by step", "",
+             "Per-step detection accuracy (the argmax of the belief the detector holds at each "
+             "step is the true type; an episode-level detector holds one belief through the "
+             "episode) and switch latency: the steps from a switch until the argmax is the new "
+             "type for the rest of that segment, median / 90th percentile (\"never\" when the "
+             "quantile falls among the switches never detected), with the fraction never "
+             "detected.", "",
+             "| detector | " + " | ".join(f"{_label(b)}: accuracy | latency | never"
+                                         for b in blocks) + " |",
+             "|---|" + "---|---|---|" * len(blocks)]
+    for d in steps[blocks[0]]:
+        cells = []
+        for b in blocks:
+            r = steps[b][d]
+            lat = r["switch_latency"]
+            cells += [f"{r['step_detection_accuracy']['mean']:.3f}",
+                      f"{latency(lat['median'])} / {latency(lat['p90'])}",
+                      "—" if lat["never"] is None else f"{lat['never']:.2f}"]
+        lines.append(f"| {d} | " + " | ".join(cells) + " |")
+    return [*lines, ""]

@@ -64,6 +64,7 @@ def play_episodes(
     opponents: Sequence[str],
     *,
     fork_worlds: Sequence[int] | None = None,
+    step_opponents: Sequence[Sequence[str]] | None = None,
 ) -> PlayedEpisodes:
     """Play one episode in every world of `vec`, world i with `agents[policies[i]]`.
 
@@ -74,6 +75,8 @@ def play_episodes(
         seeds: (N,) world seeds.
         opponents: (N,) the predators' policy in each world.
         fork_worlds: these worlds are also forked at the start (for `planning_similarity`).
+        step_opponents: (N, T) the predators' policy at every step, when they switch within
+            the episode (`opponents` is then its first column).
     """
     obs, info = vec.reset(seed=list(seeds), options={"opponent": list(opponents)})
     fork_rows = np.array([] if fork_worlds is None else fork_worlds, dtype=np.int64)
@@ -94,7 +97,10 @@ def play_episodes(
     positions[:, :, 4:] = vec.batch.obstacle_positions
     positions[0, :, :4] = vec.batch.agent_positions
     all_obs[0], vision[0] = obs, info["vision"]
+    by_step = None if step_opponents is None else np.array(step_opponents).T  # (T, N)
     for t in range(steps):
+        if by_step is not None and t and (by_step[t] != by_step[t - 1]).any():
+            vec.switch_opponents(list(by_step[t]))
         for j, rows in groups:
             actions[t, rows] = agents[j].act(all_obs[t, rows])
         obs, reward, _, _, info = vec.step(actions[t])
@@ -202,20 +208,27 @@ def planning_similarity(
 
 
 def sightings(episodes: PlayedEpisodes, speed_step: float) -> tuple[np.ndarray, ...]:
+    """The predator moves the prey saw in `episodes` (`sightings_in`)."""
+    return sightings_in(episodes.obs, episodes.vision, speed_step)
+
+
+def sightings_in(obs: np.ndarray, vision: np.ndarray, speed_step: float) -> tuple[np.ndarray, ...]:
     """The predator moves the prey saw: a predator visible in o_t and o_{t+1}, its action read
     off its displacement (the dominant axis; standby below a third of a full move).
 
     Args:
+        obs: (T + 1, N, 14) the prey's observations.
+        vision: (T + 1, N, 3) which predators it saw in each.
         speed_step: the distance a predator's move covers in one step (m).
 
     Returns:
         (world index, features (M, 4): predator position and its offset to the prey in o_t,
         inferred action (M,)), one row per sighting.
     """
-    seen = episodes.vision[:-1] & episodes.vision[1:]  # (T, N, 3)
+    seen = vision[:-1] & vision[1:]  # (T, N, 3)
     t, world, k = np.nonzero(seen)
-    before = episodes.obs[t, world].reshape(-1, 7, 2)
-    after = episodes.obs[t + 1, world].reshape(-1, 7, 2)
+    before = obs[t, world].reshape(-1, 7, 2)
+    after = obs[t + 1, world].reshape(-1, 7, 2)
     position = before[np.arange(len(k)), 2 + k]
     move = after[np.arange(len(k)), 2 + k] - position
     horizontal = np.abs(move[:, 0]) > np.abs(move[:, 1])

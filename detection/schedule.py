@@ -46,3 +46,31 @@ def schedule(
         raise ValueError(f"an order names policies 0..{n_types - 1}, got {list(order)}")
     segments = [order[s % len(order)] for s in range(n_segments)]
     return np.repeat(np.array(segments, dtype=np.int64), interval)[:n_episodes]
+
+
+def step_schedule(
+    n_episodes: int,
+    steps: int,
+    switch_steps: int,
+    n_types: int,
+    rng: np.random.Generator,
+    order: Sequence[int] | None = None,
+) -> np.ndarray:
+    """(n_episodes, steps) the true type at every step; the predators switch every
+    `switch_steps` steps of the run, across episode boundaries (CBPR's protocol switches a
+    partner every 200 of 600 steps).
+
+    Args:
+        order: the policies of the successive segments, cycled; default a seeded draw that
+            never repeats a policy twice in a row.
+    """
+    if switch_steps < 1:
+        raise ValueError(f"the switching period must be at least 1 step, got {switch_steps}")
+    total = n_episodes * steps
+    n_segments = math.ceil(total / switch_steps)
+    if order is None:
+        order = random_order(n_segments, n_types, rng)
+    if not order or any(not 0 <= k < n_types for k in order):
+        raise ValueError(f"an order names policies 0..{n_types - 1}, got {list(order)}")
+    segments = np.array([order[s % len(order)] for s in range(n_segments)], dtype=np.int64)
+    return np.repeat(segments, switch_steps)[:total].reshape(n_episodes, steps)

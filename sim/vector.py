@@ -90,6 +90,12 @@ class VectorPredatorPrey(VectorEnv):
         obs, seen = self.batch.observe()
         return obs, {"vision": seen, "opponent": np.array(self.opponents)}
 
+    def switch_opponents(self, opponent: str | Sequence[str]) -> None:
+        """Change the predators' policy now, mid-episode: from the next step on they act by
+        the new one (the noise drawn at reset stays: each policy reads it the same way)."""
+        self._opponents = self._opponent_indices(opponent)
+        self.batch.set_opponents(self._opponents)
+
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:

@@ -100,6 +100,11 @@ class WorldBatch:
         self._shared_opponent = None
         self.t = state.step
 
+    def set_opponents(self, opponents: np.ndarray) -> None:
+        """(N,) each world's predator policy from the next step on."""
+        self.opponent[:] = opponents
+        self._shared_opponent = None
+
     def state(self, i: int) -> WorldState:
         """The complete state of world i, read exactly from its Pymunk space, with the space's
         history: a world loaded from it steps exactly as world i, which reading leaves as it was."""

@@ -68,8 +68,9 @@ def _play(name: str, models: OfflineModels, schedule: list[int], seed: int = 0) 
 
 def test_every_name_is_registered_and_unknown_names_are_refused(models):
     assert set(DETECTORS) == {"bayes-lab", "bayes-lab-a", "bayes-lab-a-all", "bpr-plus",
-                              "deep-bpr-plus", "bayes-tomop", "bayes-lab-sync", "oracle",
-                              "lag1-oracle", "ideal-observer"}
+                              "deep-bpr-plus", "bayes-tomop", "bayes-lab-sync",
+                              "bayes-lab-sync-step", "bayes-okr", "oracle", "lag1-oracle",
+                              "ideal-observer", "ideal-observer-step"}
     with pytest.raises(ValueError, match="unknown detector 'bpr'"):
         make_detector("bpr", models)
 

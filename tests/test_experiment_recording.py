@@ -17,6 +17,7 @@ import torch
 
 import bayeslab
 import sim
+from detection.detectors import DETECTORS, StepDetector
 from detection.experiment import EpisodeRecord, ExperimentConfig, run_interval
 from learning.library import Library
 from viz import cli
@@ -29,6 +30,7 @@ INTERVAL = 3
 EPISODES = 4
 RUNS = 2
 STEPS = 100
+EPISODE_LEVEL = tuple(d for d, cls in DETECTORS.items() if not issubclass(cls, StepDetector))
 
 
 @pytest.fixture(scope="module")
@@ -40,13 +42,16 @@ def library(untrained_library):
 def experiment(library: tuple[Library, Path], tmp_path_factory: pytest.TempPathFactory) -> dict:
     lib, _ = library
     folder = tmp_path_factory.mktemp("exp")
-    config = ExperimentConfig(runs=RUNS, intervals=(INTERVAL,), episodes=EPISODES)
+    # Recordings hold the worlds played by episodes (step-level detectors play worlds of
+    # their own, not recorded yet).
+    config = ExperimentConfig(runs=RUNS, intervals=(INTERVAL,), episodes=EPISODES,
+                              detectors=EPISODE_LEVEL)
     records: list[EpisodeRecord] = []
     one = ExperimentRecorder(folder / "one.rrd")  # record_runs=1 by default
     both = ExperimentRecorder(folder / "both.rrd", record_runs=RUNS, batch_episodes=3)
     with one, both:
-        results = run_interval(lib, config, INTERVAL, observers=[records.append, one, both],
-                               progress=False)
+        results, _ = run_interval(lib, config, INTERVAL,
+                                  observers=[records.append, one, both], progress=False)
         assert not one.path.exists()  # atomic: the file appears on close only
     return {"config": config, "records": records, "results": results, "one": one.path,
             "both": both.path}

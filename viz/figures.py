@@ -81,7 +81,8 @@ def reward_matrix(mean: np.ndarray, std: np.ndarray, path: Path) -> Path:
 
 
 def online_figures(results: dict, out: Path, interval: str = "10") -> list[Path]:
-    """Figures 8, 9 and 10 at one interval and Figure 11 over all intervals."""
+    """Figures 8, 9 and 10 at one interval, Figure 11 over all intervals and Figure 12,
+    detection by step after a switch (at `interval`, or the first block measured by step)."""
     written = []
     per_detector = results["results"].get(interval)
     if per_detector is not None:
@@ -103,7 +104,33 @@ def online_figures(results: dict, out: Path, interval: str = "10") -> list[Path]
             ax.set_title(f"{title} (switch every {interval} episodes)")
             ax.legend(fontsize=8, ncol=2)
             written.append(_save(fig, out / name))
-    intervals = sorted(results["results"], key=int)
+    intervals = sorted((k for k in results["results"] if k.isdigit()), key=int)
+    if intervals:
+        written.append(_interval_figure(results, intervals, out / "figure11.png"))
+    block = interval if interval in results.get("steps", {}) else next(iter(results.get(
+        "steps", {})), None)
+    if block is not None:
+        written.append(switch_figure(results["steps"][block], block, out / "figure12.png"))
+    return written
+
+
+def switch_figure(per_detector: dict, block: str, path: Path) -> Path:
+    """Figure 12 (this project's): the fraction of switches whose new type each detector
+    names, by step after the switch; every detector on one plot."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for detector, r in per_detector.items():
+        y = np.array([np.nan if v is None else v for v in r["detection_after_switch"]])
+        ax.plot(np.arange(len(y)), y, label=detector, lw=1.2)
+    ax.set_xlabel("steps after a switch")
+    ax.set_ylabel("fraction of switches detected")
+    where = f"every {block} episodes" if block.isdigit() else f"every {block}"
+    ax.set_title(f"Figure 12: detection after a switch (predators switch {where})")
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=8, ncol=2)
+    return _save(fig, path)
+
+
+def _interval_figure(results: dict, intervals: list[str], path: Path) -> Path:
     detectors = list(results["results"][intervals[0]])
     fig, ax = plt.subplots(figsize=(6, 4))
     for detector in detectors:
@@ -113,5 +140,4 @@ def online_figures(results: dict, out: Path, interval: str = "10") -> list[Path]
     ax.set_ylabel("detection accuracy")
     ax.set_title("Figure 11: switching interval vs detection accuracy")
     ax.legend(fontsize=8)
-    written.append(_save(fig, out / "figure11.png"))
-    return written
+    return _save(fig, path)

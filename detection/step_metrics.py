@@ -1,0 +1,81 @@
+"""Detection measured step by step: accuracy, switch latency, detection after a switch.
+
+Pure functions of two (runs, S) integer arrays over a run's S = episodes x steps steps in
+order: the detected type (the belief's argmax at that step; for an episode-level detector the
+belief it holds during the episode) and the true type.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def switched_segments(true: np.ndarray) -> list[tuple[int, int, int]]:
+    """(run, start, end) of every segment that begins with a switch: the true type changes at
+    step `start` and stays until `end` (exclusive); a run's first segment is none."""
+    out = []
+    for r, row in enumerate(true):
+        starts = (np.flatnonzero(row[1:] != row[:-1]) + 1).tolist()
+        ends = [*starts[1:], len(row)] if starts else []
+        out += [(r, a, b) for a, b in zip(starts, ends, strict=True)]
+    return out
+
+
+def switch_latencies(detected: np.ndarray, true: np.ndarray) -> np.ndarray:
+    """(n_switches,) float: for each switch, the steps from it until the detected type is the
+    new one and stays so to the end of its segment; inf when it is not the new one at the
+    segment's last step (never detected).
+
+    Example: true [0 0 1 1 1 1], detected [0 0 0 1 0 1] -> the switch at step 2 is detected at
+    step 5 (it was lost at step 4): latency 3.
+    """
+    out = []
+    for r, start, end in switched_segments(true):
+        wrong = np.flatnonzero(detected[r, start:end] != true[r, start])
+        if not len(wrong):
+            out.append(0.0)
+        elif wrong[-1] == end - start - 1:
+            out.append(np.inf)
+        else:
+            out.append(float(wrong[-1] + 1))
+    return np.array(out)
+
+
+def detection_after_switch(detected: np.ndarray, true: np.ndarray, horizon: int) -> np.ndarray:
+    """(horizon,) the fraction of switches whose new type is detected d steps after the switch,
+    d = 0..horizon-1, over the switches whose segment lasts that long (NaN where none does)."""
+    hits = np.zeros(horizon)
+    counts = np.zeros(horizon)
+    for r, start, end in switched_segments(true):
+        span = min(horizon, end - start)
+        hits[:span] += detected[r, start:start + span] == true[r, start]
+        counts[:span] += 1
+    return np.divide(hits, counts, out=np.full(horizon, np.nan), where=counts > 0)
+
+
+def _finite_or_none(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
+
+
+def step_summary(detected: np.ndarray, true: np.ndarray, horizon: int) -> dict:
+    """The JSON-ready step-level measures of one detector: per-step detection accuracy (mean
+    and std over runs), switch latency (median and 90th percentile in steps, of the empirical
+    distribution, counting a switch never detected as infinitely late: null when the quantile
+    falls among those; the fraction never detected) and detection by step after a switch."""
+    accuracy = (detected == true).mean(axis=1)
+    latency = switch_latencies(detected, true)
+    after = detection_after_switch(detected, true, horizon)
+    # Quantiles of the empirical distribution, without interpolation (which is NaN next to
+    # an infinite latency).
+    median, p90 = (np.quantile(latency, q, method="inverted_cdf") if len(latency) else np.nan
+                   for q in (0.5, 0.9))
+    return {
+        "step_detection_accuracy": {"mean": float(accuracy.mean()),
+                                    "std": float(accuracy.std())},
+        "switch_latency": {
+            "median": _finite_or_none(median),
+            "p90": _finite_or_none(p90),
+            "never": float(np.isinf(latency).mean()) if len(latency) else None,
+            "switches": len(latency)},
+        "detection_after_switch": [None if np.isnan(x) else float(x) for x in after],
+    }

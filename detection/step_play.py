@@ -1,0 +1,148 @@
+"""One episode of step-level detectors (`detection.detectors.StepDetector`), each in its own world.
+
+A step-level detector may switch the response at any step, so its episode is its own: it
+cannot share a played episode with the detectors that chose the same policy for the whole
+episode. Every agent of the library reads every world's trajectory at every step (its encoder
+fed the actions really taken), so that any of them can take over mid-episode; the one the
+detector chose acts. After each step the detector gets that step's signals: the seen moves
+scored in the synced planning world (`detection.planning`) under every opponent model or
+every scripted policy, and Deep BPR+'s models' log-probabilities of the moves read off the
+displacements.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from detection.detectors import EpisodeSignals, StepDetector, StepSignals
+from detection.ideal import move_probabilities
+from detection.models import OfflineModels
+from detection.planning import SyncedPlanner, move_log_likelihoods
+from detection.rollouts import sightings_in
+from detection.sighting_models import SightingModels
+from learning.agent import Agent
+from learning.library import Library
+from sim.vector import VectorPredatorPrey
+
+
+@dataclass(frozen=True)
+class StepEpisode:
+    """What the worlds of one step-level episode gave, world-major."""
+
+    rewards: np.ndarray
+    """(N,) u, summed step after step."""
+    detected: np.ndarray
+    """(N, T) int the argmax of each detector's belief after every step's update."""
+    policies: np.ndarray
+    """(N, T) the response that acted at every step."""
+    beliefs: np.ndarray
+    """(N, T, n_types) the beliefs after every step's update."""
+
+
+def play_step_episode(
+    detectors: Sequence[StepDetector],
+    agents: Sequence[Agent],
+    library: Library,
+    models: OfflineModels,
+    rho: SightingModels,
+    seeds: Sequence[int],
+    types: np.ndarray,
+) -> StepEpisode:
+    """Play one episode in one world per detector, and update each detector at every step and
+    at the end (`StepDetector`).
+
+    Args:
+        seeds: (N,) the worlds' layout seeds.
+        types: (N, T) the predators' policy (index into `library.names`) at every step.
+    """
+    world = library.world
+    names = library.names
+    n, steps = types.shape
+    vec = VectorPredatorPrey(n, config=world)
+    obs, info = vec.reset(seed=list(seeds), options={"opponent": [names[k] for k in types[:, 0]]})
+    vision = info["vision"]
+    for agent in agents:
+        agent.reset(n)
+    wants = {s: np.array([s in d.needs for d in detectors]) for s in ("moves", "ideal",
+                                                                        "sightings")}
+    planned = np.flatnonzero(wants["moves"] | wants["ideal"])
+    planner = SyncedPlanner(world, obs[planned]) if len(planned) else None
+    rows = np.arange(n)
+    rewards = np.zeros((steps, n))
+    caught = np.zeros(n, dtype=bool)
+    policies = np.empty((n, steps), dtype=np.int64)
+    beliefs = np.empty((n, steps, len(names)))
+    for d in detectors:
+        d.choose()
+    for t in range(steps):
+        if t and (types[:, t] != types[:, t - 1]).any():
+            vec.switch_opponents([names[k] for k in types[:, t]])
+        policies[:, t] = [d.choose_step() for d in detectors]
+        actions = np.stack([agent.act(obs) for agent in agents])[policies[:, t], rows]
+        for agent in agents:
+            agent.took(actions)
+        probs = (np.stack([agent.predator_probabilities()[planned] for agent in agents])
+                 if wants["moves"].any() else None)
+        next_obs, rewards[t], _, _, info = vec.step(actions)
+        caught |= info["collisions"].any(axis=1)
+        step = _step_signals(planner, planned, obs, actions, next_obs, vision, info["vision"],
+                             probs, wants, models, rho, library)
+        for w, d in enumerate(detectors):
+            d.update_step(StepSignals(t, int(policies[w, t]), float(rewards[t, w]),
+                                      **{k: v[w] for k, v in step.items()}))
+            beliefs[w, t] = d.belief()
+        obs, vision = next_obs, info["vision"]
+    u = np.cumsum(rewards, axis=0)[-1]  # step after step, as `PlayedEpisodes.episodic_rewards`
+    for w, d in enumerate(detectors):
+        d.update(EpisodeSignals(policy=int(policies[w, -1]), reward=float(u[w]),
+                                caught=bool(caught[w])))
+    return StepEpisode(u, beliefs.argmax(axis=2), policies, beliefs)
+
+
+def _step_signals(
+    planner: SyncedPlanner | None,
+    planned: np.ndarray,
+    obs: np.ndarray,
+    actions: np.ndarray,
+    next_obs: np.ndarray,
+    vision: np.ndarray,
+    next_vision: np.ndarray,
+    probs: np.ndarray | None,
+    wants: dict[str, np.ndarray],
+    models: OfflineModels,
+    rho: SightingModels,
+    library: Library,
+) -> dict[str, list]:
+    """{StepSignals field: one value per world} of the signals some world wants (None where
+    its detector does not)."""
+    n = len(obs)
+    world = library.world
+    out: dict[str, list] = {}
+    if planner is not None:
+        pair = np.stack([obs[planned], next_obs[planned]])
+        candidates = planner.predict(obs[planned], actions[planned], next_obs[planned])[None]
+        scored = {}
+        if probs is not None:
+            scored["move_log_likelihood"] = ("moves", move_log_likelihoods(
+                candidates, pair, probs[:, None], models.move_noise, world)[:, 0])
+        if wants["ideal"].any():
+            exact = move_probabilities(obs[planned], library.names, world)[:, None]
+            scored["ideal_log_likelihood"] = ("ideal", move_log_likelihoods(
+                candidates, pair, exact, models.move_noise, world, floor=0.0)[:, 0])
+        for field, (signal, values) in scored.items():
+            column = [None] * n
+            for m, w in enumerate(planned.tolist()):
+                if wants[signal][w]:
+                    column[w] = values[:, m]
+            out[field] = column
+    if wants["sightings"].any():
+        owner, features, moves = sightings_in(np.stack([obs, next_obs]),
+                                              np.stack([vision, next_vision]),
+                                              world.predator_speed * world.dt)
+        logp = rho.log_probs(features)[:, np.arange(len(moves)), moves].T  # (M, n_tau)
+        out["sighting_log_probs"] = [logp[owner == w] if wants["sightings"][w] else None
+                                     for w in range(n)]
+    return out
