@@ -148,10 +148,12 @@ class StepDetector(Detector):
         """Update the belief with the signals of the step just played."""
 
 
-STEP_FLOOR = 0.001
-"""The belief floor of the step-level detectors, after every step's update (CBPR's 0.001):
-ten times lower than the episodes' BELIEF_FLOOR, as a step holds less evidence than an
-episode and a switch is rarer per step than per episode."""
+STEP_FLOOR = 1e-4
+"""The belief floor of this project's step-level detectors, after every step's update: a
+switch is rarer per step than per episode (one in 400-1200 steps at the paper's intervals).
+On 10 runs of interval 10, seed 42 (the seed this was tuned on), `ideal-observer-step`'s
+median switch latency was 56 steps with a floor of 1e-3, 51 with 1e-4 and 1e-5 (90th
+percentile 464, 119, 106)."""
 
 
 class _BPRFamily(Detector):
@@ -308,6 +310,7 @@ class _StepForm(StepDetector, _BPRFamily):
 
     step_signal: ClassVar[str]
     step_floor: ClassVar[float] = STEP_FLOOR
+    step_temperature: ClassVar[float] = 1.0
 
     def choose_step(self) -> int:
         return self._bpr_ei(self.belief())
@@ -317,7 +320,8 @@ class _StepForm(StepDetector, _BPRFamily):
         if log_likelihood is None:
             raise ValueError(f"{self.name} needs {self.step_signal}")
         if np.any(log_likelihood != 0.0):  # a step with no move seen carries no evidence
-            self._log_belief = update_log_belief(self._log_belief, log_likelihood,
+            self._log_belief = update_log_belief(self._log_belief,
+                                                 self.step_temperature * log_likelihood,
                                                  self.step_floor)
 
     def update(self, signals: EpisodeSignals) -> None:
@@ -327,11 +331,19 @@ class _StepForm(StepDetector, _BPRFamily):
 
 class BayesLabSyncStep(_StepForm, BayesLabSync):
     """`bayes-lab-sync` at every step: each step's seen moves, scored in the synced planning
-    world under every opponent model, update the belief at once, and the response follows the
-    belief within the episode (STEP_FLOOR after every step)."""
+    world under every opponent model, update the belief at once, tempered by 1/2, and the
+    response follows the belief within the episode (STEP_FLOOR after every step).
+
+    A learned model wrong about one move swings the belief as much as it is sure; within an
+    episode the belief has no other episode's evidence to hold it, and the argmax flickers.
+    On 10 runs of interval 10, seed 42 (tuned on), temperatures 1, 0.5 and 0.3 gave median
+    switch latencies of 82, 68 and 71 steps (90th percentile 748, 220, 223), accumulated
+    rewards of 0.986, 0.990 and 0.991 of the oracle's.
+    """
 
     name = "bayes-lab-sync-step"
     step_signal = "move_log_likelihood"
+    step_temperature = 0.5
 
 
 class BayesOKR(StepDetector, _BPRFamily):

@@ -5,7 +5,13 @@ each interval, all (detector, run) pairs play at once in one `sim.vector`; world
 on (seed, interval, run, episode) only, so every detector meets the same worlds (common random
 numbers) and the same schedule. An episode is then fixed by (run, episode, policy played), so
 the detectors of a run that choose the same policy share one played episode: the results are
-those of playing every detector's episode separately, at a fraction of the cost.
+those of playing every detector's episode separately, at a fraction of the cost. Step-level
+detectors (`StepDetector`), which may switch the response at any step, play worlds of their
+own (`detection.step_play`) on the same layouts and schedules. With `switch_steps` the
+predators switch every so many steps instead, mid-episode too.
+
+Every detector is also measured step by step (`detection.step_metrics`): the belief it holds
+at each step (an episode-level detector's, through the episode) against the true type.
 """
 
 from __future__ import annotations

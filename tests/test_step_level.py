@@ -70,22 +70,25 @@ def _step(t: int, favoured: int, nats: float = 2.0) -> StepSignals:
                        sighting_log_probs=np.log(np.full((1, 4), 0.1) + 0.6 * np.eye(4)[favoured]))
 
 
-def test_a_switch_at_step_30_is_detected_four_steps_later(models):  # noqa: F811
-    """Each step favours the true type by 2 nats. Before the switch the belief saturates at the
-    floor: the new type holds f / (1 + 3f) against 1 / (1 + 3f), f = STEP_FLOOR = 0.001. Its
-    odds then grow by e^2 a step and pass 1 after k steps with e^(2k) > 1 / f = 1000, k = 4:
-    the argmax is the new type from step 33 on."""
-    for name in ("bayes-lab-sync-step", "ideal-observer-step"):
-        detector = make_detector(name, _with_noise(models))
-        detector.choose()
-        argmax = []
-        for t in range(60):
-            detector.choose_step()
-            detector.update_step(_step(t, 0 if t < 30 else 1))
-            argmax.append(int(detector.belief().argmax()))
-        assert argmax[:33] == [0] * 33 and argmax[33:] == [1] * 27, name
-        # saturated again: about 1 / (1 + 3f)
-        assert detector.belief()[1] == pytest.approx(1 / (1 + 3 * STEP_FLOOR), abs=1e-5)
+@pytest.mark.parametrize(("name", "first"), [("ideal-observer-step", 34),
+                                             ("bayes-lab-sync-step", 39)])
+def test_a_switch_at_step_30_is_detected_at_a_known_step(models, name, first):  # noqa: F811
+    """Each step favours the true type by 2 nats (by 1 once bayes-lab-sync-step tempers it by
+    1/2). Before the switch the belief saturates at the floor: the new type's odds against
+    the old are about f = STEP_FLOOR = 1e-4. They then grow by e^2 (e^1) a step and pass 1
+    after k steps with e^(2k) > 1 / f = 1e4 (e^k > 1e4): k = 5 (k = 10), e^10 / 1e4 = 2.2
+    against e^8 / 1e4 = 0.30 (e^9 / 1e4 = 0.81) one step earlier. The argmax is the new type
+    from step 30 + k - 1 on."""
+    detector = make_detector(name, _with_noise(models))
+    detector.choose()
+    argmax = []
+    for t in range(60):
+        detector.choose_step()
+        detector.update_step(_step(t, 0 if t < 30 else 1))
+        argmax.append(int(detector.belief().argmax()))
+    assert argmax[:first] == [0] * first and argmax[first:] == [1] * (60 - first)
+    # saturated again: about 1 / (1 + 3f)
+    assert detector.belief()[1] == pytest.approx(1 / (1 + 3 * STEP_FLOOR), abs=1e-5)
 
 
 def test_step_level_beliefs_never_nan(models):  # noqa: F811

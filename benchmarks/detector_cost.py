@@ -1,0 +1,66 @@
+"""What each detector's episodes cost, as a ratio to Bayes-Lab's measured in the same run.
+
+Plays one interval of the online experiment (`detection.experiment.run_interval`) with one
+detector at a time (`--runs` runs of `--episodes` episodes), so that each is timed with all it
+needs (its played episodes, its signals, its planning), then the paper's eight detectors
+together and every detector together, side by side. Ratios, not seconds, are the result: this
+machine's timings vary by about 10% from run to run.
+
+Usage:
+    .venv/bin/python benchmarks/detector_cost.py [--runs 20] [--episodes 20] [--detectors ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
+
+from detection.detectors import DETECTORS
+from detection.experiment import ExperimentConfig, run_interval
+from learning.library import DEFAULT_LIBRARY, load_library
+
+PAPER_EIGHT = ("bayes-lab", "bayes-lab-a", "bayes-lab-a-all", "bpr-plus", "deep-bpr-plus",
+               "bayes-tomop", "oracle", "lag1-oracle")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=20)
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--interval", type=int, default=10)
+    parser.add_argument("--detectors", nargs="+",
+                        default=["bayes-lab", "bayes-lab-sync", "ideal-observer",
+                                 "bayes-lab-sync-step", "ideal-observer-step", "bayes-okr"])
+    parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    library = load_library(args.library)
+
+    def timed(detectors: tuple[str, ...]) -> float:
+        config = ExperimentConfig(runs=args.runs, intervals=(args.interval,),
+                                  episodes=args.episodes, detectors=detectors, seed=args.seed)
+        start = time.perf_counter()
+        run_interval(library, config, args.interval, progress=False)
+        return time.perf_counter() - start
+
+    timed(("bayes-lab",))  # warm-up: imports, first allocations
+    alone = {d: timed((d,)) for d in args.detectors}
+    reference = alone.get("bayes-lab") or timed(("bayes-lab",))
+    print(f"one interval ({args.interval}), {args.runs} runs x {args.episodes} episodes, "
+          f"each detector alone; ratio to bayes-lab's {reference:.1f} s:")
+    for d, seconds in alone.items():
+        print(f"  {d:22s} {seconds:7.1f} s  {seconds / reference:5.2f}")
+    eight, every = timed(PAPER_EIGHT), timed(tuple(DETECTORS))
+    print(f"the paper's eight together: {eight:.1f} s; all {len(DETECTORS)} together: "
+          f"{every:.1f} s; ratio {every / eight:.2f}")
+
+
+if __name__ == "__main__":
+    main()
