@@ -152,6 +152,11 @@ class PhysicsWorld:
         set_velocity = lib.cpBodySetVelocity
         for body, target in zip(self._c_bodies, targets, strict=True):
             set_velocity(body, target)
+        flat = self._advance()
+        return list(self._hits), flat + list(self._capped_velocity(self._c_bodies[0]))
+
+    def _advance(self) -> list[float]:
+        """The substeps of one step; the agents' new positions, flattened (m)."""
         space, h = self._c_space, self._substep_dt
         for _ in range(self.config.substeps):
             lib.cpSpaceStep(space, h)
@@ -159,8 +164,8 @@ class PhysicsWorld:
         for body in self._c_bodies:
             p = lib.cpBodyGetPosition(body)
             flat += (p.x, p.y)
-        self._positions = flat  # only `step` moves the bodies: readers need no Pymunk calls
-        return list(self._hits), flat + list(self._capped_velocity(self._c_bodies[0]))
+        self._positions = flat  # only stepping moves the bodies: readers need no Pymunk calls
+        return flat
 
     def step_from(self, agent_positions: list[float], targets: list[list[float]]) -> list[float]:
         """Move the prey and predators to [x_prey, y_prey, x_0, y_0, ...] (m), then take one
@@ -173,15 +178,7 @@ class PhysicsWorld:
         for k, (body, target) in enumerate(zip(self._c_bodies, targets, strict=True)):
             set_position(body, (agent_positions[2 * k], agent_positions[2 * k + 1]))
             set_velocity(body, target)
-        space, h = self._c_space, self._substep_dt
-        for _ in range(self.config.substeps):
-            lib.cpSpaceStep(space, h)
-        flat: list[float] = []
-        for body in self._c_bodies:
-            p = lib.cpBodyGetPosition(body)
-            flat += (p.x, p.y)
-        self._positions = flat
-        return flat
+        return self._advance()
 
     def history(self) -> SolverHistory:
         """What this world was built from and every command since: enough to rebuild it exactly
