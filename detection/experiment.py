@@ -108,7 +108,8 @@ class ExperimentConfig:
 
 @dataclass
 class EpisodeRecord:
-    """One episode of every (detector, run) world, handed to observers (e.g. a recorder)."""
+    """One episode of the (detector, run) worlds played by episodes, or of the step-level
+    worlds (one record each per episode), handed to observers (e.g. a recorder)."""
 
     interval: int
     episode: int
@@ -122,6 +123,14 @@ class EpisodeRecord:
     """(N, n_types) belief after the episode's update."""
     played: PlayedEpisodes
     signals: dict[str, np.ndarray] = field(default_factory=dict)
+    step_beliefs: np.ndarray | None = None
+    """(N, T, n_types) a step-level detector's belief after every step (None: episode-level
+    worlds, whose belief changes between episodes only)."""
+    step_policies: np.ndarray | None = None
+    """(N, T) the response at every step (step-level worlds)."""
+    synced: np.ndarray | None = None
+    """(N, T, 3, 5, 2) the synced planning world's predictions, NaN where it made none
+    (`detection.step_play.StepEpisode.synced`)."""
 
 
 Observer = Callable[[EpisodeRecord], None]
@@ -235,11 +244,21 @@ def run_interval(
         if len(st):
             episode = play_step_episode([detectors[w] for w in st], agents, library, models,
                                         rho, layout_seeds[run_of[st], e].tolist(),
-                                        types[run_of[st], e])
+                                        types[run_of[st], e], keep_synced=bool(observers))
             rewards[st, e] = episode.rewards
-            detected[st, e] = np.array([detectors[w].belief().argmax() for w in st]) == true[st]
+            beliefs = np.array([detectors[w].belief() for w in st])
+            detected[st, e] = beliefs.argmax(axis=1) == true[st]
             right_policy[st, e] = (episode.policies == types[run_of[st], e]).mean(axis=1)
             detected_steps[st, e] = episode.detected
+            if observers:
+                record = EpisodeRecord(interval, e, [detector_of[w] for w in st], run_of[st],
+                                       true[st], episode.policies[:, -1], beliefs,
+                                       episode.played,
+                                       {"reward": episode.rewards, "caught": episode.caught},
+                                       step_beliefs=episode.beliefs,
+                                       step_policies=episode.policies, synced=episode.synced)
+                for observer in observers:
+                    observer(record)
         gc.collect()
 
     results, step_results = {}, {}

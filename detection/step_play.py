@@ -21,7 +21,7 @@ from detection.detectors import EpisodeSignals, StepDetector, StepSignals
 from detection.ideal import move_probabilities
 from detection.models import OfflineModels
 from detection.planning import SyncedPlanner, move_log_likelihoods
-from detection.rollouts import sightings_in
+from detection.rollouts import PlayedEpisodes, sightings_in
 from detection.sighting_models import SightingModels
 from learning.agent import Agent
 from learning.library import Library
@@ -40,6 +40,14 @@ class StepEpisode:
     """(N, T) the response that acted at every step."""
     beliefs: np.ndarray
     """(N, T, n_types) the beliefs after every step's update."""
+    caught: np.ndarray
+    """(N,) whether any predator touched the prey."""
+    played: PlayedEpisodes
+    """The worlds' episodes as the episode-level path gives them (for observers)."""
+    synced: np.ndarray | None
+    """(N, T, 3, 5, 2) where the synced planning world put each seen predator after each of
+    its moves (NaN where it did not plan: no move to score, or a detector that reads none);
+    only if asked for (`keep_synced`)."""
 
 
 def play_step_episode(
@@ -50,6 +58,8 @@ def play_step_episode(
     rho: SightingModels,
     seeds: Sequence[int],
     types: np.ndarray,
+    *,
+    keep_synced: bool = False,
 ) -> StepEpisode:
     """Play one episode in one world per detector, and update each detector at every step and
     at the end (`StepDetector`).
@@ -57,6 +67,7 @@ def play_step_episode(
     Args:
         seeds: (N,) the worlds' layout seeds.
         types: (N, T) the predators' policy (index into `library.names`) at every step.
+        keep_synced: keep the synced planning world's predictions (for a recording).
     """
     world = library.world
     names = library.names
@@ -72,9 +83,18 @@ def play_step_episode(
     planner = SyncedPlanner(world, obs[planned]) if len(planned) else None
     rows = np.arange(n)
     rewards = np.zeros((steps, n))
-    caught = np.zeros(n, dtype=bool)
     policies = np.empty((n, steps), dtype=np.int64)
     beliefs = np.empty((n, steps, len(names)))
+    all_obs = np.empty((steps + 1, n, obs.shape[1]), dtype=np.float32)
+    all_actions = np.empty((steps, n), dtype=np.int64)
+    predator_actions = np.empty((steps, n, 3), dtype=np.int64)
+    collisions = np.empty((steps, n, 3), dtype=bool)
+    all_vision = np.empty((steps + 1, n, 3), dtype=bool)
+    positions = np.empty((steps + 1, n, 6, 2))
+    positions[:, :, 4:] = vec.batch.obstacle_positions
+    positions[0, :, :4] = vec.batch.agent_positions
+    all_obs[0], all_vision[0] = obs, vision
+    synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
     for d in detectors:
         d.choose()
     for t in range(steps):
@@ -87,19 +107,25 @@ def play_step_episode(
         probs = (np.stack([agent.predator_probabilities()[planned] for agent in agents])
                  if wants["moves"].any() else None)
         next_obs, rewards[t], _, _, info = vec.step(actions)
-        caught |= info["collisions"].any(axis=1)
-        step = _step_signals(planner, planned, obs, actions, next_obs, vision, info["vision"],
-                             probs, wants, models, rho, library)
+        all_obs[t + 1], all_actions[t], all_vision[t + 1] = next_obs, actions, info["vision"]
+        predator_actions[t], collisions[t] = info["predator_actions"], info["collisions"]
+        positions[t + 1, :, :4] = vec.batch.agent_positions
+        step, predicted = _step_signals(planner, planned, obs, actions, next_obs, vision,
+                                        info["vision"], probs, wants, models, rho, library)
+        if synced is not None:
+            synced[planned, t] = predicted
         for w, d in enumerate(detectors):
             d.update_step(StepSignals(t, int(policies[w, t]), float(rewards[t, w]),
                                       **{k: v[w] for k, v in step.items()}))
             beliefs[w, t] = d.belief()
         obs, vision = next_obs, info["vision"]
-    u = np.cumsum(rewards, axis=0)[-1]  # step after step, as `PlayedEpisodes.episodic_rewards`
+    played = PlayedEpisodes(all_obs, all_actions, predator_actions, rewards, collisions,
+                            all_vision, positions, None, np.zeros(0, np.int64))
+    u, caught = played.episodic_rewards, played.caught
     for w, d in enumerate(detectors):
         d.update(EpisodeSignals(policy=int(policies[w, -1]), reward=float(u[w]),
                                 caught=bool(caught[w])))
-    return StepEpisode(u, beliefs.argmax(axis=2), policies, beliefs)
+    return StepEpisode(u, beliefs.argmax(axis=2), policies, beliefs, caught, played, synced)
 
 
 def _step_signals(
@@ -115,12 +141,14 @@ def _step_signals(
     models: OfflineModels,
     rho: SightingModels,
     library: Library,
-) -> dict[str, list]:
+) -> tuple[dict[str, list], np.ndarray]:
     """{StepSignals field: one value per world} of the signals some world wants (None where
-    its detector does not)."""
+    its detector does not), and the synced planning world's (M, 3, 5, 2) predictions of the
+    M `planned` worlds."""
     n = len(obs)
     world = library.world
     out: dict[str, list] = {}
+    candidates = np.full((1, len(planned), 3, 5, 2), np.nan)
     if planner is not None:
         pair = np.stack([obs[planned], next_obs[planned]])
         candidates = planner.predict(obs[planned], actions[planned], next_obs[planned])[None]
@@ -145,4 +173,4 @@ def _step_signals(
         logp = rho.log_probs(features)[:, np.arange(len(moves)), moves].T  # (M, n_tau)
         out["sighting_log_probs"] = [logp[owner == w] if wants["sightings"][w] else None
                                      for w in range(n)]
-    return out
+    return out, candidates[0]

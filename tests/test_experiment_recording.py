@@ -219,3 +219,28 @@ def test_runs_have_a_timeline_of_their_own(experiment: dict) -> None:
         assert set(batch.column("run").to_pylist()) == {run}
         seen.setdefault(run, set()).add(chunk.entity_path)
     assert set(seen) == set(range(RUNS))
+
+
+def test_step_level_worlds_record_their_belief_at_every_step(library, tmp_path: Path) -> None:
+    lib, _ = library
+    config = ExperimentConfig(runs=1, intervals=(INTERVAL,), episodes=2,
+                              detectors=("bayes-lab-sync-step", "bayes-okr"))
+    records: list[EpisodeRecord] = []
+    with ExperimentRecorder(tmp_path / "steps.rrd") as recorder:
+        run_interval(lib, config, INTERVAL, observers=[records.append, recorder],
+                     progress=False)
+    assert [r.detectors for r in records] == [["bayes-lab-sync-step", "bayes-okr"]] * 2
+    for w, detector in enumerate(records[0].detectors):
+        prefix = recorder.world_prefix(INTERVAL, detector, 0)
+        steps, beliefs = read_component(recorder.path, prefix + "/belief_step",
+                                        "Scalars:scalars")
+        assert np.array_equal(steps, np.arange(2 * STEPS))
+        want = np.concatenate([r.step_beliefs[w] for r in records])
+        assert np.array_equal(beliefs.reshape(want.shape), want)
+        assert len(read_episodes(recorder.path, prefix)) == 2
+    synced = records[0].synced[0]  # bayes-lab-sync-step plans; bayes-okr does not
+    assert np.isfinite(synced).any() and np.isnan(records[0].synced[1]).all()
+    entities = summarize(recorder.path)["entities"]
+    assert recorder.world_prefix(INTERVAL, "bayes-lab-sync-step", 0) + "/planning/synced" \
+        in entities
+    assert recorder.world_prefix(INTERVAL, "bayes-okr", 0) + "/planning/synced" not in entities

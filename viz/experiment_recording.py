@@ -26,6 +26,11 @@ them. The experiment adds, once per episode:
 | P/planning/predicted   | LineStrips2D: the prey's trajectory in the parallel planning world |
 | P/planning             | AnyValues, exact: `predicted` ((T, 2) float64 prey positions of the|
 |                        | planning world after each step)                                    |
+| P/belief_step          | Scalars, step-level detectors only: the belief after every step    |
+| P/policy_step          | Scalars, step-level detectors only: the response at every step     |
+| P/planning/synced      | Points2D, at each step of a detector that plans in the synced      |
+|                        | world (step-level): where each seen predator would be after each   |
+|                        | of its five moves, beside the real bodies                          |
 
 The `P/planning` entities exist only for worlds whose detector plays the planning method
 (Bayes-Lab: `played.start_worlds`). Timing: what is known only once an episode is over (belief,
@@ -97,6 +102,12 @@ class _Outcome:
     """(T, 2) float64 prey positions of the planning world after each step, or None."""
     real: np.ndarray | None
     """(T + 1, 2) float64 real prey positions, start included, where `predicted` is given."""
+    step_beliefs: np.ndarray | None = None
+    """(T, n_types) a step-level detector's belief after every step, or None."""
+    step_policies: np.ndarray | None = None
+    """(T,) the response at every step, with `step_beliefs`."""
+    synced: np.ndarray | None = None
+    """(T, 3, 5, 2) the synced planning world's predictions (NaN: none), or None."""
 
 
 def _scalars(values: np.ndarray, rows: int, per_row: int = 1) -> list[rr.ComponentColumn]:
@@ -237,7 +248,13 @@ class ExperimentRecorder:
                 similarity=math.nan if similarity is None else float(similarity[w]),
                 start=played.positions[0, w].copy(),
                 predicted=None if m is None else np.asarray(planning[:, m], np.float64).copy(),
-                real=None if m is None else played.positions[:, w, 0].copy()))
+                real=None if m is None else played.positions[:, w, 0].copy(),
+                step_beliefs=(None if record.step_beliefs is None
+                              else np.asarray(record.step_beliefs[w], np.float64).copy()),
+                step_policies=(None if record.step_policies is None
+                               else np.asarray(record.step_policies[w], np.int64).copy()),
+                synced=(None if record.synced is None or np.isnan(record.synced[w]).all()
+                        else np.asarray(record.synced[w], np.float64).copy())))
             self.episodes_recorded += 1
             if len(outcomes) >= self.batch_episodes:
                 self._send(prefix, outcomes)
@@ -268,6 +285,12 @@ class ExperimentRecorder:
         elif leaf == "planning/predicted":
             style = rr.LineStrips2D.from_fields(colors=[PLANNING_COLOR], radii=[0.02],
                                                 labels=["planning world"])
+        elif leaf == "belief_step":
+            style = rr.SeriesLines(names=list(self.names))
+        elif leaf == "policy_step":
+            style = rr.SeriesPoints(names=["played"], markers=["cross"])
+        elif leaf == "planning/synced":
+            style = rr.Points2D.from_fields(colors=[PLANNING_COLOR], radii=[0.03])
         else:
             return  # no style of its own (AnyValues, TextLog)
         self._recorder.log_static(entity, style)
@@ -328,4 +351,30 @@ class ExperimentRecorder:
             send("planning/predicted", start, rr.LineStrips2D.columns(
                 strips=list(np.concatenate([real[:, :1], predicted], axis=1))))
             send("planning", start, [_any("predicted", predicted.reshape(-1), 2 * steps)])
+
+        stepwise = [o for o in outcomes if o.step_beliefs is not None]
+        if stepwise:
+            self._send_steps(p, stepwise, send)
+
+    def _send_steps(self, p: str, outcomes: list[_Outcome], send: Any) -> None:
+        """The step-level entities of prefix `p`: the belief and the response at every step,
+        and the synced planning world's predictions where there are some."""
+        steps = np.concatenate([o.first + np.arange(len(o.step_beliefs)) for o in outcomes])
+        index = np.concatenate([np.full(len(o.step_beliefs), o.index) for o in outcomes])
+        at = self._recorder.time_columns(p, steps, index)
+        beliefs = np.concatenate([o.step_beliefs for o in outcomes])
+        send("belief_step", at, _scalars(beliefs, len(steps), beliefs.shape[1]))
+        policies = np.concatenate([o.step_policies for o in outcomes]).astype(np.float64)
+        send("policy_step", at, _scalars(policies, len(steps)))
+        planned = [o for o in outcomes if o.synced is not None]
+        if planned:
+            synced = np.concatenate([o.synced for o in planned])  # (S, 3, 5, 2)
+            points = synced.reshape(len(synced), -1, 2)
+            known = ~np.isnan(points[..., 0])
+            rows = np.flatnonzero(known.any(axis=1))
+            at_planned = self._recorder.time_columns(
+                p, np.concatenate([o.first + np.arange(len(o.synced)) for o in planned])[rows],
+                np.concatenate([np.full(len(o.synced), o.index) for o in planned])[rows])
+            send("planning/synced", at_planned, rr.Points2D.columns(
+                positions=points[known]).partition(known[rows].sum(axis=1)))
 
