@@ -117,16 +117,19 @@ def online_figures(results: dict, out: Path, interval: str = "10") -> list[Path]
 def switch_figure(per_detector: dict, block: str, path: Path) -> Path:
     """Figure 12 (this project's): the fraction of switches whose new type each detector
     names, by step after the switch; every detector on one plot."""
-    fig, ax = plt.subplots(figsize=(9, 4))
-    for detector, r in per_detector.items():
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    colours = plt.get_cmap("tab10").colors
+    for k, (detector, r) in enumerate(per_detector.items()):
         y = np.array([np.nan if v is None else v for v in r["detection_after_switch"]])
-        ax.plot(np.arange(len(y)), y, label=detector, lw=1.2)
+        # Ten colours, then the same colours dashed, then dotted: every line stays its own.
+        ax.plot(np.arange(len(y)), y, label=detector, lw=1.3, color=colours[k % 10],
+                linestyle=("-", "--", ":")[k // 10 % 3])
     ax.set_xlabel("steps after a switch")
     ax.set_ylabel("fraction of switches detected")
     where = f"every {block} episodes" if block.isdigit() else f"every {block}"
     ax.set_title(f"Figure 12: detection after a switch (predators switch {where})")
     ax.set_ylim(-0.02, 1.02)
-    ax.legend(fontsize=8, ncol=2)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, path)
 
 
