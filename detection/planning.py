@@ -11,6 +11,9 @@ things before every step, and asks only one step ahead:
 2. For each move a of the five, one planning world in which every seen predator makes move a
    and the prey makes its real action a_t; one physics step gives f_k(a), where predator k would
    be after move a, walls, obstacles, the prey and the other predators' contacts included.
+   Where two seen predators may touch (each other, or both the prey), one's move changes where
+   the other ends: their moves are planned again with the others making the move that best
+   explains where o_{t+1} shows them (JOINT_PASSES times).
 3. A predator seen in o_t and o_{t+1} made a move the prey saw; its observed position y_k is
    scored against the predictions: p(y_k | a) = (1 - eps) N2(y_k; f_k(a), s^2 I) + eps U, with
    the noise s and the outlier mass eps fitted offline (`fit_move_noise`, from the true actions)
