@@ -306,11 +306,11 @@ class BayesLabSync(_BPRFamily):
 class _StepForm(StepDetector, _BPRFamily):
     """The step-level form of a BPR-family detector whose evidence is per step: the belief takes
     each step's log-likelihoods with the STEP_FLOOR, and the response is BPR-EI's choice on the
-    current belief at every step. The episode's end adds nothing: the reward model P(u | tau, pi)
-    is fitted to one response played through a whole episode, which these do not do. (For `bayes-lab-sync-step` on 10 runs
-    of interval 10, seed 42, adding the reward's split likelihood at the end gave detection
-    0.963, 0.990 of the oracle's reward and a median switch latency of 68 steps, against 0.973,
-    0.995 and 65 without.)"""
+    current belief at every step. The episode's end adds nothing: the reward model
+    P(u | tau, pi) is fitted to one response played through a whole episode, which these do
+    not do. (For `bayes-lab-sync-step` on 10 runs of interval 10, seed 42, adding the reward's
+    split likelihood at the end gave detection 0.963, 0.990 of the oracle's reward and a
+    median switch latency of 68 steps, against 0.973, 0.995 and 65 without.)"""
 
     step_signal: ClassVar[str]
     step_floor: ClassVar[float] = STEP_FLOOR
