@@ -121,12 +121,7 @@ def action_probabilities(model: OpponentModel, obs: np.ndarray, actions: np.ndar
         obs: (T, N, 14) the prey's observations o_0..o_{T-1}.
         actions: (T, N) the prey's actions.
     """
-    o = torch.as_tensor(obs, dtype=torch.float32)
-    a = torch.as_tensor(actions, dtype=torch.int64)
-    prev = torch.cat([torch.full_like(a[:1], -1), a[:-1]])
-    mean, _, _ = model.encode(o, prev, model.initial_state(o.shape[1]))
-    _, logits = model.decode(mean)
-    return torch.softmax(logits.double(), -1).numpy()
+    return torch.softmax(_action_logits(model, obs, actions).double(), -1).numpy()
 
 
 @torch.no_grad()
@@ -141,12 +136,17 @@ def reconstruct_actions(model: OpponentModel, obs: np.ndarray, actions: np.ndarr
     Returns:
         (T, N, 3) int64 reconstructed predator actions a*_{-1,recon}.
     """
+    return _action_logits(model, obs, actions).argmax(-1).numpy().astype(np.int64)
+
+
+def _action_logits(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> torch.Tensor:
+    """(T, N, 3, 5) x's decoded action logits, the encoder run over each episode from its start
+    (o_t with the previous action a_{t-1}) and decoded from the mean of q(z | phi)."""
     o = torch.as_tensor(obs, dtype=torch.float32)
     a = torch.as_tensor(actions, dtype=torch.int64)
     prev = torch.cat([torch.full_like(a[:1], -1), a[:-1]])
     mean, _, _ = model.encode(o, prev, model.initial_state(o.shape[1]))
-    _, logits = model.decode(mean)
-    return logits.argmax(-1).numpy().astype(np.int64)
+    return model.decode(mean)[1]
 
 
 def reconstructions(

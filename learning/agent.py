@@ -78,7 +78,7 @@ class Agent:
             self.generator.manual_seed(seed)
         self._state = self.model.initial_state(n_worlds)
         self._prev = torch.full((n_worlds,), -1, dtype=torch.int64)
-        self._mean: torch.Tensor | None = None
+        self._mean = None
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
