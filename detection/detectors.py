@@ -3,7 +3,7 @@
 A detector holds a belief over the opponent types tau (the predators' policies), chooses the
 response policy pi for the next episode, and updates its belief from the episode's signals. The
 response to type i is policy i. No detector ever reads the true type; the references `oracle` and
-`lag1-oracle` are told it explicitly through `reveal`, and only they have that method.
+`lag1-oracle` are told it explicitly through `reveal` (`Reference`), and only they are.
 """
 
 from __future__ import annotations
@@ -504,7 +504,17 @@ class BayesToMoP(Detector):
         return self.b0.copy()
 
 
-class Oracle(Detector):
+class Reference(Detector):
+    """A detector that is told the truth: the experiment calls `reveal` with the true type
+    before every episode. Only the library's own references are (`REFERENCES`); `register`
+    refuses any other subclass, and a `reveal` method on any other detector is never called."""
+
+    @abstractmethod
+    def reveal(self, true_type: int) -> None:
+        """Tell the reference the type of the coming episode."""
+
+
+class Oracle(Reference):
     """Reference: always plays the response to the true type (told through `reveal`)."""
 
     name = "oracle"
@@ -513,7 +523,6 @@ class Oracle(Detector):
         self._true = 0
 
     def reveal(self, true_type: int) -> None:
-        """Tell the reference the type of the coming episode."""
         self._true = true_type
 
     def choose(self) -> int:
@@ -575,6 +584,9 @@ class Lag1Oracle(Oracle):
         return np.eye(self.n_types)[self._previous]
 
 
+REFERENCES: frozenset[type[Detector]] = frozenset({Oracle, Lag1Oracle})
+"""The detectors that are told the true type (`Reference`); no other may be."""
+
 DETECTORS: dict[str, type[Detector]] = {
     cls.name: cls
     for cls in (BayesLab, BayesLabA, BayesLabAAll, BPRPlus, DeepBPRPlus, BayesToMoP,
@@ -599,12 +611,26 @@ def register(cls: type[Detector]) -> type[Detector]:
     if DETECTORS.get(name, cls) is not cls:
         raise ValueError(f"a detector named {name!r} is already registered "
                          f"({DETECTORS[name].__module__}.{DETECTORS[name].__qualname__})")
+    if issubclass(cls, Reference) and cls not in REFERENCES:
+        raise ValueError(f"detector {name!r} is a Reference: only the library's own references "
+                         f"({', '.join(sorted(c.name for c in REFERENCES))}) are told the "
+                         f"true type")
     unknown = sorted(set(cls.needs) - set(SIGNALS))
     if unknown:
         raise ValueError(f"detector {name!r} needs unknown signals {unknown}; known: "
                          f"{', '.join(SIGNALS)}")
     DETECTORS[name] = cls
     return cls
+
+
+def checked_policy(detector: Detector, policy: object) -> int:
+    """`policy` as chosen by `detector`, or a one-line ValueError naming it when it is not one
+    of the library's policies 0..n_types-1 (it would play another run's episode)."""
+    if isinstance(policy, bool) or not isinstance(policy, int | np.integer) \
+            or not 0 <= policy < detector.n_types:
+        raise ValueError(f"detector {detector.name!r} chose policy {policy!r}; a policy is an "
+                         f"index 0..{detector.n_types - 1}")
+    return int(policy)
 
 
 def make_detector(name: str, models: OfflineModels, *,

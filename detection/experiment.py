@@ -27,10 +27,12 @@ from tqdm import tqdm
 
 from detection.detectors import (
     DETECTORS,
+    REFERENCES,
     SIGNALS,
     Detector,
     EpisodeSignals,
     StepDetector,
+    checked_policy,
     make_detector,
 )
 from detection.ideal import move_probabilities
@@ -194,10 +196,10 @@ def run_interval(
         if len(ep):
             ep_true = true[ep]
             for det, tau in zip(ep_detectors, ep_true, strict=True):
-                if hasattr(det, "reveal"):
+                if type(det) in REFERENCES:  # told the truth: the library's references only
                     det.reveal(int(tau))
             detected_steps[ep, e] = np.array([d.belief().argmax() for d in ep_detectors])[:, None]
-            policies = np.array([det.choose() for det in ep_detectors])
+            policies = np.array([checked_policy(det, det.choose()) for det in ep_detectors])
             # An episode is a function of (run, episode, policy) alone: the layout, the schedule
             # and the predators' noise come from the run's seeds and the agents are
             # deterministic. So the detectors of a run that choose the same policy share one

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from detection.detectors import EpisodeSignals, StepDetector, StepSignals
+from detection.detectors import EpisodeSignals, StepDetector, StepSignals, checked_policy
 from detection.ideal import move_probabilities
 from detection.models import OfflineModels
 from detection.planning import SyncedPlanner, move_log_likelihoods
@@ -96,11 +96,11 @@ def play_step_episode(
     all_obs[0], all_vision[0] = obs, vision
     synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
     for d in detectors:
-        d.choose()
+        checked_policy(d, d.choose())
     for t in range(steps):
         if t and (types[:, t] != types[:, t - 1]).any():
             vec.switch_opponents([names[k] for k in types[:, t]])
-        policies[:, t] = [d.choose_step() for d in detectors]
+        policies[:, t] = [checked_policy(d, d.choose_step()) for d in detectors]
         actions = np.stack([agent.act(obs) for agent in agents])[policies[:, t], rows]
         for agent in agents:
             agent.took(actions)

@@ -10,6 +10,7 @@ from detection.detectors import (
     DETECTORS,
     BayesToMoP,
     EpisodeSignals,
+    Reference,
     make_detector,
 )
 from detection.models import OfflineModels, SignalModel
@@ -76,7 +77,7 @@ def test_every_name_is_registered_and_unknown_names_are_refused(models):
 
 
 def test_only_references_are_told_the_true_type():
-    told = {name for name, cls in DETECTORS.items() if hasattr(cls, "reveal")}
+    told = {name for name, cls in DETECTORS.items() if issubclass(cls, Reference)}
     assert told == {"oracle", "lag1-oracle"}
 
 

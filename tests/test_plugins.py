@@ -11,7 +11,7 @@ import pytest
 
 import bayeslab
 from detection import plugins
-from detection.detectors import DETECTORS, Detector, EpisodeSignals, register
+from detection.detectors import DETECTORS, Detector, EpisodeSignals, Oracle, register
 from detection.experiment import ExperimentConfig, run_experiment
 from detection.plugins import load_plugins
 
@@ -48,6 +48,34 @@ def test_register_refuses_what_it_cannot_run():
     with pytest.raises(ValueError, match="not a subclass"):
         register(dict)
     assert "peeker" not in DETECTORS and DETECTORS["bayes-lab"].__name__ == "BayesLab"
+
+
+def test_only_the_library_references_are_told_the_true_type(untrained_library):
+    """A plugin with a `reveal` method is never called with the truth, and one that claims to
+    be a Reference is refused."""
+    class Curious(_Unnamed):
+        name = "curious"
+
+        def reveal(self, true_type: int) -> None:
+            raise AssertionError("a plugin detector was told the true type")
+
+    with pytest.raises(ValueError, match="is a Reference"):
+        register(type("Liar", (Oracle,), {"name": "liar"}))
+    register(Curious)
+    lib, _ = untrained_library
+    result = run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=3,
+                                                  detectors=("curious", "oracle")),
+                            progress=False)
+    assert result["results"]["2"]["oracle"]["detection_accuracy"]["mean"] == 1.0
+
+
+@pytest.mark.parametrize("policy", [-1, 4, 1.0, True])
+def test_a_policy_outside_the_library_is_refused_naming_the_detector(untrained_library, policy):
+    register(type("Stray", (_Unnamed,), {"name": "stray", "choose": lambda self: policy}))
+    lib, _ = untrained_library
+    with pytest.raises(ValueError, match="detector 'stray' chose policy"):
+        run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=1,
+                                             detectors=("stray",)), progress=False)
 
 
 def test_a_plugin_detector_plays_in_the_experiment_with_hand_worked_numbers(untrained_library):
