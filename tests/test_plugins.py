@@ -11,7 +11,14 @@ import pytest
 
 import bayeslab
 from detection import plugins
-from detection.detectors import DETECTORS, Detector, EpisodeSignals, Oracle, register
+from detection.detectors import (
+    DETECTORS,
+    SIGNALS,
+    Detector,
+    EpisodeSignals,
+    Oracle,
+    register,
+)
 from detection.experiment import ExperimentConfig, run_experiment
 from detection.plugins import load_plugins
 
@@ -76,6 +83,40 @@ def test_a_policy_outside_the_library_is_refused_naming_the_detector(untrained_l
     with pytest.raises(ValueError, match="detector 'stray' chose policy"):
         run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=1,
                                              detectors=("stray",)), progress=False)
+
+
+FIELDS = {"accuracy": "accuracy", "library_accuracy": "library_accuracy",
+          "similarity": "similarity", "sightings": "sighting_log_likelihood",
+          "moves": "move_log_likelihood", "ideal": "ideal_log_likelihood"}
+
+
+def test_a_detector_receives_exactly_the_signals_it_needs(untrained_library):
+    """One recording detector per signal, and one that needs none: a signal not in `needs`
+    arrives as NaN or None, one in it as a value."""
+    seen: dict[str, list[EpisodeSignals]] = {}
+
+    def recorder(name: str, needs: frozenset[str]) -> type[Detector]:
+        def update(self, signals: EpisodeSignals) -> None:
+            seen.setdefault(name, []).append(signals)
+        return register(type(name, (_Unnamed,), {"name": name, "needs": needs,
+                                                  "update": update}))
+
+    names = {signal: recorder(f"needs-{signal}", frozenset({signal})).name
+             for signal in FIELDS}
+    recorder("needs-nothing", frozenset())
+    lib, _ = untrained_library
+    run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=2,
+                                         detectors=(*names.values(), "needs-nothing")),
+                   progress=False)
+    assert set(FIELDS) == set(SIGNALS)
+    for name, episodes in seen.items():
+        for signals in episodes:
+            for signal, field in FIELDS.items():
+                value = getattr(signals, field)
+                if name == names.get(signal):
+                    assert value is not None and np.all(np.isfinite(value)), (name, field)
+                else:
+                    assert value is None or np.isnan(value), (name, field)
 
 
 def test_a_plugin_detector_plays_in_the_experiment_with_hand_worked_numbers(untrained_library):
