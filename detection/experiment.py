@@ -22,7 +22,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from detection.detectors import (
@@ -56,7 +55,7 @@ from detection.step_metrics import step_summary
 from detection.step_play import play_step_episode
 from learning.agent import Agent
 from learning.library import Library
-from learning.processes import worker_pool
+from learning.processes import torch_threads, worker_pool
 from sim.garbage import collect_when_told
 from sim.vector import VectorPredatorPrey
 
@@ -98,6 +97,9 @@ class ExperimentConfig:
             raise ValueError(f"unknown detector {unknown[0]!r}; known: {', '.join(DETECTORS)}")
         if not self.detectors:
             raise ValueError("no detector to run")
+        twice = sorted({d for d in self.detectors if self.detectors.count(d) > 1})
+        if twice:
+            raise ValueError(f"detector {twice[0]!r} is named twice")
         check_reward_likelihood(self.reward_likelihood)
         if self.runs < 1 or self.episodes < 1:
             raise ValueError("runs and episodes must be at least 1")
@@ -143,6 +145,7 @@ def _seed_tree(seed: int, *key: int) -> np.random.SeedSequence:
 
 
 @collect_when_told()  # the worlds are cyclic garbage: see sim.garbage
+@torch_threads(1)  # however it is called: see learning.processes.torch_threads
 def run_interval(
     library: Library,
     config: ExperimentConfig,
@@ -411,7 +414,6 @@ def _select_worlds(
 
 def _interval_worker(library: Library, config: ExperimentConfig, interval: int, progress: bool,
                      bar_position: int) -> tuple[dict, dict]:
-    torch.set_num_threads(1)
     load_plugins(config.plugins)  # a spawned process starts with the built-in detectors only
     return run_interval(library, config, interval, progress=progress, bar_position=bar_position)
 

@@ -35,6 +35,7 @@ from detection.rollouts import (
 )
 from detection.sighting_models import SightingModels
 from learning.library import Library
+from learning.processes import torch_threads
 from sim.vector import VectorPredatorPrey
 
 STD_FLOORS = {"reward": 0.1, "accuracy": 0.01, "similarity": 1e-3}
@@ -87,6 +88,7 @@ def offline_seeds(seed: int, tau: int, n: int) -> list[int]:
     return [int(s) for s in sequence.generate_state(n, np.uint32)]
 
 
+@torch_threads(1)
 def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = True) -> dict:
     """Play Algorithm 1 and return the JSON-ready `extras["offline"]` entry (also stored in the
     library object): the models, Deep BPR+'s sighting models, and the raw per-pair summaries."""

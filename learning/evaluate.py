@@ -7,6 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from learning.agent import Agent
+from learning.processes import torch_threads
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import opponent_index
 from sim.vector import VectorPredatorPrey
@@ -21,6 +22,7 @@ def evaluation_seeds(seed: int, opponent: str, episodes: int) -> list[int]:
     return [int(s) for s in sequence.generate_state(episodes, np.uint32)]
 
 
+@torch_threads(1)
 def episode_returns(
     agent: Agent | Callable[[np.ndarray], np.ndarray],
     opponent: str,

@@ -1,12 +1,16 @@
-"""Worker processes that end with the command that started them."""
+"""Worker processes that end with the command that started them, and PyTorch's thread count."""
 
 from __future__ import annotations
 
 import os
 import threading
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager
 from multiprocessing import get_context
+
+import torch
 
 
 def worker_pool(workers: int) -> ProcessPoolExecutor:
@@ -27,3 +31,19 @@ def _exit_with_parent(parent: int) -> None:
         os._exit(1)  # no cleanup to wait for: the results have no reader any more
 
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+@contextmanager
+def torch_threads(n: int = 1) -> Iterator[None]:
+    """Run the block with PyTorch on `n` threads, then restore the caller's count.
+
+    The library's networks are small and called on small batches: on this project's 2-core
+    machine PyTorch's default threads made the experiment 10x slower than on one thread, and one
+    thread keeps the results independent of the machine's cores.
+    """
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)

@@ -175,6 +175,8 @@ class PredatorPreyEnv(gym.Env):
 
     def snapshot(self) -> Snapshot:
         """An immutable snapshot of the complete state; see the class docstring."""
+        if self._batch.worlds[0] is None:
+            raise RuntimeError("call reset() before snapshot()")
         rng_state = pickle.dumps(self.np_random.bit_generator.state)
         return Snapshot(self.config, self._batch.state(0), rng_state)
 

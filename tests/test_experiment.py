@@ -56,6 +56,8 @@ def test_experiment_is_deterministic_and_complete(library):
 def test_bad_experiment_inputs_are_clear_errors():
     with pytest.raises(ValueError, match="unknown detector 'nope'"):
         ExperimentConfig(detectors=("nope",))
+    with pytest.raises(ValueError, match="'oracle' is named twice"):
+        ExperimentConfig(detectors=("oracle", "bayes-lab", "oracle"))
     with pytest.raises(ValueError, match="at least 1"):
         ExperimentConfig(intervals=(0,))
     with pytest.raises(ValueError, match="reward likelihood 'tobit'; known: split, gaussian"):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 import bayeslab
 from detection import plugins
@@ -117,6 +118,24 @@ def test_a_detector_receives_exactly_the_signals_it_needs(untrained_library):
                     assert value is not None and np.all(np.isfinite(value)), (name, field)
                 else:
                     assert value is None or np.isnan(value), (name, field)
+
+
+def test_the_experiment_runs_on_one_thread_however_it_is_called(untrained_library):
+    """PyTorch's default threads made the experiment 10x slower through the Python API than
+    through the command; the library's entry points set one thread and restore the caller's."""
+    threads = []
+    register(type("Counter", (_Unnamed,), {
+        "name": "thread-counter", "choose": lambda self: threads.append(
+            torch.get_num_threads()) or 0}))
+    lib, _ = untrained_library
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=2,
+                                             detectors=("thread-counter",)), progress=False)
+        assert threads == [1, 1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_a_plugin_detector_plays_in_the_experiment_with_hand_worked_numbers(untrained_library):

@@ -139,6 +139,11 @@ def test_snapshots_leave_the_real_episode_as_it_was(rng):
     assert in_contact >= 5  # the random prey is caught often enough to test contacts
 
 
+def test_a_snapshot_before_reset_is_a_clear_error():
+    with pytest.raises(RuntimeError, match="reset"):
+        sim.PredatorPreyEnv().snapshot()
+
+
 def test_snapshot_is_immutable_and_forks_are_independent(rng):
     env = _env_in_contact()
     snap = env.snapshot()
