@@ -85,6 +85,14 @@ def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, capsys):
     assert exit_info.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "'tobit'" in err[0]
+    with pytest.raises(SystemExit) as exit_info:
+        bayeslab.main(["evaluate", "--switch-steps", "0", "--out", str(tmp_path)])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--switch-steps" in err[-1]
+    assert bayeslab.main(["evaluate", "--detectors", "oracle", "oracle", "--out",
+                          str(tmp_path)]) == 2
+    assert "'oracle' is named twice" in capsys.readouterr().err
 
 
 def test_processes_give_the_results_of_one(library):
