@@ -261,7 +261,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--runs", type=positive_int, default=10,
                           help="runs per interval and detector")
     evaluate.add_argument("--intervals", type=_intervals, default=(4, 8, 10, 12),
-                          help="comma-separated switching intervals")
+                          help="comma-separated switching intervals (episodes); interval 10 "
+                               "plays the paper's switching order, the others a seeded draw "
+                               "per run (default 4,8,10,12)")
     evaluate.add_argument("--detectors", nargs="+", metavar="NAME",
                           help=f"detectors to compare (default all: {', '.join(DETECTORS)}, "
                                "and those of the plugins)")

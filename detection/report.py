@@ -46,12 +46,28 @@ def table1(results: dict) -> str:
         cells = [f"{per_interval[i][d]['detection_accuracy']['mean']:.3f} ± "
                  f"{per_interval[i][d]['detection_accuracy']['std']:.3f}" for i in intervals]
         lines.append(f"| {d} | " + " | ".join(cells) + " |")
+    episodes = results["config"]["episodes"]
     lines += ["", "The paper's runs may not all have 100 episodes: its accumulated rewards grow "
-              "with the interval as if a run held ten switches; ours hold 100 episodes at every "
-              "interval, as the issue fixes.", ""]
+              "with the interval as if a run held ten switches; ours hold "
+              f"{episodes} episodes at every interval.", "",
+              _order_rule(results["config"]), ""]
     if "steps" in results:
         lines += _step_table(results["steps"], intervals)
     return "\n".join(lines)
+
+
+def _order_rule(config: dict) -> str:
+    """Which order of predator policies the runs played, in one sentence."""
+    if config.get("order"):
+        return ("Every run switches between the policies in the order given "
+                f"({', '.join(map(str, config['order']))}, cycled).")
+    if config.get("switch_steps"):
+        return ("The predators switch every "
+                f"{config['switch_steps']} steps, in a seeded draw per run that never repeats "
+                "a policy twice in a row.")
+    return ("Interval 10 plays the paper's switching order (section 4.3: tau_2, tau_3, tau_1, "
+            "tau_3, tau_4, tau_1, tau_4, tau_1, tau_3, tau_1); the other intervals a seeded draw "
+            "per run that never repeats a policy twice in a row.")
 
 
 def block_order(key: str) -> tuple[int, int]:

@@ -153,6 +153,7 @@ def test_the_experiment_plays_step_level_detectors_and_measures_every_step(untra
                            progress=False)
     assert alone["results"]["2"] == {d: a["results"]["2"][d] for d in ("bayes-lab", "oracle")}
     assert "Detection step by step" in table1(a)
+    assert "the other intervals a seeded draw" in table1(a) and "issue" not in table1(a)
 
 
 def test_predators_switching_every_k_steps(untrained_library):
@@ -167,3 +168,4 @@ def test_predators_switching_every_k_steps(untrained_library):
     assert oracle["step_detection_accuracy"]["mean"] == pytest.approx(250 / 300)
     assert a["steps"]["150 steps"]["oracle"]["switch_latency"]["switches"] == 2 * 1
     assert "switch every 150 steps" in table1(a)
+    assert "switch every 150 steps, in a seeded draw" in table1(a)
