@@ -360,7 +360,8 @@ class BayesOKR(StepDetector, _BPRFamily):
         zeta = rho^t beta + (1 - rho^t) xi,   then xi <- zeta,
     with t the step in the episode; the response is re-selected from zeta at every step (by
     BPR-EI, the rule every detector here shares; [C] takes zeta's argmax). At the episode's
-    end beta <- xi, then the Bayes update with the episodic reward under P. Constants from
+    end beta <- xi, then the Bayes update with the episodic reward under P (read as the BPR
+    family reads it, `reward_likelihood`; [C] uses the Gaussian P). Constants from
     [C]: queue 20, rho 0.1, eps 1e-7, floor 0.001 after each normalisation.
     """
 
@@ -404,7 +405,8 @@ class BayesOKR(StepDetector, _BPRFamily):
             with np.errstate(over="ignore"):  # -1e308 + -1e308 -> -inf: a zero product
                 total = np.sum(self._queue, axis=0)
             # prod_Q rho_tau divided by its largest entry, so that it cannot underflow; eps is
-            # divided by the same (capped where it would overflow: then it is negligible).
+            # divided by the same (capped where that overflows: still far above every weight,
+            # so P(Q | tau) is as uniform as uncapped).
             top = float(total.max())
             if np.isfinite(top):
                 weights = np.exp(total - top)
