@@ -130,11 +130,14 @@ class StepDetector(Detector):
     episode's end `update` with the episode's signals (policy: the last response played).
     """
 
+    _last_choice: tuple[bytes, int] = (b"", -1)
+    """The last belief `_bpr_ei` was asked about (its bytes) and its choice."""
+
     def _bpr_ei(self, belief: np.ndarray) -> int:
         """BPR-EI's choice on `belief`, remembered for the last belief: most steps leave it as
         it was, and the integral is the costliest thing a step does."""
         key = belief.tobytes()
-        if getattr(self, "_last_choice", (None,))[0] != key:
+        if self._last_choice[0] != key:
             p = self.models.performance
             self._last_choice = (key, bpr_pi(belief, p.mean, p.std, self.models.u_max)[0])
         return self._last_choice[1]
@@ -316,6 +319,9 @@ class _StepForm(StepDetector, _BPRFamily):
     step_floor: ClassVar[float] = STEP_FLOOR
     step_temperature: ClassVar[float] = 1.0
 
+    def choose(self) -> int:
+        return self.choose_step()
+
     def choose_step(self) -> int:
         return self._bpr_ei(self.belief())
 
@@ -390,8 +396,7 @@ class BayesOKR(StepDetector, _BPRFamily):
         return p / p.sum()
 
     def choose(self) -> int:
-        self._start_episode()
-        return self.choose_step()
+        return self.choose_step()  # `reset` or the last `update` started the episode
 
     def choose_step(self) -> int:
         return self._bpr_ei(self._zeta)

@@ -37,7 +37,7 @@ from detection.detectors import (
 from detection.ideal import move_probabilities
 from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
 from detection.offline import load_offline
-from detection.planning import candidate_moves, move_log_likelihoods
+from detection.planning import candidate_moves, scored_moves
 from detection.plugins import load_plugins
 from detection.rollouts import (
     PlayedEpisodes,
@@ -178,6 +178,7 @@ def run_interval(
                                  for d in detector_of]
     stepwise = np.array([isinstance(d, StepDetector) for d in detectors], dtype=bool)
     ep = np.flatnonzero(~stepwise)  # played by episodes, shared between detectors
+    st = np.flatnonzero(stepwise)  # played step by step, each in worlds of its own
     ep_detectors = [detectors[w] for w in ep]
     ep_detector_of = [detector_of[w] for w in ep]
     ep_run_of = run_of[ep]
@@ -245,7 +246,6 @@ def run_interval(
                 for observer in observers:
                     observer(record)
             del played, signals  # this episode's worlds, freed by the next line
-        st = np.flatnonzero(stepwise)
         if len(st):
             episode = play_step_episode([detectors[w] for w in st], agents, library, models,
                                         rho, layout_seeds[run_of[st], e].tolist(),
@@ -360,20 +360,15 @@ def _move_signals(
         return {}
     world = library.world
     obs, actions = played.obs[:, rows], played.actions[:, rows]
-    candidates = candidate_moves(obs, actions, world)
-    out: dict[str, dict[int, np.ndarray]] = {}
-    if wants["moves"][rows].any():
-        probs = np.stack([action_probabilities(a.model, obs[:-1], actions) for a in agents])
-        per_x = move_log_likelihoods(candidates, obs, probs, models.move_noise, world)
-        out["moves"] = {int(w): _over_steps(per_x[:, :, m])
-                        for m, w in enumerate(rows) if wants["moves"][w]}
-    if wants["ideal"][rows].any():
-        exact = move_probabilities(obs[:-1], library.names, world)
-        per_tau = move_log_likelihoods(candidates, obs, exact, models.move_noise, world,
-                                       floor=0.0)
-        out["ideal"] = {int(w): _over_steps(per_tau[:, :, m])
-                        for m, w in enumerate(rows) if wants["ideal"][w]}
-    return out
+    learned = (np.stack([action_probabilities(a.model, obs[:-1], actions) for a in agents])
+               if wants["moves"][rows].any() else None)
+    exact = (move_probabilities(obs[:-1], library.names, world)
+             if wants["ideal"][rows].any() else None)
+    scored = scored_moves(candidate_moves(obs, actions, world), obs, models.move_noise, world,
+                          learned=learned, exact=exact)
+    return {signal: {int(w): _over_steps(per_step[:, :, m])
+                     for m, w in enumerate(rows) if wants[signal][w]}
+            for signal, per_step in scored.items()}
 
 
 def _over_steps(values: np.ndarray) -> np.ndarray:

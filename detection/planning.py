@@ -239,3 +239,17 @@ def move_log_likelihoods(candidates: np.ndarray, obs: np.ndarray, probs: np.ndar
     per_predator = np.log((p * np.exp(log_move - top)).sum(axis=-1)) + top[..., 0]
     return np.where(moves, per_predator, 0.0).sum(axis=-1)
 
+
+
+def scored_moves(candidates: np.ndarray, obs: np.ndarray, noise: MoveNoise, config: WorldConfig,
+                 *, learned: np.ndarray | None = None,
+                 exact: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The seen moves' (..., T, N) log-likelihoods (`move_log_likelihoods`) under the opponent
+    models' move probabilities `learned` ("moves", floored by PROBABILITY_FLOOR) and under the
+    scripted policies' `exact` ones ("ideal", unfloored), whichever is given."""
+    out = {}
+    if learned is not None:
+        out["moves"] = move_log_likelihoods(candidates, obs, learned, noise, config)
+    if exact is not None:
+        out["ideal"] = move_log_likelihoods(candidates, obs, exact, noise, config, floor=0.0)
+    return out

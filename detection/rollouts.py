@@ -85,30 +85,54 @@ def play_episodes(
     groups = [(j, rows) for j, rows in groups if len(rows)]
     for j, rows in groups:
         agents[j].reset(len(rows))
-    steps = vec.config.episode_steps
-    n = vec.num_envs
-    all_obs = np.empty((steps + 1, n, obs.shape[1]), dtype=np.float32)
-    actions = np.empty((steps, n), dtype=np.int64)
-    predator_actions = np.empty((steps, n, 3), dtype=np.int64)
-    rewards = np.empty((steps, n))
-    collisions = np.empty((steps, n, 3), dtype=bool)
-    vision = np.empty((steps + 1, n, 3), dtype=bool)
-    positions = np.empty((steps + 1, n, 6, 2))
-    positions[:, :, 4:] = vec.batch.obstacle_positions
-    positions[0, :, :4] = vec.batch.agent_positions
-    all_obs[0], vision[0] = obs, info["vision"]
+    log = EpisodeLog(vec, obs, info["vision"])
     by_step = None if step_opponents is None else np.array(step_opponents).T  # (T, N)
-    for t in range(steps):
+    for t in range(vec.config.episode_steps):
         if by_step is not None and t and (by_step[t] != by_step[t - 1]).any():
             vec.switch_opponents(list(by_step[t]))
         for j, rows in groups:
-            actions[t, rows] = agents[j].act(all_obs[t, rows])
-        obs, reward, _, _, info = vec.step(actions[t])
-        all_obs[t + 1], rewards[t], vision[t + 1] = obs, reward, info["vision"]
-        predator_actions[t], collisions[t] = info["predator_actions"], info["collisions"]
-        positions[t + 1, :, :4] = vec.batch.agent_positions
-    return PlayedEpisodes(all_obs, actions, predator_actions, rewards, collisions, vision,
-                          positions, start, fork_rows)
+            log.actions[t, rows] = agents[j].act(log.obs[t, rows])
+        log.step(vec, t)
+    return log.played(start, fork_rows)
+
+
+class EpisodeLog:
+    """The arrays of one `PlayedEpisodes` of the worlds of `vec`, filled step by step while it
+    plays (by `play_episodes` and by the step-level player, `detection.step_play`).
+
+    Args:
+        vec: the worlds, just reset.
+        obs: (N, 14) and vision: (N, 3), what the reset returned.
+    """
+
+    def __init__(self, vec: VectorPredatorPrey, obs: np.ndarray, vision: np.ndarray) -> None:
+        steps, n = vec.config.episode_steps, vec.num_envs
+        self.obs = np.empty((steps + 1, n, obs.shape[1]), dtype=np.float32)
+        self.actions = np.empty((steps, n), dtype=np.int64)
+        """The prey's actions: step t's row is written before `step(vec, t)`."""
+        self.predator_actions = np.empty((steps, n, 3), dtype=np.int64)
+        self.rewards = np.empty((steps, n))
+        self.collisions = np.empty((steps, n, 3), dtype=bool)
+        self.vision = np.empty((steps + 1, n, 3), dtype=bool)
+        self.positions = np.empty((steps + 1, n, 6, 2))
+        self.positions[:, :, 4:] = vec.batch.obstacle_positions
+        self.positions[0, :, :4] = vec.batch.agent_positions
+        self.obs[0], self.vision[0] = obs, vision
+
+    def step(self, vec: VectorPredatorPrey, t: int) -> dict[str, np.ndarray]:
+        """Step `vec` with the prey's actions of row t, keep what it returns; its info."""
+        obs, reward, _, _, info = vec.step(self.actions[t])
+        self.obs[t + 1], self.rewards[t], self.vision[t + 1] = obs, reward, info["vision"]
+        self.predator_actions[t], self.collisions[t] = info["predator_actions"], info["collisions"]
+        self.positions[t + 1, :, :4] = vec.batch.agent_positions
+        return info
+
+    def played(self, start: VectorPredatorPrey | None = None,
+               start_worlds: np.ndarray | None = None) -> PlayedEpisodes:
+        """The episodes, with the fork of their start if there is one."""
+        return PlayedEpisodes(self.obs, self.actions, self.predator_actions, self.rewards,
+                              self.collisions, self.vision, self.positions, start,
+                              np.zeros(0, np.int64) if start_worlds is None else start_worlds)
 
 
 @torch.no_grad()

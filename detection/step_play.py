@@ -20,12 +20,15 @@ import numpy as np
 from detection.detectors import EpisodeSignals, StepDetector, StepSignals, checked_policy
 from detection.ideal import move_probabilities
 from detection.models import OfflineModels
-from detection.planning import SyncedPlanner, move_log_likelihoods
-from detection.rollouts import PlayedEpisodes, sightings_in
+from detection.planning import SyncedPlanner, scored_moves
+from detection.rollouts import EpisodeLog, PlayedEpisodes, sightings_in
 from detection.sighting_models import SightingModels
 from learning.agent import Agent
 from learning.library import Library
 from sim.vector import VectorPredatorPrey
+
+_STEP_FIELDS = {"moves": "move_log_likelihood", "ideal": "ideal_log_likelihood"}
+"""The `StepSignals` field of each scored-move signal."""
 
 
 @dataclass(frozen=True)
@@ -82,18 +85,9 @@ def play_step_episode(
     planned = np.flatnonzero(wants["moves"] | wants["ideal"])
     planner = SyncedPlanner(world, obs[planned]) if len(planned) else None
     rows = np.arange(n)
-    rewards = np.zeros((steps, n))
     policies = np.empty((n, steps), dtype=np.int64)
     beliefs = np.empty((n, steps, len(names)))
-    all_obs = np.empty((steps + 1, n, obs.shape[1]), dtype=np.float32)
-    all_actions = np.empty((steps, n), dtype=np.int64)
-    predator_actions = np.empty((steps, n, 3), dtype=np.int64)
-    collisions = np.empty((steps, n, 3), dtype=bool)
-    all_vision = np.empty((steps + 1, n, 3), dtype=bool)
-    positions = np.empty((steps + 1, n, 6, 2))
-    positions[:, :, 4:] = vec.batch.obstacle_positions
-    positions[0, :, :4] = vec.batch.agent_positions
-    all_obs[0], all_vision[0] = obs, vision
+    log = EpisodeLog(vec, obs, vision)
     synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
     for d in detectors:
         checked_policy(d, d.choose())
@@ -106,21 +100,19 @@ def play_step_episode(
             agent.took(actions)
         probs = (np.stack([agent.predator_probabilities()[planned] for agent in agents])
                  if wants["moves"].any() else None)
-        next_obs, rewards[t], _, _, info = vec.step(actions)
-        all_obs[t + 1], all_actions[t], all_vision[t + 1] = next_obs, actions, info["vision"]
-        predator_actions[t], collisions[t] = info["predator_actions"], info["collisions"]
-        positions[t + 1, :, :4] = vec.batch.agent_positions
+        log.actions[t] = actions
+        info = log.step(vec, t)
+        next_obs = log.obs[t + 1]
         step, predicted = _step_signals(planner, planned, obs, actions, next_obs, vision,
                                         info["vision"], probs, wants, models, rho, library)
         if synced is not None:
             synced[planned, t] = predicted
         for w, d in enumerate(detectors):
-            d.update_step(StepSignals(t, int(policies[w, t]), float(rewards[t, w]),
+            d.update_step(StepSignals(t, int(policies[w, t]), float(log.rewards[t, w]),
                                       **{k: v[w] for k, v in step.items()}))
             beliefs[w, t] = d.belief()
         obs, vision = next_obs, info["vision"]
-    played = PlayedEpisodes(all_obs, all_actions, predator_actions, rewards, collisions,
-                            all_vision, positions, None, np.zeros(0, np.int64))
+    played = log.played()
     u, caught = played.episodic_rewards, played.caught
     for w, d in enumerate(detectors):
         d.update(EpisodeSignals(policy=int(policies[w, -1]), reward=float(u[w]),
@@ -152,20 +144,16 @@ def _step_signals(
     if planner is not None:
         pair = np.stack([obs[planned], next_obs[planned]])
         candidates = planner.predict(obs[planned], actions[planned], next_obs[planned])[None]
-        scored = {}
-        if probs is not None:
-            scored["move_log_likelihood"] = ("moves", move_log_likelihoods(
-                candidates, pair, probs[:, None], models.move_noise, world)[:, 0])
-        if wants["ideal"].any():
-            exact = move_probabilities(obs[planned], library.names, world)[:, None]
-            scored["ideal_log_likelihood"] = ("ideal", move_log_likelihoods(
-                candidates, pair, exact, models.move_noise, world, floor=0.0)[:, 0])
-        for field, (signal, values) in scored.items():
+        exact = (move_probabilities(obs[planned], library.names, world)[:, None]
+                 if wants["ideal"].any() else None)
+        scored = scored_moves(candidates, pair, models.move_noise, world,
+                              learned=None if probs is None else probs[:, None], exact=exact)
+        for signal, values in scored.items():
             column = [None] * n
             for m, w in enumerate(planned.tolist()):
                 if wants[signal][w]:
-                    column[w] = values[:, m]
-            out[field] = column
+                    column[w] = values[:, 0, m]
+            out[_STEP_FIELDS[signal]] = column
     if wants["sightings"].any():
         owner, features, moves = sightings_in(np.stack([obs, next_obs]),
                                               np.stack([vision, next_vision]),

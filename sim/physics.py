@@ -39,10 +39,15 @@ class SolverHistory:
     """(steps, 4, 2) the target velocities of every step since (m/s)."""
 
     def __post_init__(self) -> None:
-        for name in ("agent_positions", "agent_velocities", "touching", "targets"):
-            array = np.array(getattr(self, name))
-            array.setflags(write=False)
-            object.__setattr__(self, name, array)
+        freeze_arrays(self, ("agent_positions", "agent_velocities", "touching", "targets"))
+
+
+def freeze_arrays(record: object, names: tuple[str, ...]) -> None:
+    """Replace the fields `names` of a frozen dataclass by read-only copies of themselves."""
+    for name in names:
+        array = np.array(getattr(record, name))
+        array.setflags(write=False)
+        object.__setattr__(record, name, array)
 
 
 class PhysicsWorld:

@@ -14,7 +14,7 @@ import numpy as np
 from sim import scenario
 from sim.config import WorldConfig
 from sim.opponents import NOISE_PER_PREDATOR, predator_actions
-from sim.physics import N_PREDATORS, PhysicsWorld, SolverHistory
+from sim.physics import N_PREDATORS, PhysicsWorld, SolverHistory, freeze_arrays
 
 
 @dataclass(frozen=True)
@@ -34,11 +34,8 @@ class WorldState:
     arrays do not hold); None: a fresh space built from the arrays."""
 
     def __post_init__(self) -> None:
-        for name in ("agent_positions", "agent_velocities", "obstacle_positions", "touching",
-                     "noise"):
-            array = np.array(getattr(self, name))
-            array.setflags(write=False)
-            object.__setattr__(self, name, array)
+        freeze_arrays(self, ("agent_positions", "agent_velocities", "obstacle_positions",
+                             "touching", "noise"))
 
 
 @dataclass

@@ -366,15 +366,13 @@ class ExperimentRecorder:
         send("belief_step", at, _scalars(beliefs, len(steps), beliefs.shape[1]))
         policies = np.concatenate([o.step_policies for o in outcomes]).astype(np.float64)
         send("policy_step", at, _scalars(policies, len(steps)))
-        planned = [o for o in outcomes if o.synced is not None]
-        if planned:
-            synced = np.concatenate([o.synced for o in planned])  # (S, 3, 5, 2)
-            points = synced.reshape(len(synced), -1, 2)
+        if any(o.synced is not None for o in outcomes):
+            points = np.concatenate([  # (steps, 15, 2), NaN where nothing was planned
+                np.full((len(o.step_beliefs), 15, 2), np.nan) if o.synced is None
+                else o.synced.reshape(len(o.synced), -1, 2) for o in outcomes])
             known = ~np.isnan(points[..., 0])
             rows = np.flatnonzero(known.any(axis=1))
-            at_planned = self._recorder.time_columns(
-                p, np.concatenate([o.first + np.arange(len(o.synced)) for o in planned])[rows],
-                np.concatenate([np.full(len(o.synced), o.index) for o in planned])[rows])
-            send("planning/synced", at_planned, rr.Points2D.columns(
-                positions=points[known]).partition(known[rows].sum(axis=1)))
+            send("planning/synced", self._recorder.time_columns(p, steps[rows], index[rows]),
+                 rr.Points2D.columns(positions=points[known]).partition(
+                     known[rows].sum(axis=1)))
 
