@@ -17,12 +17,7 @@ import numpy as np
 
 from sim.actions import N_ACTIONS
 from sim.config import WorldConfig
-from sim.opponents import NOISE_PER_PREDATOR, OPPONENTS
-
-
-def policy_noise(name: str, config: WorldConfig) -> float:
-    """eps_tau: the probability that a predator of type `name` moves at random."""
-    return config.greedy_noise if name in ("vertical", "horizontal") else config.circling_noise
+from sim.opponents import NOISE_PER_PREDATOR, OPPONENTS, random_move_probability
 
 
 def move_probabilities(obs: np.ndarray, names: Sequence[str], config: WorldConfig) -> np.ndarray:
@@ -39,7 +34,7 @@ def move_probabilities(obs: np.ndarray, names: Sequence[str], config: WorldConfi
     for name in names:
         if name not in OPPONENTS:
             raise ValueError(f"the ideal observer knows the scripted policies only, not {name!r}")
-        eps = policy_noise(name, config)
+        eps = random_move_probability(name, config)
         chosen = OPPONENTS[name](offsets, never_random, config)
         p = np.full((*chosen.shape, N_ACTIONS), eps / N_ACTIONS)
         np.put_along_axis(p, chosen[..., None], 1.0 - eps + eps / N_ACTIONS, axis=-1)

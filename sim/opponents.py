@@ -88,6 +88,15 @@ OPPONENTS: dict[str, OpponentPolicy] = {
 
 OPPONENT_NAMES: tuple[str, ...] = tuple(OPPONENTS)
 
+_RANDOM_MOVE = {"vertical": "greedy_noise", "horizontal": "greedy_noise",
+                "clockwise": "circling_noise", "counterclockwise": "circling_noise"}
+
+
+def random_move_probability(name: str, config: WorldConfig) -> float:
+    """The probability that a predator of policy `name` replaces its move by a uniformly random
+    one (what `_with_noise` is given): `greedy_noise` or `circling_noise`."""
+    return float(getattr(config, _RANDOM_MOVE[OPPONENT_NAMES[opponent_index(name)]]))
+
 
 def opponent_index(name: str) -> int:
     """Index of a policy in `OPPONENT_NAMES`; a clear ValueError for an unknown name."""

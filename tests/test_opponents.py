@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import sim
-from sim.actions import DOWN, LEFT, RIGHT, UP
-from sim.opponents import OPPONENTS, predator_actions
+from sim.actions import DOWN, LEFT, RIGHT, STANDBY, UP
+from sim.opponents import OPPONENTS, predator_actions, random_move_probability
 
 CONFIG = sim.DEFAULT_CONFIG
 QUIET = np.full((1, 3, 2), 0.999)  # noise that never triggers a random action
@@ -99,3 +99,15 @@ def test_mixed_opponents_in_one_batch_match_separate_batches(rng):
     for i in range(8):
         alone = predator_actions(opponent[i : i + 1], offsets[i : i + 1], noise[i : i + 1], CONFIG)
         assert np.array_equal(mixed[i], alone[0])
+
+
+def test_random_move_probability_is_the_one_each_policy_uses():
+    """Just below the stated probability a predator moves at random, just above it follows
+    its policy (the ideal observer's move model reads this number)."""
+    config = CONFIG
+    offsets = np.array([[[0.0, 2.0]]])  # the prey straight above: every policy moves up or
+    for name, policy in OPPONENTS.items():  # turns from up; the random draw picks standby
+        p = random_move_probability(name, config)
+        chosen = policy(offsets, np.array([[[p + 1e-9, 0.99]]]), config)[0, 0]
+        random = policy(offsets, np.array([[[p - 1e-9, 0.99]]]), config)[0, 0]
+        assert random == STANDBY != chosen, name
