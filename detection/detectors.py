@@ -272,22 +272,23 @@ class DeepBPRPlus(_BPRFamily):
 
 class BayesLabSync(_BPRFamily):
     """Bayes-Lab with a planning world that keeps up (this project's method, not the paper's):
-    beta(tau_x) ∝ P(u | tau_x, pi) prod_m p(y_m | x) beta(tau_x), with the BPR family's belief
+    beta(tau) ∝ P(u | tau, pi) prod_m p(y_m | tau) beta(tau), with the BPR family's belief
     floor and BPR-EI.
 
     Equation (10) scores one number, q, the drift of an env_p forked at the episode's true start
     and replayed open loop with the played pair's reconstructed actions, under a Gaussian Theta.
     Here env_p is put back where the prey sees things before every step and asked one step
     ahead (`detection.planning`): every predator move the prey saw, y_m, is scored against the
-    planning world's prediction for each of the five moves, weighted by the move probabilities
-    of every opponent model x of the library (x_tau stands for tau_x), on the same steps. Only
-    the prey's observations and actions are read: no predator action, no predator observation,
-    not even where the predators start. The planning noise is fitted offline
-    (`OfflineModels.move_noise`); the models' move probabilities are taken as they are, as the
-    ideal observer takes the scripted policies'. Tempered by c, they detected 0.967 (c = 0.21,
-    the value that best predicts the type of single offline episodes), 0.974 (0.5), 0.975 (1)
-    and 0.970 (2) on 20 runs of interval 10, seed 42, the seed this was tuned on: the belief
-    must follow a switch within one episode, against the floor.
+    planning world's prediction for each of the five moves, weighted by every type's move model
+    P_tau(a | o) (`detection.move_models`), on the same steps. Only the prey's observations and
+    actions are read: no predator action, no predator observation, not even where the
+    predators start. The planning noise and the move models are fitted offline
+    (`OfflineModels.move_noise`, `.move_models`), and the likelihood is taken as it is,
+    untempered, as the ideal observer takes the scripted policies'. (Scored instead under the
+    library's VAE opponent models x_tau, whose move probabilities come from the prey's whole
+    history and are often sure and wrong, it detected 0.972 at interval 10 on 500 runs of seed
+    9000, and its step form needed tempering by 1/2 and followed a switch 22 steps later than
+    the ideal observer, median.)
     """
 
     name = "bayes-lab-sync"
@@ -295,9 +296,9 @@ class BayesLabSync(_BPRFamily):
 
     def __init__(self, models: OfflineModels, *,
                  reward_likelihood: RewardLikelihood = "split") -> None:
-        if models.move_noise is None:
+        if models.move_noise is None or models.move_models is None:
             raise ValueError("the library's offline models have no synced planning models: "
-                             "run `bayeslab offline` on it again")
+                             "run `bayeslab offline --library PATH` on it again")
         super().__init__(models, reward_likelihood=reward_likelihood)
 
     def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
@@ -311,13 +312,13 @@ class _StepForm(StepDetector, _BPRFamily):
     each step's log-likelihoods with the STEP_FLOOR, and the response is BPR-EI's choice on the
     current belief at every step. The episode's end adds nothing: the reward model
     P(u | tau, pi) is fitted to one response played through a whole episode, which these do
-    not do. (For `bayes-lab-sync-step` on 10 runs of interval 10, seed 42, adding the reward's
-    split likelihood at the end gave detection 0.963, 0.990 of the oracle's reward and a
-    median switch latency of 68 steps, against 0.973, 0.995 and 65 without.)"""
+    not do. (For `bayes-lab-sync-step` on 10 runs of interval 10, seed 42, with the VAE models'
+    move probabilities tempered by 1/2, adding the reward's split likelihood at the end gave
+    detection 0.963, 0.990 of the oracle's reward and a median switch latency of 68 steps,
+    against 0.973, 0.995 and 65 without.)"""
 
     step_signal: ClassVar[str]
     step_floor: ClassVar[float] = STEP_FLOOR
-    step_temperature: ClassVar[float] = 1.0
 
     def choose(self) -> int:
         return self.choose_step()
@@ -330,8 +331,7 @@ class _StepForm(StepDetector, _BPRFamily):
         if log_likelihood is None:
             raise ValueError(f"{self.name} needs {self.step_signal}")
         if np.any(log_likelihood != 0.0):  # a step with no move seen carries no evidence
-            self._log_belief = update_log_belief(self._log_belief,
-                                                 self.step_temperature * log_likelihood,
+            self._log_belief = update_log_belief(self._log_belief, log_likelihood,
                                                  self.step_floor)
 
     def update(self, signals: EpisodeSignals) -> None:
@@ -340,19 +340,16 @@ class _StepForm(StepDetector, _BPRFamily):
 
 class BayesLabSyncStep(_StepForm, BayesLabSync):
     """`bayes-lab-sync` at every step: each step's seen moves, scored in the synced planning
-    world under every opponent model, update the belief at once, tempered by 1/2, and the
+    world under every type's move model, update the belief at once, untempered, and the
     response follows the belief within the episode (STEP_FLOOR after every step).
 
-    A learned model wrong about one move swings the belief as much as it is sure; within an
-    episode the belief has no other episode's evidence to hold it, and the argmax flickers.
-    On 10 runs of interval 10, seed 42 (tuned on), temperatures 1, 0.5 and 0.3 gave median
-    switch latencies of 82, 68 and 71 steps (90th percentile 748, 220, 223), accumulated
-    rewards of 0.986, 0.990 and 0.991 of the oracle's.
+    On 10 runs of interval 10, seed 42 (tuned on), tempering the step's log-likelihood by 1,
+    0.7 and 0.5 gave median switch latencies of 51, 51 and 58 steps (`ideal-observer-step`:
+    51) and per-step detection of 0.946, 0.940 and 0.939 (0.949).
     """
 
     name = "bayes-lab-sync-step"
     step_signal = "move_log_likelihood"
-    step_temperature = 0.5
 
 
 class BayesOKR(StepDetector, _BPRFamily):

@@ -41,7 +41,6 @@ from detection.planning import candidate_moves, scored_moves
 from detection.plugins import load_plugins
 from detection.rollouts import (
     PlayedEpisodes,
-    action_probabilities,
     library_accuracies,
     planning_similarity,
     play_episodes,
@@ -339,7 +338,7 @@ def _signals(
         l_t = rho.log_likelihoods(owner[mine], features[mine], actions[mine], n)
         for w in np.flatnonzero(wants["sightings"]).tolist():
             signals["sightings"][w] = l_t[w]
-    for signal, values in _move_signals(played, agents, wants, models, library).items():
+    for signal, values in _move_signals(played, wants, models, library).items():
         for w, v in values.items():
             signals[signal][w] = v
     return signals
@@ -347,20 +346,20 @@ def _signals(
 
 def _move_signals(
     played: PlayedEpisodes,
-    agents: Sequence[Agent],
     wants: dict[str, np.ndarray],
     models: OfflineModels,
     library: Library,
 ) -> dict[str, dict[int, np.ndarray]]:
     """The move log-likelihoods in the synced planning world, {signal: {world: (n,)}}: under
-    every opponent model of the library ("moves") and every type's scripted policy ("ideal"),
+    every type's move model ("moves", `OfflineModels.move_models`) and every type's scripted
+    policy ("ideal"),
     each for the worlds that want it. Both score the same planned moves."""
     rows = np.flatnonzero(wants["moves"] | wants["ideal"])
     if not len(rows):
         return {}
     world = library.world
     obs, actions = played.obs[:, rows], played.actions[:, rows]
-    learned = (np.stack([action_probabilities(a.model, obs[:-1], actions) for a in agents])
+    learned = (models.move_models.move_probabilities(obs[:-1])
                if wants["moves"][rows].any() else None)
     exact = (move_probabilities(obs[:-1], library.names, world)
              if wants["ideal"][rows].any() else None)

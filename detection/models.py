@@ -8,6 +8,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from detection.gaussian import log_pdf
+from detection.move_models import MoveModels
 from detection.planning import MoveNoise
 
 RewardLikelihood = Literal["split", "gaussian"]
@@ -79,6 +80,9 @@ class OfflineModels:
     move_noise: MoveNoise | None = None
     """How far a seen predator move lands from the synced planning world's prediction
     (`detection.planning`); None in a library fitted before it existed."""
+    move_models: MoveModels | None = None
+    """P_tau(a | o) of a seen predator's move (`detection.move_models`), scored in the synced
+    planning world; None in a library fitted before they existed."""
 
     def reward_log_likelihood(self, reward: float, caught: bool, policy: int,
                               kind: RewardLikelihood = "split") -> np.ndarray:
@@ -110,7 +114,9 @@ class OfflineModels:
                 "win_rate": self.win_rate.tolist(), "u_max": self.u_max,
                 "win_probability": self.win_probability.tolist(),
                 "caught_reward": self.caught_reward.to_dict(),
-                **({} if self.move_noise is None else {"move_noise": self.move_noise.to_dict()})}
+                **({} if self.move_noise is None else {"move_noise": self.move_noise.to_dict()}),
+                **({} if self.move_models is None
+                   else {"move_models": self.move_models.to_dict()})}
 
     @classmethod
     def from_dict(cls, data: dict) -> OfflineModels:
@@ -120,4 +126,5 @@ class OfflineModels:
                    SignalModel.from_dict(data["library_accuracy"]), np.array(data["win_rate"]),
                    float(data["u_max"]), np.array(data["win_probability"]),
                    SignalModel.from_dict(data["caught_reward"]),
-                   MoveNoise.from_dict(data["move_noise"]) if "move_noise" in data else None)
+                   MoveNoise.from_dict(data["move_noise"]) if "move_noise" in data else None,
+                   MoveModels.from_dict(data["move_models"]) if "move_models" in data else None)

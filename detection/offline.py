@@ -8,7 +8,8 @@ never caught and a Gaussian of u over the episodes in which it is are fitted too
 reconstruction accuracy of every other x of the library is fitted too (Omega(W | tau, pi, x) for
 all x: 64 Gaussians, for the `bayes-lab-a-all` detector). The same episodes
 train Deep BPR+'s opponent models on what the prey saw, and fit the synced planning world's move
-noise from the true predator moves (`detection.planning`). Everything is stored in the
+noise and its opponent models from the true moves of the predators the prey saw
+(`detection.planning`, `detection.move_models`). Everything is stored in the
 library's `extras["offline"]`.
 """
 
@@ -21,9 +22,11 @@ from tqdm import tqdm
 
 from detection.gaussian import fit_gaussian
 from detection.models import OfflineModels, SignalModel
+from detection.move_models import fit_move_models
 from detection.planning import (
     candidate_moves,
     fit_move_noise,
+    seen_moves,
 )
 from detection.rollouts import (
     library_accuracies,
@@ -133,6 +136,9 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
     obs, candidates, true_moves = (np.concatenate(part, axis=1)
                                    for part in zip(*planned, strict=True))
     move_noise = fit_move_noise(candidates, obs, true_moves, world)
+    move_models, move_losses = fit_move_models(
+        [o[:-1] for o, _, _ in planned], [seen_moves(o, world) for o, _, _ in planned],
+        [a for _, _, a in planned], world.half_size, seed=config.seed)
     win_probability, caught_reward = fit_caught_reward(samples["reward"], samples["caught"],
                                                        STD_FLOORS["reward"])
     models = OfflineModels(model("reward", "reward"), model("accuracy", "accuracy"),
@@ -140,12 +146,13 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
                            model("library_accuracy", "accuracy"),
                            win_rate=1.0 - samples["caught"].mean(axis=2),
                            u_max=0.1 * world.episode_steps, win_probability=win_probability,
-                           caught_reward=caught_reward, move_noise=move_noise)
+                           caught_reward=caught_reward, move_noise=move_noise,
+                           move_models=move_models)
     rho = SightingModels(n, world.half_size, seed=config.seed)
     losses = rho.fit(sight_features, sight_actions)
     entry = {"config": asdict(config), "std_floors": STD_FLOORS, "models": models.to_dict(),
              "sightings": rho.to_dict(), "sighting_counts": [len(a) for a in sight_actions],
-             "sighting_losses": losses}
+             "sighting_losses": losses, "move_losses": move_losses}
     library.extras["offline"] = entry
     return entry
 

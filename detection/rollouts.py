@@ -136,19 +136,6 @@ class EpisodeLog:
 
 
 @torch.no_grad()
-def action_probabilities(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """(T, N, 3, 5) x's probabilities of every predator's action at every step of N episodes,
-    from the prey's own trajectory only (the distributions whose argmax `reconstruct_actions`
-    gives), as float64.
-
-    Args:
-        obs: (T, N, 14) the prey's observations o_0..o_{T-1}.
-        actions: (T, N) the prey's actions.
-    """
-    return torch.softmax(_action_logits(model, obs, actions).double(), -1).numpy()
-
-
-@torch.no_grad()
 def reconstruct_actions(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """x's most probable predator actions at every step of N episodes, from the prey's own
     trajectory only (as `learning.agent.Agent.reconstruct`, batched).

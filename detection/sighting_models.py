@@ -8,6 +8,8 @@ against tau, through the same vision mask as online: never on the global state.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import torch
 from torch import nn
@@ -21,8 +23,8 @@ three predators' moves and consecutive steps are strongly correlated, and an unt
 ~100 factors would make L_t a hard vote."""
 
 
-def _network(hidden: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(4, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(),
+def _network(inputs: int, hidden: int) -> nn.Sequential:
+    return nn.Sequential(nn.Linear(inputs, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(),
                          nn.Linear(hidden, N_ACTIONS))
 
 
@@ -36,12 +38,15 @@ class SightingModels:
         seed: seed of the initial weights (the global torch generator is left untouched).
     """
 
+    inputs: ClassVar[int] = 4
+    """Features per sighting."""
+
     def __init__(self, n_types: int, scale: float, hidden: int = 32, *, seed: int = 0) -> None:
         self.scale = scale
         self.hidden = hidden
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.networks = [_network(hidden) for _ in range(n_types)]
+            self.networks = [_network(self.inputs, hidden) for _ in range(n_types)]
 
     def fit(
         self, features: list[np.ndarray], actions: list[np.ndarray], *, epochs: int = 300

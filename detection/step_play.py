@@ -5,9 +5,9 @@ cannot share a played episode with the detectors that chose the same policy for 
 episode. Every agent of the library reads every world's trajectory at every step (its encoder
 fed the actions really taken), so that any of them can take over mid-episode; the one the
 detector chose acts. After each step the detector gets that step's signals: the seen moves
-scored in the synced planning world (`detection.planning`) under every opponent model or
-every scripted policy, and Deep BPR+'s models' log-probabilities of the moves read off the
-displacements.
+scored in the synced planning world (`detection.planning`) under every type's move model
+(`detection.move_models`) or every scripted policy, and Deep BPR+'s models'
+log-probabilities of the moves read off the displacements.
 """
 
 from __future__ import annotations
@@ -98,13 +98,11 @@ def play_step_episode(
         actions = np.stack([agent.act(obs) for agent in agents])[policies[:, t], rows]
         for agent in agents:
             agent.took(actions)
-        probs = (np.stack([agent.predator_probabilities()[planned] for agent in agents])
-                 if wants["moves"].any() else None)
         log.actions[t] = actions
         info = log.step(vec, t)
         next_obs = log.obs[t + 1]
         step, predicted = _step_signals(planner, planned, obs, actions, next_obs, vision,
-                                        info["vision"], probs, wants, models, rho, library)
+                                        info["vision"], wants, models, rho, library)
         if synced is not None:
             synced[planned, t] = predicted
         for w, d in enumerate(detectors):
@@ -128,7 +126,6 @@ def _step_signals(
     next_obs: np.ndarray,
     vision: np.ndarray,
     next_vision: np.ndarray,
-    probs: np.ndarray | None,
     wants: dict[str, np.ndarray],
     models: OfflineModels,
     rho: SightingModels,
@@ -144,10 +141,12 @@ def _step_signals(
     if planner is not None:
         pair = np.stack([obs[planned], next_obs[planned]])
         candidates = planner.predict(obs[planned], actions[planned], next_obs[planned])[None]
+        learned = (models.move_models.move_probabilities(obs[planned])[:, None]
+                   if wants["moves"].any() else None)
         exact = (move_probabilities(obs[planned], library.names, world)[:, None]
                  if wants["ideal"].any() else None)
-        scored = scored_moves(candidates, pair, models.move_noise, world,
-                              learned=None if probs is None else probs[:, None], exact=exact)
+        scored = scored_moves(candidates, pair, models.move_noise, world, learned=learned,
+                              exact=exact)
         for signal, values in scored.items():
             column = [None] * n
             for m, w in enumerate(planned.tolist()):

@@ -58,7 +58,6 @@ class Agent:
         self.generator = torch.Generator().manual_seed(seed)
         self._state: torch.Tensor | None = None
         self._prev: torch.Tensor | None = None
-        self._mean: torch.Tensor | None = None
 
     @property
     def n_worlds(self) -> int:
@@ -78,7 +77,6 @@ class Agent:
             self.generator.manual_seed(seed)
         self._state = self.model.initial_state(n_worlds)
         self._prev = torch.full((n_worlds,), -1, dtype=torch.int64)
-        self._mean = None
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -97,7 +95,6 @@ class Agent:
             raise ValueError(f"expected observations of shape ({self.n_worlds}, 14), "
                              f"got {tuple(o.shape)}")
         mean, logvar, self._state = self.model.encode_step(o, self._prev, self._state)
-        self._mean = mean
         z = mean if self.greedy else self.model.sample(mean, logvar, self.generator)
         logits = self.policy.logits(o, z)
         if self.greedy:
@@ -112,16 +109,6 @@ class Agent:
         the encoder reads them as the previous actions, so that this agent can take over
         mid-episode with a memory of what the prey really did."""
         self._prev = torch.as_tensor(np.asarray(actions, dtype=np.int64))
-
-    @torch.no_grad()
-    def predator_probabilities(self) -> np.ndarray:
-        """(N, 3, 5) float64 x's probabilities of every predator's action at the last step
-        `act` saw, decoded from the mean of q(z | phi) (as `detection.rollouts` reads a whole
-        episode)."""
-        if self._mean is None:
-            raise RuntimeError("call act() before predator_probabilities()")
-        _, logits = self.model.decode(self._mean)
-        return torch.softmax(logits.double(), -1).numpy()
 
     @torch.no_grad()
     def reconstruct(self, prey_obs: np.ndarray, prey_actions: np.ndarray) -> Reconstruction:

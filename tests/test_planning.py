@@ -143,10 +143,10 @@ def test_the_ideal_observer_names_the_type_that_played(played):
     assert right / (4 * N) > 0.85
 
 
-def _sync_belief(lib, models, agents, episodes: PlayedEpisodes) -> bytes:
+def _sync_belief(lib, models, episodes: PlayedEpisodes) -> bytes:
     n = episodes.actions.shape[1]
     wants = {"moves": np.ones(n, dtype=bool), "ideal": np.zeros(n, dtype=bool)}
-    moves = _move_signals(episodes, agents, wants, models, lib)["moves"]
+    moves = _move_signals(episodes, wants, models, lib)["moves"]
     detector = make_detector("bayes-lab-sync", models)
     for w in range(n):
         detector.update(EpisodeSignals(policy=0, reward=10.0, caught=False,
@@ -166,11 +166,11 @@ def test_bayes_lab_sync_ignores_everything_the_prey_does_not_sense(untrained_lib
     other = replace(episodes,
                     predator_actions=rng.integers(5, size=episodes.predator_actions.shape),
                     positions=rng.uniform(-4, 4, size=episodes.positions.shape))
-    belief = _sync_belief(lib, models, agents, episodes)
-    assert _sync_belief(lib, models, agents, other) == belief
+    belief = _sync_belief(lib, models, episodes)
+    assert _sync_belief(lib, models, other) == belief
     moved = episodes.obs.copy()
     moved[10:, :, 0] += 0.05  # the prey somewhere else from step 10 on
-    assert _sync_belief(lib, models, agents, replace(episodes, obs=moved)) != belief
+    assert _sync_belief(lib, models, replace(episodes, obs=moved)) != belief
 
 
 def _joint_episode(unseen_start: list[list[float]], unseen_actions: np.ndarray) -> PlayedEpisodes:
@@ -204,11 +204,10 @@ def test_unseen_predators_anywhere_doing_anything_give_the_same_belief(untrained
     never seen: the prey's observations are the same bytes, and so is the belief."""
     lib, _ = untrained_library
     models, _ = load_offline(lib)
-    agents = [lib[name].agent() for name in lib.names]
     rng = np.random.default_rng(1)
     a = _joint_episode([[3.5, 3.5], [-3.5, 3.5]], np.full((100, 2), STANDBY))
     b = _joint_episode([[3.6, 3.3], [-3.4, 3.6]], rng.integers(5, size=(100, 2)))
     assert (a.vision[:, 0, 0]).sum() > 50 and not a.vision[:, 0, 1:].any()
     assert not b.vision[:, 0, 1:].any()
     assert a.obs.tobytes() == b.obs.tobytes()
-    assert _sync_belief(lib, models, agents, a) == _sync_belief(lib, models, agents, b)
+    assert _sync_belief(lib, models, a) == _sync_belief(lib, models, b)

@@ -17,6 +17,7 @@ from detection.detectors import (
     make_detector,
 )
 from detection.experiment import ExperimentConfig, run_experiment
+from detection.move_models import MoveModels
 from detection.planning import MoveNoise
 from detection.report import table1
 from detection.schedule import step_schedule
@@ -60,7 +61,8 @@ def test_step_schedule_switches_across_episode_boundaries():
 
 
 def _with_noise(offline):
-    return replace(offline, move_noise=MoveNoise(1e-4, 0.01, 0.055))
+    return replace(offline, move_noise=MoveNoise(1e-4, 0.01, 0.055),
+                   move_models=MoveModels(4, 10.0))
 
 
 def _step(t: int, favoured: int, nats: float = 2.0) -> StepSignals:
@@ -70,15 +72,14 @@ def _step(t: int, favoured: int, nats: float = 2.0) -> StepSignals:
                        sighting_log_probs=np.log(np.full((1, 4), 0.1) + 0.6 * np.eye(4)[favoured]))
 
 
-@pytest.mark.parametrize(("name", "first"), [("ideal-observer-step", 34),
-                                             ("bayes-lab-sync-step", 39)])
-def test_a_switch_at_step_30_is_detected_at_a_known_step(models, name, first):  # noqa: F811
-    """Each step favours the true type by 2 nats (by 1 once bayes-lab-sync-step tempers it by
-    1/2). Before the switch the belief saturates at the floor: the new type's odds against
-    the old are about f = STEP_FLOOR = 1e-4. They then grow by e^2 (e^1) a step and pass 1
-    after k steps with e^(2k) > 1 / f = 1e4 (e^k > 1e4): k = 5 (k = 10), e^10 / 1e4 = 2.2
-    against e^8 / 1e4 = 0.30 (e^9 / 1e4 = 0.81) one step earlier. The argmax is the new type
-    from step 30 + k - 1 on."""
+@pytest.mark.parametrize("name", ["ideal-observer-step", "bayes-lab-sync-step"])
+def test_a_switch_at_step_30_is_detected_at_a_known_step(models, name):  # noqa: F811
+    """Each step favours the true type by 2 nats. Before the switch the belief saturates at
+    the floor: the new type's odds against the old are about f = STEP_FLOOR = 1e-4. They then
+    grow by e^2 a step and pass 1 after k steps with e^(2k) > 1 / f = 1e4: k = 5,
+    e^10 / 1e4 = 2.2 against e^8 / 1e4 = 0.30 one step earlier. The argmax is the new type
+    from step 30 + k - 1 = 34 on."""
+    first = 34
     detector = make_detector(name, _with_noise(models))
     detector.choose()
     argmax = []

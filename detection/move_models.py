@@ -1,0 +1,78 @@
+"""The synced planning world's opponent models: P_tau(a | o), a seen predator's move given where
+the prey sees it.
+
+One small network per predator policy tau maps the offset from a predator the prey sees to the
+prey (from the prey's own observation o_t) to the probabilities of its five moves. Fitted by
+`bayeslab offline` on the offline episodes against tau, on the predators the prey saw in o_t
+and o_{t+1}, with their true moves as labels (known offline, as `fit_move_noise` knows them);
+online they read nothing but o_t. Unlike Deep BPR+'s rho_tau (`detection.sighting_models`),
+whose labels are moves read off displacements (a move blocked by a body reads as another),
+these learn the move the predator chose, which is what the planning world's f_k(a) scores.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from detection.sighting_models import SightingModels
+from sim.actions import N_ACTIONS
+
+HIDDEN = 64
+"""Width of the hidden layers."""
+
+EPOCHS = 600
+"""Full-batch Adam steps per tau. On 40 offline episodes a pair (seed 0) and 25 held out
+(seed 42, the seed this was tuned on), 64 units and 600 steps gave a median steps-to-switch of
+40 (and 37 for the exact scripted policies), 128 units and 1500 steps 39."""
+
+
+def offsets(obs: np.ndarray) -> np.ndarray:
+    """(..., 3, 2) the prey's position minus each predator's, from (..., 14) observations (a
+    masked predator's row is meaningless)."""
+    obs = np.asarray(obs)
+    return obs[..., None, 0:2] - obs[..., 4:10].reshape(*obs.shape[:-1], 3, 2)
+
+
+class MoveModels(SightingModels):
+    """P_tau(a | o) for every tau, from the offset to the prey of every predator in o.
+
+    Args:
+        n_types: number of predator policies.
+        scale: divides the offsets (the arena's half size, m).
+        hidden: width of the hidden layers.
+        seed: seed of the initial weights (the global torch generator is left untouched).
+    """
+
+    inputs = 2
+
+    def __init__(self, n_types: int, scale: float, hidden: int = HIDDEN, *,
+                 seed: int = 0) -> None:
+        super().__init__(n_types, scale, hidden, seed=seed)
+
+    def move_probabilities(self, obs: np.ndarray) -> np.ndarray:
+        """(n_types, ..., 3, 5) float64 P_tau(a | o) of every predator's move, from (..., 14)
+        observations (as `detection.ideal.move_probabilities` gives the scripted ones)."""
+        x = offsets(obs)
+        logp = self.log_probs(x.reshape(-1, 2).astype(np.float32))
+        return np.exp(logp.astype(np.float64)).reshape(len(self.networks), *x.shape[:-1],
+                                                       N_ACTIONS)
+
+
+def fit_move_models(obs: list[np.ndarray], seen: list[np.ndarray], true_actions: list[np.ndarray],
+                    scale: float, *, seed: int) -> tuple[MoveModels, list[float]]:
+    """Fit `MoveModels` to offline episodes, one list entry per tau.
+
+    Args:
+        obs: (T, N, 14) observations o_0..o_{T-1} of the episodes against tau.
+        seen: (T, N, 3) bool, the predator was seen in o_t and o_{t+1} (`seen_moves`).
+        true_actions: (T, N, 3) the predators' real moves.
+        scale: the arena's half size (m).
+        seed: seed of the initial weights.
+
+    Returns:
+        The models and the final cross-entropy per tau.
+    """
+    models = MoveModels(len(obs), scale, seed=seed)
+    losses = models.fit([offsets(o)[s].astype(np.float32) for o, s in zip(obs, seen, strict=True)],
+                        [a[s] for a, s in zip(true_actions, seen, strict=True)], epochs=EPOCHS)
+    return models, losses
