@@ -6,28 +6,14 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import NoReturn
 
 import numpy as np
 
-
-def _write_atomic(path: Path, text: str) -> None:
-    """Write a text file through a temporary file in the same folder and a rename."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
-def _output_folder(path: str) -> Path:
-    """Create (if need be) the folder a command writes into; one-line error if it is a file."""
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out} is a file, not a folder")
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+EVALUATE_OUTPUTS = ("results.json", "table1.md", "runs.csv", "provenance.json", "figure*.png")
+OFFLINE_OUTPUTS = ("offline.json", "provenance.json", "figure*.png", "reward_matrix.png")
+"""What `evaluate` and `offline` write into --out (globs): a folder holds one run's outputs."""
 
 
 def _load_library(path: str | None):
@@ -44,11 +30,16 @@ def _load_library(path: str | None):
 
 def _offline(args: argparse.Namespace) -> int:
     """Algorithm 1 on a library: cross-play, the Gaussians, Figures 4-7."""
+    import time
+
     from detection.offline import OfflineConfig, fit_offline
+    from learning.files import atomic_write, check_output_folder, publish_outputs
+    from learning.provenance import provenance
     from viz import figures
 
     where, library = _load_library(args.library)
-    out = _output_folder(args.out)
+    out = check_output_folder(args.out, OFFLINE_OUTPUTS, overwrite=args.overwrite)
+    start = time.perf_counter()
     entry = fit_offline(library, OfflineConfig(episodes=args.episodes, seed=args.seed))
     if args.library:
         library.save(where)
@@ -67,18 +58,27 @@ def _offline(args: argparse.Namespace) -> int:
         "caught_reward": models["caught_reward"],
         "std_floors": entry["std_floors"],
     }
-    _write_atomic(out / "offline.json", json.dumps(report, indent=2))
-    written = [
-        figures.reconstruction_bars(diag_accuracy, out / "figure4.png"),
-        figures.gaussian_grid(models["performance"], "Figure 5: performance model P(U | tau, pi)",
-                              "episodic reward u", out / "figure5.png"),
-        figures.gaussian_grid(models["accuracy"],
-                              "Figure 6: reconstruction accuracy model Omega", "accuracy w",
-                              out / "figure6.png"),
-        figures.gaussian_grid(models["similarity"], "Figure 7: planning similarity model Theta",
-                              "observation MSE q (m^2)", out / "figure7.png"),
-        figures.reward_matrix(perf_mean, perf_std, out / "reward_matrix.png"),
-    ]
+    wall = time.perf_counter() - start
+
+    def write(folder: Path) -> list[Path]:
+        return [
+            atomic_write(folder / "offline.json", json.dumps(report, indent=2)),
+            atomic_write(folder / "provenance.json", json.dumps(
+                provenance(library=where, wall_s=wall, processes=1, argv=args.argv), indent=2)),
+            figures.reconstruction_bars(diag_accuracy, folder / "figure4.png"),
+            figures.gaussian_grid(models["performance"],
+                                  "Figure 5: performance model P(U | tau, pi)",
+                                  "episodic reward u", folder / "figure5.png"),
+            figures.gaussian_grid(models["accuracy"],
+                                  "Figure 6: reconstruction accuracy model Omega", "accuracy w",
+                                  folder / "figure6.png"),
+            figures.gaussian_grid(models["similarity"],
+                                  "Figure 7: planning similarity model Theta",
+                                  "observation MSE q (m^2)", folder / "figure7.png"),
+            figures.reward_matrix(perf_mean, perf_std, folder / "reward_matrix.png"),
+        ]
+
+    written = publish_outputs(out, OFFLINE_OUTPUTS, write)
     print("mean episodic reward (rows tau_1..4, columns pi_1..4):")
     for name, row in zip(library.names, perf_mean, strict=True):
         print(f"  {name:>16}: " + " ".join(f"{v:7.2f}" for v in row))
@@ -87,7 +87,7 @@ def _offline(args: argparse.Namespace) -> int:
     print(f"offline models stored in the library at {where}" if args.library else
           f"the shipped library at {where} is left as it is (give --library to store the "
           "models in a library)")
-    print(f"wrote {out / 'offline.json'} and " + ", ".join(p.name for p in written))
+    print(f"wrote {out / 'offline.json'} and " + ", ".join(p.name for p in written[1:]))
     return 0
 
 
@@ -151,13 +151,19 @@ def _intervals(text: str) -> tuple[int, ...]:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    """Algorithm 2: every detector at every interval; results.json, Table 1, Figures 8-11."""
+    """Algorithm 2: every detector at every interval; results.json, Table 1, Figures 8-12."""
+    import time
+
     from detection.detectors import DETECTORS
     from detection.experiment import ExperimentConfig, run_experiment
+    from detection.offline import load_offline
     from detection.plugins import load_plugins
-    from detection.report import table1
+    from detection.report import run_rows, table1
+    from learning.files import atomic_write, check_output_folder, publish_outputs
+    from learning.provenance import provenance
     from sim.opponents import opponent_index
     from viz import figures
+    from viz.cli import experiment_observers
 
     order = None
     if args.order:
@@ -167,13 +173,17 @@ def _evaluate(args: argparse.Namespace) -> int:
     config = ExperimentConfig(runs=args.runs, intervals=args.intervals,
                               detectors=tuple(args.detectors or DETECTORS), seed=args.seed,
                               order=order, reward_likelihood=args.reward_likelihood,
-                              plugins=plugins, switch_steps=args.switch_steps)
-    from viz.cli import experiment_observers
-
-    _, library = _load_library(args.library)
-    out = _output_folder(args.out)
+                              plugins=plugins, switch_steps=args.switch_steps,
+                              episodes=args.episodes)
+    where, library = _load_library(args.library)
+    try:
+        load_offline(library)  # before any worker starts
+    except ValueError as error:
+        raise ValueError(f"{error} (`bayeslab offline --library {where} --out DIR`)") from None
+    out = check_output_folder(args.out, EVALUATE_OUTPUTS, overwrite=args.overwrite)
     workers = 1 if args.record else args.workers  # the recorder lives in this process
     observers = experiment_observers(args, names=library.names, config=library.world)
+    start = time.perf_counter()
     try:
         results = run_experiment(library, config, workers=workers, observers=observers)
     except BaseException:
@@ -183,13 +193,24 @@ def _evaluate(args: argparse.Namespace) -> int:
     for observer in observers:
         print(f"recorded the first {args.record_runs} run(s) of every detector to "
               f"{observer.close()}")
-    _write_atomic(out / "results.json", json.dumps(results, indent=1))
+    wall = time.perf_counter() - start
+    runs = results.pop("runs")  # one row per run: runs.csv, not results.json
     table = table1(results)
-    _write_atomic(out / "table1.md", table)
-    written = figures.online_figures(results, out)
+
+    def write(folder: Path) -> list[Path]:
+        return [atomic_write(folder / "results.json", json.dumps(results, indent=1)),
+                atomic_write(folder / "table1.md", table),
+                atomic_write(folder / "runs.csv", run_rows(runs)),
+                atomic_write(folder / "provenance.json", json.dumps(
+                    provenance(library=where, wall_s=wall, processes=workers,
+                               argv=args.argv), indent=2)),
+                *figures.online_figures(results, folder)]
+
+    written = publish_outputs(out, EVALUATE_OUTPUTS, write)
     print(table)
-    print(f"wrote {out / 'results.json'}, {out / 'table1.md'} and "
-          + ", ".join(p.name for p in written))
+    print(f"wrote {out / 'results.json'}, {out / 'table1.md'}, {out / 'runs.csv'} (one row per "
+          f"run), {out / 'provenance.json'} (how it was made) and "
+          + ", ".join(p.name for p in written[4:]))
     return 0
 
 
@@ -252,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
                          help="episodes per (tau, pi)")
     offline.add_argument("--seed", type=seed_int, default=0, help="seed of the episodes")
     offline.add_argument("--out", required=True, help="folder for offline.json and figures")
+    offline.add_argument("--overwrite", action="store_true",
+                         help="replace the outputs of an earlier run in --out")
     offline.set_defaults(run=_offline)
 
     from detection.detectors import DETECTORS
@@ -264,6 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
                           help="comma-separated switching intervals (episodes); interval 10 "
                                "plays the paper's switching order, the others a seeded draw "
                                "per run (default 4,8,10,12)")
+    evaluate.add_argument("--episodes", type=positive_int, default=100, metavar="N",
+                          help="episodes per run (default 100, the paper's)")
     evaluate.add_argument("--detectors", nargs="+", metavar="NAME",
                           help=f"detectors to compare (default all: {', '.join(DETECTORS)}, "
                                "and those of the plugins)")
@@ -283,6 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                           help="processes (intervals in parallel; same results as one)")
     evaluate.add_argument("--out", default="runs/evaluate", help="output folder")
+    evaluate.add_argument("--overwrite", action="store_true",
+                          help="replace the outputs of an earlier run in --out")
     from viz.cli import add_evaluate_record_arguments
 
     add_evaluate_record_arguments(evaluate)
@@ -296,6 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = sys.argv[1:] if argv is None else list(argv)  # for provenance.json
     try:
         return args.run(args)
     except (ValueError, OSError) as error:  # bad input or an unwritable path: one line

@@ -50,7 +50,7 @@ from detection.rollouts import (
 )
 from detection.schedule import schedule, step_schedule
 from detection.sighting_models import SightingModels
-from detection.step_metrics import step_summary
+from detection.step_metrics import run_step_measures, step_summary
 from detection.step_play import play_step_episode
 from learning.agent import Agent
 from learning.library import Library
@@ -158,7 +158,8 @@ def run_interval(
     block of runs whose predators switch every so many steps, seeded by `interval`).
 
     Returns:
-        results[detector] (the episode measures) and steps[detector] (`step_summary`).
+        results[detector] (the episode measures), steps[detector] (`step_summary`) and
+        runs[detector] (every measure of every run, in run order: `RUN_MEASURES`).
     """
     models, rho = load_offline(library)
     names = library.names
@@ -265,12 +266,14 @@ def run_interval(
                     observer(record)
         gc.collect()
 
-    results, step_results = {}, {}
+    results, step_results, per_run = {}, {}, {}
     horizon = steps * interval if config.switch_steps is None else config.switch_steps
     for d in config.detectors:
         rows = np.array(detector_of) == d
         accumulated = rewards[rows].sum(axis=1)
         accuracy = detected[rows].mean(axis=1)
+        detected_by_step = detected_steps[rows].reshape(runs, -1)
+        true_by_step = types[run_of[rows]].reshape(runs, -1)
         results[d] = {
             "accumulated_reward": {"mean": float(accumulated.mean()),
                                    "std": float(accumulated.std())},
@@ -280,9 +283,12 @@ def run_interval(
             "episodic_reward": rewards[rows].mean(axis=0).tolist(),
             "episodic_detection": detected[rows].mean(axis=0).tolist(),
         }
-        step_results[d] = step_summary(detected_steps[rows].reshape(runs, -1),
-                                       types[run_of[rows]].reshape(runs, -1), horizon)
-    return results, step_results
+        step_results[d] = step_summary(detected_by_step, true_by_step, horizon)
+        per_run[d] = {"accumulated_reward": accumulated.tolist(),
+                      "detection_accuracy": accuracy.tolist(),
+                      "response_accuracy": right_policy[rows].mean(axis=1).tolist(),
+                      **run_step_measures(detected_by_step, true_by_step)}
+    return results, step_results, per_run
 
 
 def _true_types(config: ExperimentConfig, interval: int, n_types: int, steps: int) -> np.ndarray:
@@ -407,7 +413,7 @@ def _select_worlds(
 
 
 def _interval_worker(library: Library, config: ExperimentConfig, interval: int, progress: bool,
-                     bar_position: int) -> tuple[dict, dict]:
+                     bar_position: int) -> tuple[dict, dict, dict]:
     load_plugins(config.plugins)  # a spawned process starts with the built-in detectors only
     return run_interval(library, config, interval, progress=progress, bar_position=bar_position)
 
@@ -428,8 +434,9 @@ def run_experiment(
     progress: bool = True,
     workers: int = 1,
 ) -> dict:
-    """All intervals; the JSON-ready results.json content: the config, the episode measures
-    ("results") and the step measures ("steps"), each by block (`blocks`) and detector.
+    """All intervals, JSON-ready: the config, the episode measures ("results") and the step
+    measures ("steps"), which make results.json, and every run's measures ("runs", for
+    `detection.report.run_rows`), each by block (`blocks`) and detector.
 
     Intervals are independent given the seed, so `workers` processes (one interval each at a
     time) give exactly the results of one process; observers need `workers=1`.
@@ -447,5 +454,6 @@ def run_experiment(
                        for k, (_, interval) in enumerate(keys)]
             results = [f.result() for f in tqdm(futures, desc="intervals", disable=not progress)]
     return {"config": asdict(config),
-            "results": {key: r for (key, _), (r, _) in zip(keys, results, strict=True)},
-            "steps": {key: st for (key, _), (_, st) in zip(keys, results, strict=True)}}
+            "results": {key: r[0] for (key, _), r in zip(keys, results, strict=True)},
+            "steps": {key: r[1] for (key, _), r in zip(keys, results, strict=True)},
+            "runs": {key: r[2] for (key, _), r in zip(keys, results, strict=True)}}

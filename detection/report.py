@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import csv
+import io
+import math
+from statistics import NormalDist
+
 PAPER_TABLE1 = {
     "bpr-plus": {"4": (-103.9, 73.6), "8": (190.9, 112.3), "10": (376.1, 104.5),
                  "12": (563.4, 106.0)},
@@ -26,7 +31,7 @@ def table1(results: dict) -> str:
     runs = results["config"]["runs"]
     lines = [
         f"# Table 1: accumulated reward over {results['config']['episodes']} episodes "
-        f"(mean ± std over {runs} runs)",
+        f"(mean ± std over {runs} runs [95% confidence interval of the mean])",
         "",
         "| detector | " + " | ".join(f"{_label(i)}: ours | paper" for i in intervals) + " |",
         "|---|" + "---|---|" * len(intervals),
@@ -36,15 +41,17 @@ def table1(results: dict) -> str:
         for i in intervals:
             r = per_interval[i][d]["accumulated_reward"]
             paper = PAPER_TABLE1.get(d, {}).get(i)
-            cells.append(f"{r['mean']:.1f} ± {r['std']:.1f}")
+            cells.append(f"{r['mean']:.1f} ± {r['std']:.1f}{_ci(r, runs, '.1f')}")
             cells.append("—" if paper is None else f"{paper[0]:.1f} ± {paper[1]:.1f}")
         lines.append(f"| {d} | " + " | ".join(cells) + " |")
     lines += ["", "## Detection accuracy (argmax of the belief after each episode's update)", "",
               "| detector | " + " | ".join(_label(i) for i in intervals) + " |",
               "|---|" + "---|" * len(intervals)]
     for d in detectors:
-        cells = [f"{per_interval[i][d]['detection_accuracy']['mean']:.3f} ± "
-                 f"{per_interval[i][d]['detection_accuracy']['std']:.3f}" for i in intervals]
+        cells = []
+        for i in intervals:
+            r = per_interval[i][d]["detection_accuracy"]
+            cells.append(f"{r['mean']:.3f} ± {r['std']:.3f}{_ci(r, runs, '.3f')}")
         lines.append(f"| {d} | " + " | ".join(cells) + " |")
     episodes = results["config"]["episodes"]
     lines += ["", "The paper's runs may not all have 100 episodes: its accumulated rewards grow "
@@ -54,6 +61,12 @@ def table1(results: dict) -> str:
     if "steps" in results:
         lines += _step_table(results["steps"], intervals)
     return "\n".join(lines)
+
+
+def _ci(measure: dict, runs: int, form: str) -> str:
+    """ " [lo, hi]": the 95% confidence interval of a mean ± std cell (none under 3 runs)."""
+    ci = confidence_interval(measure["mean"], measure["std"], runs)
+    return "" if ci is None else f" [{ci[0]:{form}}, {ci[1]:{form}}]"
 
 
 def _order_rule(config: dict) -> str:
@@ -103,3 +116,47 @@ def _step_table(steps: dict, blocks: list[str]) -> list[str]:
                       "—" if lat["never"] is None else f"{lat['never']:.2f}"]
         lines.append(f"| {d} | " + " | ".join(cells) + " |")
     return [*lines, ""]
+
+
+RUN_COLUMNS = ("block", "detector", "run", "accumulated_reward", "detection_accuracy",
+               "response_accuracy", "step_detection_accuracy", "switches",
+               "switches_never_detected", "switch_latency_median")
+"""The per-run table's columns: one row per block (interval), detector and run."""
+
+
+def run_rows(runs: dict) -> str:
+    """CSV of every run's measures (`run_experiment(...)["runs"]`), one row per block,
+    detector and run, for confidence intervals and paired tests between detectors (the
+    detectors of one run meet the same layouts and schedule). An empty cell: no latency (no
+    switch detected in that run)."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(RUN_COLUMNS)
+    for block in sorted(runs, key=block_order):
+        for detector, measures in runs[block].items():
+            for r in range(len(measures["accumulated_reward"])):
+                writer.writerow([block, detector, r] + [
+                    "" if measures[c][r] is None else measures[c][r] for c in RUN_COLUMNS[3:]])
+    return out.getvalue()
+
+
+def t_quantile(p: float, df: int) -> float:
+    """Student's t quantile by the Cornish-Fisher expansion about the normal quantile z
+    (Abramowitz and Stegun 26.7.5). At p = 0.975 it gives 3.179 for df 3 (exact 3.182), 2.5703
+    for df 5 (2.5706) and is within 2e-5 from df 9 on."""
+    z = NormalDist().inv_cdf(p)
+    g1 = (z ** 3 + z) / 4
+    g2 = (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96
+    g3 = (3 * z ** 7 + 19 * z ** 5 + 17 * z ** 3 - 15 * z) / 384
+    g4 = (79 * z ** 9 + 776 * z ** 7 + 1482 * z ** 5 - 1920 * z ** 3 - 945 * z) / 92160
+    return z + g1 / df + g2 / df ** 2 + g3 / df ** 3 + g4 / df ** 4
+
+
+def confidence_interval(mean: float, std: float, runs: int) -> tuple[float, float] | None:
+    """The 95% confidence interval of a mean over `runs` runs whose population std (ddof 0,
+    as results.json stores it) is `std`: mean ± t_{0.975, n-1} std / sqrt(n - 1); None for
+    fewer than 3 runs."""
+    if runs < 3:
+        return None
+    half = t_quantile(0.975, runs - 1) * std / math.sqrt(runs - 1)
+    return mean - half, mean + half

@@ -79,3 +79,19 @@ def step_summary(detected: np.ndarray, true: np.ndarray, horizon: int) -> dict:
             "switches": len(latency)},
         "detection_after_switch": [None if np.isnan(x) else float(x) for x in after],
     }
+
+
+def run_step_measures(detected: np.ndarray, true: np.ndarray) -> dict[str, list]:
+    """Each run's step-level measures, for the per-run table: per-step detection accuracy, its
+    switches, how many were never detected, and the median latency of those detected (None
+    when none was)."""
+    accuracy = (detected == true).mean(axis=1)
+    switches, never, median = [], [], []
+    for r in range(len(true)):
+        latency = switch_latencies(detected[r:r + 1], true[r:r + 1])
+        found = latency[np.isfinite(latency)]
+        switches.append(len(latency))
+        never.append(int(np.isinf(latency).sum()))
+        median.append(float(np.median(found)) if len(found) else None)
+    return {"step_detection_accuracy": accuracy.tolist(), "switches": switches,
+            "switches_never_detected": never, "switch_latency_median": median}

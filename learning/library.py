@@ -20,8 +20,6 @@ import hashlib
 import json
 import os
 import platform
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -32,6 +30,7 @@ from safetensors.torch import load_file, save_file
 
 from learning.agent import Agent
 from learning.config import TrainConfig
+from learning.files import atomic_path
 from learning.models import ActorCritic, ModelConfig, OpponentModel, build_models
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAMES
@@ -156,9 +155,7 @@ def save_library(library: Library, path: str | os.PathLike[str]) -> Path:
         ValueError: `path` holds something other than a library or an empty folder.
     """
     target = check_library_target(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
-    try:
+    with atomic_path(target, directory=True) as tmp:
         pairs = []
         for name, pair in library.pairs.items():
             filename = f"{name}.safetensors"
@@ -184,28 +181,7 @@ def save_library(library: Library, path: str | os.PathLike[str]) -> Path:
             "extras": library.extras,
         }
         (tmp / MANIFEST).write_text(json.dumps(manifest, indent=2, allow_nan=False) + "\n")
-        _default_permissions(tmp)
-        old = None
-        if target.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
-            os.replace(target, old / target.name)
-        os.replace(tmp, target)
-        if old is not None:
-            shutil.rmtree(old)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return target
-
-
-def _default_permissions(folder: Path) -> None:
-    """Give a folder made by mkdtemp (0700) and its files the modes a plain mkdir and open
-    would have (0777 and 0666 less the umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    folder.chmod(0o777 & ~umask)
-    for file in folder.iterdir():
-        file.chmod(0o666 & ~umask)
 
 
 def _load_pair(folder: Path, entry: dict[str, Any], world: WorldConfig) -> TrainedPair:

@@ -35,6 +35,7 @@ from torch.nn.utils import clip_grad_norm_
 from tqdm.auto import tqdm
 
 from learning.config import TrainConfig
+from learning.files import atomic_path
 from learning.library import Library, TrainedPair
 from learning.losses import a2c_loss, gae, vae_loss
 from learning.models import build_models
@@ -356,9 +357,8 @@ class Trainer:
             "updates": self.updates,
             "update_s": self.update_s,
         }
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            torch.save(payload, tmp)
 
     def _restore(self, path: Path) -> None:
         try:

@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import csv
+import io
+import json
+import os
 import shutil
+import stat
 
+import numpy as np
 import pytest
 
 import bayeslab
@@ -69,6 +75,65 @@ def test_offline_stores_models_only_in_a_library_it_is_given(tmp_path, monkeypat
     assert {p.name: p.read_bytes() for p in shipped.iterdir()} == before
     assert (tmp_path / "out" / "offline.json").is_file()
 
-    assert bayeslab.main([*argv, "--library", str(shipped)]) == 0
+    assert bayeslab.main([*argv, "--library", str(shipped), "--overwrite"]) == 0
     assert "stored in the library" in capsys.readouterr().out
     assert load_library(shipped).extras["offline"]["config"] == {"episodes": 2, "seed": 9}
+
+
+def _evaluate(out, *extra):
+    return bayeslab.main(["evaluate", "--runs", "3", "--episodes", "4", "--intervals", "2",
+                          "--detectors", "oracle", "bpr-plus", "--workers", "1", "--out",
+                          str(out), *extra])
+
+
+def test_evaluate_writes_one_runs_outputs_with_per_run_rows_and_provenance(tmp_path, capsys,
+                                                                           monkeypatch):
+    old = os.umask(0o022)
+    try:
+        assert _evaluate(tmp_path / "a") == 0
+    finally:
+        os.umask(old)
+    out = tmp_path / "a"
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(["results.json", "table1.md", "runs.csv", "provenance.json",
+                            "figure11.png", "figure12.png"])
+    assert {stat.S_IMODE((out / n).stat().st_mode) for n in names} == {0o644}
+    results = json.loads((out / "results.json").read_text())
+    rows = list(csv.DictReader(io.StringIO((out / "runs.csv").read_text())))
+    assert len(rows) == 2 * 3  # detectors x runs, one block
+    for detector in ("oracle", "bpr-plus"):
+        mine = [float(r["accumulated_reward"]) for r in rows if r["detector"] == detector]
+        assert np.mean(mine) == pytest.approx(
+            results["results"]["2"][detector]["accumulated_reward"]["mean"])
+    made = json.loads((out / "provenance.json").read_text())
+    assert made["command"].startswith("bayeslab evaluate --runs 3")
+    assert len(made["library"]["sha256"]) == 64 and made["processes"] == 1
+    assert "wall_s" not in json.dumps(results)  # results.json stays a function of the seed
+    assert "[" in (out / "table1.md").read_text()  # the 95% confidence intervals
+
+    # Another run into the same folder is refused, then replaces every old output.
+    capsys.readouterr()
+    assert _evaluate(out) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--overwrite" in err[0]
+    (out / "figure8.png").write_bytes(b"an old interval-10 figure")
+    (out / "notes.txt").write_text("mine")
+    assert bayeslab.main(["evaluate", "--runs", "1", "--episodes", "4", "--intervals", "4",
+                          "--detectors", "oracle", "--workers", "1", "--out", str(out),
+                          "--overwrite"]) == 0
+    assert not (out / "figure8.png").exists() and (out / "notes.txt").read_text() == "mine"
+    assert json.loads((out / "results.json").read_text())["config"]["runs"] == 1
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no staging left
+
+
+def test_a_library_without_offline_models_is_refused_before_any_output(tmp_path, capsys):
+    bare = tmp_path / "bare"
+    library = load_library(DEFAULT_LIBRARY)
+    library.extras.pop("offline")
+    library.save(bare)
+    for extra in (["--library", str(bare)], ["--record", str(tmp_path / "foo.txt")]):
+        assert _evaluate(tmp_path / "out", *extra) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1, err
+    assert "bayeslab offline --library" in err[0] or ".rrd" in err[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bare"]  # no empty --out folder

@@ -50,7 +50,7 @@ def experiment(library: tuple[Library, Path], tmp_path_factory: pytest.TempPathF
     one = ExperimentRecorder(folder / "one.rrd")  # record_runs=1 by default
     both = ExperimentRecorder(folder / "both.rrd", record_runs=RUNS, batch_episodes=3)
     with one, both:
-        results, _ = run_interval(lib, config, INTERVAL,
+        results, _, _ = run_interval(lib, config, INTERVAL,
                                   observers=[records.append, one, both], progress=False)
         assert not one.path.exists()  # atomic: the file appears on close only
     return {"config": config, "records": records, "results": results, "one": one.path,

@@ -6,8 +6,6 @@ the online experiment's results.json.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,16 +15,17 @@ matplotlib.use("Agg")  # headless: never needs a display
 import matplotlib.pyplot as plt
 import numpy as np
 
+from learning.files import atomic_path
+
 TAU_LABELS = ("tau_1 vertical", "tau_2 horizontal", "tau_3 clockwise", "tau_4 counterclockwise")
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
-    # Write next to the target, then rename: a reader never sees half a PNG.
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with atomic_path(path) as tmp:  # a reader never sees half a PNG
+            fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -45,6 +45,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
+from learning.files import AtomicTarget
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.physics import N_AGENTS, N_BODIES, N_OBSTACLES, N_PREDATORS
 
@@ -336,16 +337,13 @@ class Recorder:
         self.batch_steps = batch_steps
         self._radii = np.array([config.agent_radius] * N_AGENTS
                                + [config.obstacle_radius] * N_OBSTACLES)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        # Beside the target (same file system, so the final rename is atomic); unique per
-        # process and recorder, and created by rerun itself with the usual permissions.
-        self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.{id(self):x}.tmp")
+        self._target = AtomicTarget(self.path)  # rerun writes the temporary beside it
         self._tracks: dict[str, _Track] = {}
         self._closed = False
         # A stream of its own (not rerun's global one), so recorders never interfere.
         self._stream = rr.RecordingStream(
             application_id, recording_id=recording_id or f"{application_id}:{self.path.stem}")
-        self._stream.save(self._tmp)
+        self._stream.save(self._target.tmp)
 
     # -- lifecycle -----------------------------------------------------------------------------
 
@@ -373,7 +371,7 @@ class Recorder:
             self._closed = True
             self._stream.flush()
             self._stream.disconnect()  # closes the file sink, which writes the footer
-            os.replace(self._tmp, self.path)
+            self._target.commit()
         return self.path
 
     def abort(self) -> None:
@@ -381,7 +379,7 @@ class Recorder:
         if not self._closed:
             self._closed = True
             self._stream.disconnect()
-            self._tmp.unlink(missing_ok=True)
+            self._target.discard()
 
     @property
     def radii(self) -> np.ndarray:

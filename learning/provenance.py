@@ -1,0 +1,60 @@
+"""Where a result came from: the sidecar `provenance.json` a command writes beside its outputs.
+
+Kept out of results.json and offline.json on purpose: those depend on the seed and the inputs
+alone ("same seed, same bytes"), while a wall time, a path or a commit changes from one
+invocation to the next.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import shlex
+import subprocess
+from pathlib import Path
+from typing import Any
+
+from learning.library import MANIFEST, package_versions
+
+PROJECT = Path(__file__).resolve().parents[1]
+
+
+def library_digest(folder: Path) -> str:
+    """sha256 over the library's manifest and every file it lists, in name order: two libraries
+    with the same digest hold the same bytes."""
+    digest = hashlib.sha256()
+    for path in sorted(p for p in folder.iterdir() if p.is_file()):
+        if path.name == MANIFEST or path.suffix == ".safetensors":
+            digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def git_commit(folder: Path = PROJECT) -> dict[str, Any] | None:
+    """The git commit of the checkout the code runs from, and whether it had uncommitted
+    changes; None outside a git checkout (an installed package) or without git."""
+    if not (folder / ".git").exists():
+        return None
+    try:
+        def git(*args: str) -> str:
+            return subprocess.run(["git", "-C", str(folder), *args], capture_output=True,
+                                  text=True, check=True, timeout=10).stdout.strip()
+        return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain"))}
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def provenance(*, library: Path, wall_s: float, processes: int,
+               argv: list[str]) -> dict[str, Any]:
+    """The JSON-ready provenance of one command: its command line, the library's path and
+    digest, the package versions, the git commit, the wall time and the processes used."""
+    return {
+        "command": shlex.join(["bayeslab", *argv]),
+        "cwd": os.getcwd(),
+        "library": {"path": str(library.resolve()), "sha256": library_digest(library)},
+        "package_versions": package_versions(),
+        "platform": platform.platform(),
+        "git": git_commit(),
+        "wall_s": round(wall_s, 1),
+        "processes": processes,
+    }

@@ -1,0 +1,54 @@
+"""The one atomic-write helper: modes under the umask, nothing half-written, nothing left."""
+
+import os
+import stat
+
+import pytest
+
+from learning.files import AtomicTarget, atomic_path, atomic_write
+
+
+@pytest.fixture
+def umask_022():
+    old = os.umask(0o022)
+    yield
+    os.umask(old)
+
+
+def _mode(path) -> int:
+    return stat.S_IMODE(path.stat().st_mode)
+
+
+def test_a_written_file_has_the_umask_mode_and_its_content(tmp_path, umask_022):
+    path = atomic_write(tmp_path / "a.json", "{}")
+    assert path.read_text() == "{}" and _mode(path) == 0o644  # mkstemp alone gives 0600
+    os.umask(0o077)
+    assert _mode(atomic_write(tmp_path / "b.bin", b"\x00\x01")) == 0o600
+    assert (tmp_path / "b.bin").read_bytes() == b"\x00\x01"
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
+    path = atomic_write(tmp_path / "results.json", "old")
+    with pytest.raises(RuntimeError), atomic_path(path) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("the writer failed")
+    assert path.read_text() == "old"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json"]
+
+
+def test_a_folder_replaces_the_old_one_with_default_modes(tmp_path, umask_022):
+    target = tmp_path / "library"
+    target.mkdir()
+    (target / "stale.txt").write_text("old")
+    with atomic_path(target, directory=True) as tmp:
+        (tmp / "manifest.json").write_text("{}")
+    assert [p.name for p in target.iterdir()] == ["manifest.json"]
+    assert _mode(target) == 0o755 and _mode(target / "manifest.json") == 0o644
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["library"]
+
+
+def test_a_discarded_target_is_removed_and_the_path_untouched(tmp_path):
+    target = AtomicTarget(tmp_path / "x.rrd")
+    target.tmp.write_bytes(b"partial")
+    target.discard()
+    assert list(tmp_path.iterdir()) == []
