@@ -6,12 +6,18 @@ square [-half_size, half_size]^2 with the origin at its centre and y pointing up
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+import math
+from dataclasses import asdict, dataclass, fields
 
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """Physical and scenario constants of the predator-prey world."""
+    """Physical and scenario constants of the predator-prey world.
+
+    Construction refuses a value that is not physical (a zero or negative length, speed, mass,
+    time or count, a probability outside [0, 1], NaN or infinity, a mask inside the arena, a body
+    that does not fit in it) with a one-line ValueError naming the field.
+    """
 
     half_size: float = 4.0
     """Half the side of the square arena (m): the walls' inner faces lie at +-half_size."""
@@ -58,9 +64,50 @@ class WorldConfig:
     """`clockwise` / `counterclockwise`: angle (degrees) between the heading and the line to the
     prey; 0 is straight pursuit, 90 a pure orbit."""
 
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _check_field(f.name, getattr(self, f.name))
+        if abs(self.mask_value) <= self.half_size:  # a masked predator would look like a real one
+            raise ValueError(f"WorldConfig.mask_value must lie outside the arena (|mask_value| > "
+                             f"half_size = {self.half_size}), got {self.mask_value}")
+        fastest = max(self.prey_speed, self.predator_speed)
+        if self.max_speed < fastest:  # the cap would misreport every unobstructed move
+            raise ValueError(f"WorldConfig.max_speed must be at least the agents' speeds "
+                             f"({fastest}), got {self.max_speed}")
+        for name in ("agent_radius", "obstacle_radius"):
+            if getattr(self, name) + self.spawn_gap >= self.half_size:
+                raise ValueError(f"WorldConfig.{name} plus spawn_gap must be below half_size "
+                                 f"({self.half_size}), got {getattr(self, name)}")
+
     def to_dict(self) -> dict[str, float | int]:
         """The constants as a JSON-ready dict (libraries store it to check compatibility)."""
         return asdict(self)
+
+
+_POSITIVE = frozenset({"half_size", "agent_radius", "obstacle_radius", "agent_mass", "prey_speed",
+                       "predator_speed", "max_speed", "dt", "vision_radius"})
+_NON_NEGATIVE = frozenset({"collision_slop", "spawn_gap", "spawn_prey_clearance",
+                           "align_threshold"})
+_COUNTS = frozenset({"substeps", "solver_iterations", "episode_steps"})
+_PROBABILITIES = frozenset({"greedy_noise", "circling_noise"})
+
+
+def _check_field(name: str, value: object) -> None:
+    """A one-line ValueError unless `value` is a physical value of field `name` (NaN never is)."""
+    if name in _COUNTS:
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"WorldConfig.{name} must be a positive integer, got {value!r}")
+        return
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"WorldConfig.{name} must be a finite number, got {value!r}")
+    if name in _POSITIVE and not value > 0:
+        raise ValueError(f"WorldConfig.{name} must be positive, got {value!r}")
+    if name in _NON_NEGATIVE and not value >= 0:
+        raise ValueError(f"WorldConfig.{name} must not be negative, got {value!r}")
+    if name in _PROBABILITIES and not 0 <= value <= 1:
+        raise ValueError(f"WorldConfig.{name} is a probability in [0, 1], got {value!r}")
+    if name == "circling_angle_deg" and not 0 <= value <= 90:  # 0 pursuit .. 90 pure orbit
+        raise ValueError(f"WorldConfig.{name} must lie in [0, 90], got {value!r}")
 
 
 DEFAULT_CONFIG = WorldConfig()

@@ -1,6 +1,7 @@
 """Physics-fidelity and API tests of the predator-prey world."""
 
 import warnings
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -281,3 +282,42 @@ def test_vector_fork_replaying_the_real_predator_actions_is_the_real_episode(rng
         diverged |= not np.array_equal(obs, w_obs)
     assert diverged
     assert vec.reset()[0].tobytes() == parallel.reset()[0].tobytes()
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"half_size": 0.0}, "WorldConfig.half_size must be positive, got 0.0"),
+    ({"agent_radius": -0.3}, "WorldConfig.agent_radius must be positive"),
+    ({"obstacle_radius": 0}, "WorldConfig.obstacle_radius must be positive"),
+    ({"agent_mass": 0.0}, "WorldConfig.agent_mass must be positive"),
+    ({"prey_speed": -1.2}, "WorldConfig.prey_speed must be positive"),
+    ({"predator_speed": 0.0}, "WorldConfig.predator_speed must be positive"),
+    ({"dt": -0.1}, "WorldConfig.dt must be positive"),
+    ({"dt": float("nan")}, "WorldConfig.dt must be a finite number, got nan"),
+    ({"vision_radius": float("inf")}, "WorldConfig.vision_radius must be a finite number"),
+    ({"episode_steps": 0}, "WorldConfig.episode_steps must be a positive integer, got 0"),
+    ({"episode_steps": 100.0}, "WorldConfig.episode_steps must be a positive integer"),
+    ({"substeps": True}, "WorldConfig.substeps must be a positive integer"),
+    ({"solver_iterations": -5}, "WorldConfig.solver_iterations must be a positive integer"),
+    ({"spawn_gap": -0.1}, "WorldConfig.spawn_gap must not be negative"),
+    ({"collision_slop": -0.002}, "WorldConfig.collision_slop must not be negative"),
+    ({"greedy_noise": -0.05}, r"WorldConfig.greedy_noise is a probability in \[0, 1\]"),
+    ({"circling_noise": 1.5}, r"WorldConfig.circling_noise is a probability in \[0, 1\]"),
+    ({"circling_angle_deg": 120.0}, r"WorldConfig.circling_angle_deg must lie in \[0, 90\]"),
+    ({"half_size": "4"}, "WorldConfig.half_size must be a finite number, got '4'"),
+    ({"mask_value": -3.0}, r"WorldConfig.mask_value must lie outside the arena"),
+    ({"max_speed": 1.0}, r"WorldConfig.max_speed must be at least the agents' speeds \(1.2\)"),
+    ({"half_size": 0.5}, "WorldConfig.obstacle_radius plus spawn_gap must be below half_size"),
+])
+def test_a_non_physical_config_is_refused_with_one_line_naming_the_field(changes, match):
+    with pytest.raises(ValueError, match=match) as caught:
+        replace(sim.DEFAULT_CONFIG, **changes)
+    assert "\n" not in str(caught.value)
+
+
+def test_physical_configs_still_construct():
+    assert replace(sim.DEFAULT_CONFIG) == sim.WorldConfig()
+    # The boundaries are physical: noiseless predators, straight pursuit, touching spawns,
+    # a cap at exactly the prey's speed, and the tests' smaller arena.
+    replace(sim.DEFAULT_CONFIG, greedy_noise=0.0, circling_noise=1.0, circling_angle_deg=0.0,
+            spawn_gap=0.0, max_speed=1.2, episode_steps=1)
+    replace(sim.DEFAULT_CONFIG, half_size=3.0, mask_value=-4.0)
