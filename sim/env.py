@@ -93,7 +93,9 @@ class PredatorPreyEnv(gym.Env):
     ## Starting state
     Obstacles, prey and predators at uniformly random, non-overlapping positions (rejection
     sampling from the env's generator; predators at least `spawn_prey_clearance` from the prey),
-    all at rest. The whole episode's predator noise is drawn from the generator right after.
+    all at rest. The whole episode's predator noise is drawn from the generator right after. A
+    body that finds no place in `scenario.PLACEMENT_TRIES` draws (an arena too small for the
+    radii and gaps) makes `reset` raise a one-line ValueError.
 
     ## Episode end
     No termination; truncation after `episode_steps` (100) steps.

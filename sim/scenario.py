@@ -27,6 +27,13 @@ def observation_space(config: WorldConfig) -> spaces.Box:
     return spaces.Box(-high, high, dtype=np.float32)
 
 
+PLACEMENT_TRIES = 10_000
+"""Uniform draws a body gets before its layout counts as impossible. Each body of the default
+world is accepted with probability above 1/2, so no reset of it ever comes near the bound."""
+
+_BODY_NAMES = ("obstacle 0", "obstacle 1", "the prey", "predator 0", "predator 1", "predator 2")
+
+
 def sample_layout(rng: np.random.Generator, config: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
     """Random non-overlapping start positions, by rejection from uniform draws of `rng`.
 
@@ -36,12 +43,16 @@ def sample_layout(rng: np.random.Generator, config: WorldConfig) -> tuple[np.nda
 
     Returns:
         (4, 2) agent positions (prey, predators 0-2) and (2, 2) obstacle positions (m).
+
+    Raises:
+        ValueError: one line, when a body finds no place in `PLACEMENT_TRIES` draws (the arena is
+            too small for the radii, gaps and clearance).
     """
     radii = [config.obstacle_radius] * N_OBSTACLES + [config.agent_radius] * N_AGENTS
     placed: list[np.ndarray] = []
     for k, r in enumerate(radii):
         limit = config.half_size - r - config.spawn_gap
-        while True:
+        for _ in range(PLACEMENT_TRIES):
             p = rng.uniform(-limit, limit, size=2)
             ok = True
             for j, q in enumerate(placed):
@@ -55,6 +66,10 @@ def sample_layout(rng: np.random.Generator, config: WorldConfig) -> tuple[np.nda
             if ok:
                 placed.append(p)
                 break
+        else:
+            raise ValueError(f"no room for {_BODY_NAMES[k]} after {PLACEMENT_TRIES} draws: the "
+                             f"arena (half_size {config.half_size}) is too small for the radii, "
+                             f"spawn_gap and spawn_prey_clearance")
     layout = np.array(placed)
     return layout[N_OBSTACLES:], layout[:N_OBSTACLES]
 

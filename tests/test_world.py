@@ -10,7 +10,7 @@ from gymnasium.utils.env_checker import check_env
 
 import sim
 from sim.opponents import OPPONENT_NAMES
-from sim.scenario import REWARD_TABLE, rewards
+from sim.scenario import REWARD_TABLE, rewards, sample_layout
 from sim.vector import VectorPredatorPrey
 from tests.conftest import assert_same_rollouts, rollout
 
@@ -321,3 +321,30 @@ def test_physical_configs_still_construct():
     replace(sim.DEFAULT_CONFIG, greedy_noise=0.0, circling_noise=1.0, circling_angle_deg=0.0,
             spawn_gap=0.0, max_speed=1.2, episode_steps=1)
     replace(sim.DEFAULT_CONFIG, half_size=3.0, mask_value=-4.0)
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    # Each obstacle fits alone (0.5 + 0.1 < 0.9), but two need centres 1.1 apart inside a
+    # square of side 2 * (0.9 - 0.6) = 0.6, whose diagonal is 0.85.
+    ({"half_size": 0.9}, "no room for obstacle 1 after 10000 draws"),
+    # No point of the arena lies 10 m from the prey.
+    ({"spawn_prey_clearance": 10.0}, "no room for predator 0 after 10000 draws"),
+])
+def test_an_impossible_layout_is_a_clear_error_not_an_endless_loop(changes, match):
+    env = sim.PredatorPreyEnv(config=replace(sim.DEFAULT_CONFIG, **changes))
+    with pytest.raises(ValueError, match=match) as caught:
+        env.reset(seed=0)
+    assert "\n" not in str(caught.value)
+
+
+def test_the_default_layout_is_drawn_as_before_the_bound():
+    """Seed 0's layout, as the unbounded rejection loop drew it: the first obstacle is the very
+    first uniform draw in [-3.4, 3.4]^2 (half_size - obstacle_radius - spawn_gap = 3.4)."""
+    agents, obstacles = sample_layout(np.random.default_rng(0), sim.DEFAULT_CONFIG)
+    assert obstacles.tolist() == [[0.9313394737858895, -1.565450346405682],
+                                  [-3.121380037233876, -3.287612078406002]]
+    assert obstacles[0].tolist() == np.random.default_rng(0).uniform(-3.4, 3.4, 2).tolist()
+    assert agents.tolist() == [[2.2555457222419615, 2.971840156399596],
+                               [0.7677775855236955, 1.6523752390847881],
+                               [0.31409993855104457, 3.132521451271931],
+                               [2.2741455896750318, -3.5802827987749337]]
