@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sim import scenario
+from sim import rendering, scenario
 from sim.actions import N_ACTIONS, as_actions
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAMES, opponent_index
@@ -110,6 +110,17 @@ class PredatorPreyEnv(gym.Env):
       `counterclockwise` (tau_1..tau_4); `reset(options={"opponent": name})` changes it for the
       next episode.
     - `config`: a `sim.config.WorldConfig` with the world's constants (documented with units).
+    - `render_mode`: None, `rgb_array` or `rerun` (see Rendering).
+
+    ## Rendering
+    `metadata["render_fps"]` is 1 / dt (10 by default). With `render_mode="rgb_array"`,
+    `render()` returns a (256, 256, 3) uint8 frame of the arena, y up, whatever its size: walls
+    dark grey, obstacles grey, the prey blue, the predators red (pale red when the prey cannot
+    see them); `gymnasium.wrappers.RecordVideo` records it. With `render_mode="rerun"`,
+    `render()` logs the bodies to the active rerun recording (`rr.init(..., spawn=True)` for a
+    live viewer, `rr.save(path)` for a file): `env/agents` and `env/arena/obstacles` as Points2D
+    with true radii, on the timelines `step` (steps taken by this env since it was made) and
+    `episode` (its resets), and the walls as a static `env/arena/walls`. See `sim.rendering`.
 
     ## Physics state
     `env.unwrapped.world` is the live `sim.physics.PhysicsWorld` (`positions()`, `velocities()`,
@@ -127,14 +138,26 @@ class PredatorPreyEnv(gym.Env):
     - v0: first release.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": list(rendering.RENDER_MODES),
+                                          "render_fps": 1 / DEFAULT_CONFIG.dt}
 
-    def __init__(self, opponent: str = "vertical", config: WorldConfig = DEFAULT_CONFIG) -> None:
+    def __init__(self, opponent: str = "vertical", config: WorldConfig = DEFAULT_CONFIG,
+                 render_mode: str | None = None) -> None:
+        if render_mode is not None and render_mode not in rendering.RENDER_MODES:
+            known = ", ".join(rendering.RENDER_MODES)
+            raise ValueError(f"unknown render_mode {render_mode!r}; known: {known}")
         self.config = config
         self._opponent = opponent_index(opponent)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = scenario.observation_space(config)
         self._batch = WorldBatch(config, 1)
+        # Per instance: the frame rate follows this config's dt, and wrappers that append
+        # render modes (RenderCollection) must not change the class's list.
+        self.metadata = {"render_modes": list(rendering.RENDER_MODES), "render_fps": 1 / config.dt}
+        self.render_mode = render_mode
+        self._painter = rendering.FramePainter(config) if render_mode == "rgb_array" else None
+        self._episodes = 0  # resets and steps since this env was made: the rerun timelines
+        self._steps_taken = 0
 
     @property
     def world(self) -> PhysicsWorld:
@@ -161,6 +184,7 @@ class PredatorPreyEnv(gym.Env):
         if options and "opponent" in options:
             self._opponent = opponent_index(options["opponent"])
         self._batch.reset_world(0, self.np_random, self._opponent)
+        self._episodes += 1
         obs, seen = self._batch.observe()
         return obs[0], {"vision": seen[0], "opponent": self.opponent}
 
@@ -168,8 +192,24 @@ class PredatorPreyEnv(gym.Env):
         if self._batch.worlds[0] is None:
             raise RuntimeError("call reset() before step()")
         result = self._batch.step(as_actions([action], (1,)))
+        self._steps_taken += 1
         reward = float(result.rewards[0])
         return result.obs[0], reward, False, result.truncated, step_info(result, 0)
+
+    def render(self) -> np.ndarray | None:
+        """The current frame (`rgb_array`), or None after logging to rerun (`rerun`); see the
+        class docstring. Without a render mode it warns and returns None, as Gymnasium's envs."""
+        if self.render_mode is None:
+            gym.logger.warn("render() was called without a render_mode; pass render_mode="
+                            "'rgb_array' or 'rerun' when making the env")
+            return None
+        positions = self.world.positions()
+        seen = scenario.vision(positions[None, :4], self.config)[0]
+        if self._painter is not None:
+            return self._painter.draw(positions, seen)
+        rendering.log_to_rerun(positions, seen, self.config, step=self._steps_taken,
+                               episode=self._episodes - 1)
+        return None
 
     def predator_observations(self) -> np.ndarray:
         """(3, 14) float32: what each predator observes now (see `sim.scenario`)."""
