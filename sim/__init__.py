@@ -9,7 +9,9 @@ from sim.opponents import OPPONENT_NAMES, OPPONENTS
 ENV_ID = "BayesLab/PredatorPrey-v1"
 
 if ENV_ID not in registry:
+    # `gym.make_vec(ENV_ID, num_envs=N)` builds the native batch, not N envs in a SyncVectorEnv.
     register(id=ENV_ID, entry_point="sim.env:PredatorPreyEnv",
+             vector_entry_point="sim.vector:VectorPredatorPrey",
              max_episode_steps=DEFAULT_CONFIG.episode_steps)
 
 __all__ = ["DEFAULT_CONFIG", "ENV_ID", "OPPONENTS", "OPPONENT_NAMES", "PredatorPreyEnv",

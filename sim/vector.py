@@ -35,6 +35,12 @@ class VectorPredatorPrey(VectorEnv):
         num_envs: number of worlds.
         opponent: one policy name for every world, or one per world.
         config: the world's constants.
+        max_episode_steps: what `gym.make_vec` passes from the env's registration; episodes
+            always last `config.episode_steps`, so a smaller value is refused (shorten episodes
+            through the config) and a larger one changes nothing, as `gym.make`'s time limit.
+
+    `gym.make_vec(sim.ENV_ID, num_envs=N, opponent=..., config=...)` returns this class (the
+    registration's `vector_entry_point`).
 
     `reset(seed=..., options={"opponent": ...})`: `seed` is an int (world i gets seed + i) or a
     list of one seed per world; `opponent` a name or a list of names. `step` returns infos with
@@ -48,9 +54,14 @@ class VectorPredatorPrey(VectorEnv):
         num_envs: int,
         opponent: str | Sequence[str] = "vertical",
         config: WorldConfig = DEFAULT_CONFIG,
+        max_episode_steps: int | None = None,
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1, got {num_envs}")
+        if max_episode_steps is not None and max_episode_steps < config.episode_steps:
+            raise ValueError(f"episodes last config.episode_steps = {config.episode_steps} steps; "
+                             f"set WorldConfig.episode_steps instead of max_episode_steps = "
+                             f"{max_episode_steps}")
         self.num_envs = num_envs
         self.config = config
         self.single_action_space = spaces.Discrete(N_ACTIONS)

@@ -440,3 +440,18 @@ def test_rerun_mode_logs_the_positions_to_the_active_recording(tmp_path):
     logged = np.array(logged, dtype=np.float32)
     assert np.array_equal(agents, logged[:, :4]) and np.array_equal(obstacles, logged[:, 4:])
     assert read_static(path, "env/arena/walls", "LineStrips2D:strips").size > 0
+
+
+def test_make_vec_builds_the_native_vector():
+    config = replace(sim.DEFAULT_CONFIG, episode_steps=20)
+    envs = gym.make_vec(sim.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point",
+                        opponent="clockwise", config=config)
+    assert type(envs) is VectorPredatorPrey and envs.num_envs == 3
+    assert envs.opponents == ["clockwise"] * 3 and envs.config == config
+    assert envs.spec.id == sim.ENV_ID
+    direct = VectorPredatorPrey(3, opponent="clockwise", config=config)
+    assert envs.reset(seed=5)[0].tobytes() == direct.reset(seed=5)[0].tobytes()
+    # Without a mode, Gymnasium prefers the registered vector entry point.
+    assert type(gym.make_vec(sim.ENV_ID, num_envs=2)) is VectorPredatorPrey
+    with pytest.raises(ValueError, match=r"set WorldConfig\.episode_steps instead of max_episode"):
+        gym.make_vec(sim.ENV_ID, num_envs=2, max_episode_steps=50)
