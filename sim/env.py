@@ -131,6 +131,10 @@ class PredatorPreyEnv(gym.Env):
     mid-contact too, and taking a snapshot leaves this env's own future exactly as it was. A
     fork taken t steps into an episode costs t steps of physics.
 
+    `copy.deepcopy(env)` and `pickle.loads(pickle.dumps(env))` go through a snapshot too: the
+    copy is an independent env in exactly this state (generator, opponent, render mode and
+    spec included) that steps bit-identically under the same actions.
+
     ## Version history
     - v1: predators at 0.55 m/s (was 0.7), greedy noise 0.05 (was 0.1), circling noise 0.15 at
       35 degrees (was 0.3 at 50): with v0's constants the circling predators were so weak that
@@ -221,6 +225,23 @@ class PredatorPreyEnv(gym.Env):
             raise RuntimeError("call reset() before snapshot()")
         rng_state = pickle.dumps(self.np_random.bit_generator.state)
         return Snapshot(self.config, self._batch.state(0), rng_state)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Pymunk spaces hold C pointers and callbacks: copy and pickle the snapshot instead.
+        started = self._batch.worlds[0] is not None
+        return {"opponent": self.opponent, "config": self.config, "render_mode": self.render_mode,
+                "spec": self.spec, "snapshot": self.snapshot() if started else None,
+                "np_random": self._np_random, "np_random_seed": self._np_random_seed,
+                "episodes": self._episodes, "steps_taken": self._steps_taken}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["opponent"], state["config"], state["render_mode"])
+        if state["snapshot"] is not None:
+            self.restore(state["snapshot"])
+        self._opponent = opponent_index(state["opponent"])
+        self.spec = state["spec"]
+        self._np_random, self._np_random_seed = state["np_random"], state["np_random_seed"]
+        self._episodes, self._steps_taken = state["episodes"], state["steps_taken"]
 
     def restore(self, snapshot: Snapshot) -> None:
         """Put this env in exactly the state of `snapshot` (same config required)."""

@@ -42,6 +42,8 @@ class VectorPredatorPrey(VectorEnv):
     `gym.make_vec(sim.ENV_ID, num_envs=N, opponent=..., config=...)` returns this class (the
     registration's `vector_entry_point`).
 
+    `copy.deepcopy` and `pickle` give an independent vector in exactly this state (as `fork`).
+
     `reset(seed=..., options={"opponent": ...})`: `seed` is an int (world i gets seed + i) or a
     list of one seed per world; `opponent` a name or a list of names. `step` returns infos with
     `predator_actions` (N, 3), `collisions` (N, 3) and `vision` (N, 3).
@@ -144,6 +146,21 @@ class VectorPredatorPrey(VectorEnv):
             other._rngs[j].bit_generator.state = self._rngs[i].bit_generator.state
         other._started = True
         return other
+
+    def __getstate__(self) -> dict[str, Any]:
+        # As `fork`: each world's state with its Pymunk history, which `load` replays exactly.
+        states = [self.batch.state(i) for i in range(self.num_envs)] if self._started else None
+        return {"num_envs": self.num_envs, "opponents": self.opponents, "config": self.config,
+                "spec": self.spec, "rngs": self._rngs, "states": states}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["num_envs"], state["opponents"], state["config"])
+        self.spec = state["spec"]
+        self._rngs = state["rngs"]
+        if state["states"] is not None:
+            for i, world in enumerate(state["states"]):
+                self.batch.load(i, world)
+            self._started = True
 
     def predator_observations(self) -> np.ndarray:
         """(N, 3, 14) float32: what each predator observes now (the opponent models' training

@@ -1,5 +1,7 @@
 """Physics-fidelity and API tests of the predator-prey world."""
 
+import copy
+import pickle
 import sys
 import types
 import warnings
@@ -455,3 +457,49 @@ def test_make_vec_builds_the_native_vector():
     assert type(gym.make_vec(sim.ENV_ID, num_envs=2)) is VectorPredatorPrey
     with pytest.raises(ValueError, match=r"set WorldConfig\.episode_steps instead of max_episode"):
         gym.make_vec(sim.ENV_ID, num_envs=2, max_episode_steps=50)
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_env_is_independent_and_in_the_same_state(how, rng):
+    env = _env_in_contact(opponent="clockwise")
+    t = env.elapsed_steps
+    copy_of = copy.deepcopy if how == "deepcopy" else lambda e: pickle.loads(pickle.dumps(e))
+    other = copy_of(env)
+    assert other is not env and other.world is not env.world
+    assert other.opponent == "clockwise" and other.elapsed_steps == t
+    assert other.world.touching == env.world.touching and any(env.world.touching)
+    positions = env.world.positions()
+    actions = rng.integers(5, size=100 - t)
+    copied = rollout(other, actions)
+    assert np.array_equal(env.world.positions(), positions)  # stepping the copy left env alone
+    assert_same_rollouts(rollout(env, actions), copied)
+    assert env.reset()[0].tobytes() == other.reset()[0].tobytes()  # the generator was copied
+    switched = sim.PredatorPreyEnv(render_mode="rgb_array")
+    switched.reset(seed=4, options={"opponent": "horizontal"})
+    assert copy_of(switched).opponent == "horizontal"
+    assert np.array_equal(copy_of(switched).render(), switched.render())
+    fresh = copy_of(sim.PredatorPreyEnv(opponent="horizontal", render_mode="rgb_array"))
+    assert fresh.opponent == "horizontal" and fresh.render_mode == "rgb_array"
+    assert fresh.reset(seed=2)[0].tobytes() == sim.PredatorPreyEnv().reset(seed=2)[0].tobytes()
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_vector_is_independent_and_in_the_same_state(how, rng):
+    vec = VectorPredatorPrey(4, opponent=list(OPPONENT_NAMES))
+    vec.reset(seed=11)
+    for a in rng.integers(5, size=(20, 4)):
+        vec.step(a)
+    vec.switch_opponents("vertical")
+    copy_of = copy.deepcopy if how == "deepcopy" else lambda e: pickle.loads(pickle.dumps(e))
+    other = copy_of(vec)
+    assert other.opponents == ["vertical"] * 4 and other.batch.t == 20
+    positions = vec.batch.agent_positions.copy()
+    actions = rng.integers(5, size=(80, 4))
+    copied = [other.step(a) for a in actions]
+    assert np.array_equal(vec.batch.agent_positions, positions)
+    for a, (obs, reward, _, truncated, info) in zip(actions, copied, strict=True):
+        v_obs, v_reward, _, v_truncated, v_info = vec.step(a)
+        assert obs.tobytes() == v_obs.tobytes() and np.array_equal(reward, v_reward)
+        assert np.array_equal(truncated, v_truncated)
+        assert np.array_equal(info["collisions"], v_info["collisions"])
+    assert vec.reset()[0].tobytes() == other.reset()[0].tobytes()
