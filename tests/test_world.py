@@ -1,23 +1,33 @@
 """Physics-fidelity and API tests of the predator-prey world."""
 
+import copy
+import pickle
+import sys
+import types
 import warnings
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
 import pytest
+import rerun as rr
 from gymnasium.utils.env_checker import check_env
+from rerun.chunk import RrdReader
 
 import sim
+from sim import rendering
 from sim.opponents import OPPONENT_NAMES
-from sim.scenario import REWARD_TABLE, rewards
+from sim.scenario import REWARD_TABLE, rewards, sample_layout
 from sim.vector import VectorPredatorPrey
 from tests.conftest import assert_same_rollouts, rollout
+from viz.replay import read_component, read_static
 
 
 def test_check_env_passes_without_warnings():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(sim.PredatorPreyEnv(), skip_render_check=True)
+        # Made through its spec, so that the checker renders every declared render mode.
+        check_env(gym.make(sim.ENV_ID).unwrapped)
 
 
 def test_make_registers_env_and_opponent_changes_between_episodes():
@@ -281,3 +291,215 @@ def test_vector_fork_replaying_the_real_predator_actions_is_the_real_episode(rng
         diverged |= not np.array_equal(obs, w_obs)
     assert diverged
     assert vec.reset()[0].tobytes() == parallel.reset()[0].tobytes()
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    ({"half_size": 0.0}, "WorldConfig.half_size must be positive, got 0.0"),
+    ({"agent_radius": -0.3}, "WorldConfig.agent_radius must be positive"),
+    ({"obstacle_radius": 0}, "WorldConfig.obstacle_radius must be positive"),
+    ({"agent_mass": 0.0}, "WorldConfig.agent_mass must be positive"),
+    ({"prey_speed": -1.2}, "WorldConfig.prey_speed must be positive"),
+    ({"predator_speed": 0.0}, "WorldConfig.predator_speed must be positive"),
+    ({"dt": -0.1}, "WorldConfig.dt must be positive"),
+    ({"dt": float("nan")}, "WorldConfig.dt must be a finite number, got nan"),
+    ({"vision_radius": float("inf")}, "WorldConfig.vision_radius must be a finite number"),
+    ({"episode_steps": 0}, "WorldConfig.episode_steps must be a positive integer, got 0"),
+    ({"episode_steps": 100.0}, "WorldConfig.episode_steps must be a positive integer"),
+    ({"substeps": True}, "WorldConfig.substeps must be a positive integer"),
+    ({"solver_iterations": -5}, "WorldConfig.solver_iterations must be a positive integer"),
+    ({"spawn_gap": -0.1}, "WorldConfig.spawn_gap must not be negative"),
+    ({"collision_slop": -0.002}, "WorldConfig.collision_slop must not be negative"),
+    ({"greedy_noise": -0.05}, r"WorldConfig.greedy_noise is a probability in \[0, 1\]"),
+    ({"circling_noise": 1.5}, r"WorldConfig.circling_noise is a probability in \[0, 1\]"),
+    ({"circling_angle_deg": 120.0}, r"WorldConfig.circling_angle_deg must lie in \[0, 90\]"),
+    ({"half_size": "4"}, "WorldConfig.half_size must be a finite number, got '4'"),
+    ({"mask_value": -3.0}, r"WorldConfig.mask_value must lie outside the arena"),
+    ({"max_speed": 1.0}, r"WorldConfig.max_speed must be at least the agents' speeds \(1.2\)"),
+    ({"half_size": 0.5}, "WorldConfig.obstacle_radius plus spawn_gap must be below half_size"),
+])
+def test_a_non_physical_config_is_refused_with_one_line_naming_the_field(changes, match):
+    with pytest.raises(ValueError, match=match) as caught:
+        replace(sim.DEFAULT_CONFIG, **changes)
+    assert "\n" not in str(caught.value)
+
+
+def test_physical_configs_still_construct():
+    assert replace(sim.DEFAULT_CONFIG) == sim.WorldConfig()
+    # The boundaries are physical: noiseless predators, straight pursuit, touching spawns,
+    # a cap at exactly the prey's speed, and the tests' smaller arena.
+    replace(sim.DEFAULT_CONFIG, greedy_noise=0.0, circling_noise=1.0, circling_angle_deg=0.0,
+            spawn_gap=0.0, max_speed=1.2, episode_steps=1)
+    replace(sim.DEFAULT_CONFIG, half_size=3.0, mask_value=-4.0)
+
+
+@pytest.mark.parametrize(("changes", "match"), [
+    # Each obstacle fits alone (0.5 + 0.1 < 0.9), but two need centres 1.1 apart inside a
+    # square of side 2 * (0.9 - 0.6) = 0.6, whose diagonal is 0.85.
+    ({"half_size": 0.9}, "no room for obstacle 1 after 10000 draws"),
+    # No point of the arena lies 10 m from the prey.
+    ({"spawn_prey_clearance": 10.0}, "no room for predator 0 after 10000 draws"),
+])
+def test_an_impossible_layout_is_a_clear_error_not_an_endless_loop(changes, match):
+    env = sim.PredatorPreyEnv(config=replace(sim.DEFAULT_CONFIG, **changes))
+    with pytest.raises(ValueError, match=match) as caught:
+        env.reset(seed=0)
+    assert "\n" not in str(caught.value)
+
+
+def test_the_default_layout_is_drawn_as_before_the_bound():
+    """Seed 0's layout, as the unbounded rejection loop drew it: the first obstacle is the very
+    first uniform draw in [-3.4, 3.4]^2 (half_size - obstacle_radius - spawn_gap = 3.4)."""
+    agents, obstacles = sample_layout(np.random.default_rng(0), sim.DEFAULT_CONFIG)
+    assert obstacles.tolist() == [[0.9313394737858895, -1.565450346405682],
+                                  [-3.121380037233876, -3.287612078406002]]
+    assert obstacles[0].tolist() == np.random.default_rng(0).uniform(-3.4, 3.4, 2).tolist()
+    assert agents.tolist() == [[2.2555457222419615, 2.971840156399596],
+                               [0.7677775855236955, 1.6523752390847881],
+                               [0.31409993855104457, 3.132521451271931],
+                               [2.2741455896750318, -3.5802827987749337]]
+
+
+def test_render_modes_are_declared_with_the_frame_rate_of_dt():
+    env = sim.PredatorPreyEnv()
+    assert env.metadata == {"render_modes": ["rgb_array", "rerun"], "render_fps": 10.0}
+    slow = sim.PredatorPreyEnv(config=replace(sim.DEFAULT_CONFIG, dt=0.25))
+    assert slow.metadata["render_fps"] == 4.0 and env.metadata["render_fps"] == 10.0
+    with pytest.raises(ValueError, match="unknown render_mode 'human'; known: rgb_array, rerun"):
+        sim.PredatorPreyEnv(render_mode="human")
+
+
+def test_rgb_array_frame_draws_the_arena_at_30_pixels_per_metre():
+    """Seed 0's layout (see the layout test): 8 m of arena in 256 - 2 * 8 pixels, so the point
+    (x, y) lies in pixel row floor(8 + (4 - y) * 30), column floor(8 + (x + 4) * 30)."""
+    env = sim.PredatorPreyEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8
+    pixel = {  # (row, col): colour
+        (0, 0): rendering.WALL_COLOR, (7, 128): rendering.WALL_COLOR,
+        (23, 23): rendering.FLOOR_COLOR,                 # (-3.5, 3.5): nothing there
+        (38, 195): rendering.PREY_COLOR,                 # the prey at (2.256, 2.972)
+        (38, 206): rendering.FLOOR_COLOR,                # 0.36 m right of it: outside 0.3 m
+        (78, 151): rendering.PREDATOR_COLOR,             # predator 0 at (0.768, 1.652), seen
+        (235, 196): rendering.HIDDEN_PREDATOR_COLOR,     # predator 2 at (2.274, -3.580), unseen
+        (174, 155): rendering.OBSTACLE_COLOR,            # obstacle 0 at (0.931, -1.565)
+    }
+    for (row, col), color in pixel.items():
+        assert tuple(frame[row, col]) == color, (row, col)
+    for action in (1, 1, 4):
+        env.step(action)
+        assert env.render().shape == (256, 256, 3)
+    small = sim.PredatorPreyEnv(config=replace(sim.DEFAULT_CONFIG, half_size=3.0, mask_value=-4.0),
+                                render_mode="rgb_array")
+    small.reset(seed=0)
+    assert small.render().shape == (256, 256, 3)
+
+
+def test_record_video_accepts_the_rgb_array_frames(tmp_path, monkeypatch):
+    # RecordVideo needs moviepy only to encode; without it, a stub lets the wrapper be built.
+    try:
+        import moviepy  # noqa: F401
+    except ImportError:
+        monkeypatch.setitem(sys.modules, "moviepy", types.ModuleType("moviepy"))
+    env = gym.make(sim.ENV_ID, render_mode="rgb_array")
+    video = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"),
+                                     episode_trigger=lambda _: True, disable_logger=True)
+    video.reset(seed=0)
+    for _ in range(5):
+        video.step(4)
+    frames = video.recorded_frames
+    assert len(frames) == 6  # the reset's frame and one per step
+    assert {(f.shape, f.dtype.name) for f in frames} == {((256, 256, 3), "uint8")}
+    assert video.frames_per_sec == 10.0
+    video.recording, video.recorded_frames = False, []  # nothing to encode
+    video.close()
+
+
+def test_rerun_mode_logs_the_positions_to_the_active_recording(tmp_path):
+    path = tmp_path / "env.rrd"
+    stream = rr.RecordingStream("bayes-lab-test")
+    stream.save(path)
+    env = sim.PredatorPreyEnv(render_mode="rerun")
+    logged = []
+    with stream:
+        for seed in (0, 1):
+            env.reset(seed=seed)
+            for action in (None, 1, 0):
+                if action is not None:
+                    env.step(action)
+                assert env.render() is None
+                logged.append(env.world.positions())
+    stream.flush()
+    stream.disconnect()
+    steps, agents = read_component(path, "env/agents", "Points2D:positions")
+    _, obstacles = read_component(path, "env/arena/obstacles", "Points2D:positions")
+    assert steps.tolist() == [0, 1, 2, 2, 3, 4]  # this env's steps so far, over both episodes
+    times = sorted(t for chunk in RrdReader(path).stream() if chunk.entity_path == "/env/agents"
+                   for t in zip(chunk.to_record_batch().column("step").to_pylist(),
+                                chunk.to_record_batch().column("episode").to_pylist(),
+                                strict=True))
+    assert times == [(0, 0), (1, 0), (2, 0), (2, 1), (3, 1), (4, 1)]  # (step, episode)
+    logged = np.array(logged, dtype=np.float32)
+    assert np.array_equal(agents, logged[:, :4]) and np.array_equal(obstacles, logged[:, 4:])
+    assert read_static(path, "env/arena/walls", "LineStrips2D:strips").size > 0
+
+
+def test_make_vec_builds_the_native_vector():
+    config = replace(sim.DEFAULT_CONFIG, episode_steps=20)
+    envs = gym.make_vec(sim.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point",
+                        opponent="clockwise", config=config)
+    assert type(envs) is VectorPredatorPrey and envs.num_envs == 3
+    assert envs.opponents == ["clockwise"] * 3 and envs.config == config
+    assert envs.spec.id == sim.ENV_ID
+    direct = VectorPredatorPrey(3, opponent="clockwise", config=config)
+    assert envs.reset(seed=5)[0].tobytes() == direct.reset(seed=5)[0].tobytes()
+    # Without a mode, Gymnasium prefers the registered vector entry point.
+    assert type(gym.make_vec(sim.ENV_ID, num_envs=2)) is VectorPredatorPrey
+    with pytest.raises(ValueError, match=r"set WorldConfig\.episode_steps instead of max_episode"):
+        gym.make_vec(sim.ENV_ID, num_envs=2, max_episode_steps=50)
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_env_is_independent_and_in_the_same_state(how, rng):
+    env = _env_in_contact(opponent="clockwise")
+    t = env.elapsed_steps
+    copy_of = copy.deepcopy if how == "deepcopy" else lambda e: pickle.loads(pickle.dumps(e))
+    other = copy_of(env)
+    assert other is not env and other.world is not env.world
+    assert other.opponent == "clockwise" and other.elapsed_steps == t
+    assert other.world.touching == env.world.touching and any(env.world.touching)
+    positions = env.world.positions()
+    actions = rng.integers(5, size=100 - t)
+    copied = rollout(other, actions)
+    assert np.array_equal(env.world.positions(), positions)  # stepping the copy left env alone
+    assert_same_rollouts(rollout(env, actions), copied)
+    assert env.reset()[0].tobytes() == other.reset()[0].tobytes()  # the generator was copied
+    switched = sim.PredatorPreyEnv(render_mode="rgb_array")
+    switched.reset(seed=4, options={"opponent": "horizontal"})
+    assert copy_of(switched).opponent == "horizontal"
+    assert np.array_equal(copy_of(switched).render(), switched.render())
+    fresh = copy_of(sim.PredatorPreyEnv(opponent="horizontal", render_mode="rgb_array"))
+    assert fresh.opponent == "horizontal" and fresh.render_mode == "rgb_array"
+    assert fresh.reset(seed=2)[0].tobytes() == sim.PredatorPreyEnv().reset(seed=2)[0].tobytes()
+
+
+@pytest.mark.parametrize("how", ["deepcopy", "pickle"])
+def test_a_copied_vector_is_independent_and_in_the_same_state(how, rng):
+    vec = VectorPredatorPrey(4, opponent=list(OPPONENT_NAMES))
+    vec.reset(seed=11)
+    for a in rng.integers(5, size=(20, 4)):
+        vec.step(a)
+    vec.switch_opponents("vertical")
+    copy_of = copy.deepcopy if how == "deepcopy" else lambda e: pickle.loads(pickle.dumps(e))
+    other = copy_of(vec)
+    assert other.opponents == ["vertical"] * 4 and other.batch.t == 20
+    positions = vec.batch.agent_positions.copy()
+    actions = rng.integers(5, size=(80, 4))
+    copied = [other.step(a) for a in actions]
+    assert np.array_equal(vec.batch.agent_positions, positions)
+    for a, (obs, reward, _, truncated, info) in zip(actions, copied, strict=True):
+        v_obs, v_reward, _, v_truncated, v_info = vec.step(a)
+        assert obs.tobytes() == v_obs.tobytes() and np.array_equal(reward, v_reward)
+        assert np.array_equal(truncated, v_truncated)
+        assert np.array_equal(info["collisions"], v_info["collisions"])
+    assert vec.reset()[0].tobytes() == other.reset()[0].tobytes()
