@@ -11,9 +11,23 @@ from typing import NoReturn
 
 import numpy as np
 
+DESCRIPTION = """\
+Bayes-Lab: a prey that tells which policy the predators play from its own senses, and
+plays the response policy to it. `demo` rolls the world out; `train` trains the library of
+response policies and opponent models; `offline` fits the detectors' models to a library
+(Algorithm 1); `evaluate` runs the paper's experiment (Algorithm 2: every detector, switching
+predators) on the shipped library or yours; `record` and `replay` write and show rerun
+recordings. `bayeslab COMMAND --help` says what each takes."""
+
 EVALUATE_OUTPUTS = ("results.json", "table1.md", "runs.csv", "provenance.json", "figure*.png")
 OFFLINE_OUTPUTS = ("offline.json", "provenance.json", "figure*.png", "reward_matrix.png")
 """What `evaluate` and `offline` write into --out (globs): a folder holds one run's outputs."""
+
+
+def _progress(args: argparse.Namespace) -> bool:
+    """Progress bars only for a person watching: not with --quiet, nor when stderr is a file
+    or a pipe (a log would fill with carriage returns and cursor codes)."""
+    return not args.quiet and sys.stderr.isatty()
 
 
 def _load_library(path: str | None):
@@ -40,7 +54,8 @@ def _offline(args: argparse.Namespace) -> int:
     where, library = _load_library(args.library)
     out = check_output_folder(args.out, OFFLINE_OUTPUTS, overwrite=args.overwrite)
     start = time.perf_counter()
-    entry = fit_offline(library, OfflineConfig(episodes=args.episodes, seed=args.seed))
+    entry = fit_offline(library, OfflineConfig(episodes=args.episodes, seed=args.seed),
+                        progress=_progress(args))
     if args.library:
         library.save(where)
     models = entry["models"]
@@ -103,6 +118,7 @@ def _train(args: argparse.Namespace) -> int:
     check_library_target(out)  # before hours of training, not after
     checkpoints = out.with_name(out.name + ".checkpoints")  # survives an interruption
     checkpoints.mkdir(parents=True, exist_ok=True)
+    args.kept = f"the checkpoints are kept in {checkpoints}: rerun the same command to resume"
     config = TrainConfig(seed=args.seed)
     if args.steps is not None:
         config = TrainConfig(seed=args.seed, total_timesteps=args.steps)
@@ -120,7 +136,7 @@ def _train(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     try:
         library = train_library(config, checkpoint_dir=checkpoints, workers=workers,
-                                observers=observers)
+                                observers=observers, progress=_progress(args))
     except BaseException:
         for observer in observers:
             observer.abort()
@@ -185,7 +201,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     observers = experiment_observers(args, names=library.names, config=library.world)
     start = time.perf_counter()
     try:
-        results = run_experiment(library, config, workers=workers, observers=observers)
+        results = run_experiment(library, config, workers=workers, observers=observers,
+                                 progress=_progress(args))
     except BaseException:
         for observer in observers:
             observer.abort()
@@ -236,6 +253,16 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Help that shows every option's default, except where there is none to show."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default is False or action.default == [] \
+                or "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
 class _Parser(argparse.ArgumentParser):
     """Bad arguments end in one line on stderr (argparse would print the usage too)."""
 
@@ -246,15 +273,26 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from viz.cli import positive_int, seed_int
 
-    parser = _Parser(prog="bayeslab", description=__doc__)
+    parser = _Parser(prog="bayeslab", description=DESCRIPTION,
+                     formatter_class=_Help)
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of every error, bad input included")
     commands = parser.add_subparsers(dest="command", required=True)
-    demo = commands.add_parser("demo", help="seeded demo rollouts of the world")
+    demo = commands.add_parser(
+        "demo", help="seeded demo rollouts of the world", formatter_class=_Help,
+        description="Roll the world out: a uniformly random prey against each of the four "
+                    "predator policies, seeded, and print each episode's return.")
     demo.add_argument("--episodes", type=positive_int, default=5,
                       help="episodes per opponent policy")
     demo.add_argument("--seed", type=seed_int, default=0, help="seed of layouts and prey actions")
     demo.set_defaults(run=_demo)
 
-    train = commands.add_parser("train", help="train the policy library (offline stage)")
+    train = commands.add_parser(
+        "train", help="train the policy library (offline stage)", formatter_class=_Help,
+        description="Train the library: for each predator policy, a response policy pi and a "
+                    "VAE opponent model x that reads only the prey's own observations (A2C "
+                    "and the VAE's loss, the paper's section 3). Resumable: an interrupted "
+                    "run keeps its checkpoints and the same command goes on from them.")
     train.add_argument("--out", required=True, help="library folder to write")
     train.add_argument("--seed", type=seed_int, default=0, help="run seed")
     train.add_argument("--steps", type=positive_int,
@@ -264,9 +302,18 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--record", metavar="FILE.rrd", help="record a sample of training episodes")
     train.add_argument("--record-every", type=positive_int, default=50, metavar="K",
                        help="with --record: one episode per K batches of each pair")
+    train.add_argument("--quiet", action="store_true",
+                        help="no progress bars (they are off anyway when stderr is not a "
+                             "terminal)")
     train.set_defaults(run=_train)
 
-    offline = commands.add_parser("offline", help="Algorithm 1: fit the offline models")
+    offline = commands.add_parser(
+        "offline", help="Algorithm 1: fit the offline models", formatter_class=_Help,
+        description="Algorithm 1: play every response policy against every predator policy "
+                    "and fit what the detectors read (the performance, accuracy and "
+                    "similarity Gaussians, Deep BPR+'s models, the synced planning world's "
+                    "noise and move models); write offline.json and Figures 4-7, and store "
+                    "the models in --library when one is given.")
     offline.add_argument("--library", help="policy library folder to fit and store the models "
                                            "in (default: read the shipped one, store nothing)")
     offline.add_argument("--episodes", type=positive_int, default=100,
@@ -275,20 +322,30 @@ def build_parser() -> argparse.ArgumentParser:
     offline.add_argument("--out", required=True, help="folder for offline.json and figures")
     offline.add_argument("--overwrite", action="store_true",
                          help="replace the outputs of an earlier run in --out")
+    offline.add_argument("--quiet", action="store_true",
+                        help="no progress bars (they are off anyway when stderr is not a "
+                             "terminal)")
     offline.set_defaults(run=_offline)
 
     from detection.detectors import DETECTORS
     from detection.models import REWARD_LIKELIHOODS
 
-    evaluate = commands.add_parser("evaluate", help="Algorithm 2: the paper's experiment")
+    evaluate = commands.add_parser(
+        "evaluate", help="Algorithm 2: the paper's experiment", formatter_class=_Help,
+        description="Algorithm 2: the predators switch policy every `interval` episodes (or "
+                    "every K steps); every detector plays its runs, choosing a response "
+                    "policy and updating its belief. Writes results.json, table1.md, "
+                    "runs.csv (one row per run), provenance.json and the figures into --out. "
+                    "Interval 10 plays the paper's switching order, the others a seeded "
+                    "draw per run.")
     evaluate.add_argument("--runs", type=positive_int, default=10,
                           help="runs per interval and detector")
     evaluate.add_argument("--intervals", type=_intervals, default=(4, 8, 10, 12),
                           help="comma-separated switching intervals (episodes); interval 10 "
                                "plays the paper's switching order, the others a seeded draw "
-                               "per run (default 4,8,10,12)")
+                               "per run")
     evaluate.add_argument("--episodes", type=positive_int, default=100, metavar="N",
-                          help="episodes per run (default 100, the paper's)")
+                          help="episodes per run (the paper's 100)")
     evaluate.add_argument("--detectors", nargs="+", metavar="NAME",
                           help=f"detectors to compare (default all: {', '.join(DETECTORS)}, "
                                "and those of the plugins)")
@@ -313,6 +370,9 @@ def build_parser() -> argparse.ArgumentParser:
     from viz.cli import add_evaluate_record_arguments
 
     add_evaluate_record_arguments(evaluate)
+    evaluate.add_argument("--quiet", action="store_true",
+                        help="no progress bars (they are off anyway when stderr is not a "
+                             "terminal)")
     evaluate.set_defaults(run=_evaluate)
 
     from viz.cli import add_record_parser
@@ -321,14 +381,71 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_ROOT = Path(__file__).resolve().parent
+_OWN_CODE = (*(f"{_ROOT / d}{os.sep}" for d in ("sim", "learning", "detection", "viz")),
+             str(Path(__file__).resolve()))
+"""Where bayes-lab's own checks of its input live: a ValueError raised there is bad input."""
+
+
+def _raised_where(error: BaseException) -> str:
+    """The file of the innermost frame of `error`'s traceback."""
+    tb = error.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return "" if tb is None else tb.tb_frame.f_code.co_filename
+
+
+def _plugin_in(error: BaseException) -> str | None:
+    """The detector plugin one of whose frames is in `error`'s traceback, or in that of the
+    worker process it came from (a pool re-raises it with the worker's traceback as text)."""
+    from detection.plugins import plugin_files
+
+    files = plugin_files()
+    tb = error.__traceback__
+    while tb is not None:
+        plugin = files.get(tb.tb_frame.f_code.co_filename)
+        if plugin is not None:
+            return plugin
+        tb = tb.tb_next
+    remote = getattr(error.__cause__, "tb", "")  # concurrent.futures' _RemoteTraceback
+    return next((p for f, p in files.items() if f'"{f}"' in remote), None)
+
+
+def _interrupted(signum: int, frame: object) -> NoReturn:
+    raise KeyboardInterrupt  # SIGTERM ends as Ctrl-C does: workers stopped, nothing half-written
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    args.argv = sys.argv[1:] if argv is None else list(argv)  # for provenance.json
+    import signal
+    import traceback
+
+    previous = signal.signal(signal.SIGTERM, _interrupted)
+    args = argparse.Namespace()
     try:
+        args = build_parser().parse_args(argv)
+        args.argv = sys.argv[1:] if argv is None else list(argv)  # for provenance.json
         return args.run(args)
-    except (ValueError, OSError) as error:  # bad input or an unwritable path: one line
+    except KeyboardInterrupt:
+        print(f"bayeslab: interrupted; {getattr(args, 'kept', _NOTHING_KEPT)}", file=sys.stderr)
+        return 130
+    except (ValueError, OSError) as error:
+        plugin = _plugin_in(error)
+        own = _raised_where(error).startswith(_OWN_CODE)
+        if getattr(args, "debug", False) or plugin is not None \
+                or not (own or isinstance(error, OSError)):
+            traceback.print_exception(error)
+            where = (f"in detector plugin {plugin!r}" if plugin is not None
+                     else "outside bayes-lab's checks of its input (a bug?)")
+            print(f"bayeslab: error {where}: {error}", file=sys.stderr)
+            return 1
+        # bad input or an unwritable path: one line
         print(f"bayeslab: error: {error}", file=sys.stderr)
         return 2
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+_NOTHING_KEPT = "nothing was written (a command writes its outputs when it ends)"
 
 
 if __name__ == "__main__":

@@ -14,6 +14,15 @@ import sys
 from collections.abc import Iterable
 from pathlib import Path
 
+_FILES: dict[str, str] = {}
+"""The source file of every plugin loaded in this process, and the plugin's name."""
+
+
+def plugin_files() -> dict[str, str]:
+    """{source file: plugin name} of the plugins loaded in this process (to tell an error
+    raised by a plugin's code from bad input)."""
+    return dict(_FILES)
+
 
 def load_plugins(plugins: Iterable[str]) -> None:
     """Import each plugin once per process: a dotted module name (looked up from the current
@@ -36,6 +45,7 @@ def _load(plugin: str) -> None:
             spec = importlib.util.spec_from_file_location(name, path)
             module = importlib.util.module_from_spec(spec)
             sys.modules[name] = module  # so that the module's classes can be found by name
+            _FILES[str(path)] = plugin
             try:
                 spec.loader.exec_module(module)
             except BaseException:
@@ -44,6 +54,9 @@ def _load(plugin: str) -> None:
         else:
             if "" not in sys.path and str(Path.cwd()) not in sys.path:
                 sys.path.insert(0, str(Path.cwd()))  # as `python -m` would (uvicorn does too)
+            spec = importlib.util.find_spec(plugin)
+            if spec is not None and spec.origin:
+                _FILES[str(Path(spec.origin).resolve())] = plugin  # before its code runs
             importlib.import_module(plugin)
     except (ImportError, OSError) as error:
         raise ValueError(f"cannot load detector plugin {plugin!r}: {error}") from None

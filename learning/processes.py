@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -13,18 +14,33 @@ from multiprocessing import get_context
 import torch
 
 
-def worker_pool(workers: int) -> ProcessPoolExecutor:
-    """A pool of `workers` spawned processes, each of which exits once its parent is gone.
+@contextmanager
+def worker_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
+    """A pool of `workers` spawned processes for a `with` block, each of which exits once its
+    parent is gone.
 
-    A pool's workers outlive a parent killed by a signal it cannot clean up after (SIGTERM,
-    SIGKILL) and would go on computing what nobody will read, holding the machine's cores; so
-    each worker checks once a second that the process that started it still runs.
+    A pool's workers outlive a parent killed by a signal it cannot clean up after (SIGKILL)
+    and would go on computing what nobody will read, holding the machine's cores; so each
+    worker checks once a second that the process that started it still runs. Workers ignore
+    SIGINT: a Ctrl-C reaches the command alone, and when the block ends in an exception (an
+    interruption, an error) the workers are terminated at once instead of finishing their
+    tasks, and the pool is shut down cleanly (no leaked semaphores).
     """
-    return ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                               initializer=_exit_with_parent, initargs=(os.getpid(),))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                               initializer=_worker_start, initargs=(os.getpid(),))
+    try:
+        yield pool
+    except BaseException:
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
 
 
-def _exit_with_parent(parent: int) -> None:
+def _worker_start(parent: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(1.0)

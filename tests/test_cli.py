@@ -7,7 +7,12 @@ import io
 import json
 import os
 import shutil
+import signal
 import stat
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +20,8 @@ import pytest
 import bayeslab
 import learning.library
 from learning.library import DEFAULT_LIBRARY, load_library
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # Options that keep a command short, so that a check that went missing fails fast.
 _QUICK = {"train": ["--out", "lib", "--steps", "1", "--workers", "1"],
@@ -137,3 +144,78 @@ def test_a_library_without_offline_models_is_refused_before_any_output(tmp_path,
         assert len(err) == 1, err
     assert "bayeslab offline --library" in err[0] or ".rrd" in err[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bare"]  # no empty --out folder
+
+
+def test_help_shows_defaults_and_a_description_for_users(capsys):
+    for command, default in (("evaluate", "(default: 10)"), ("train", "(default: 0)"),
+                             ("offline", "(default: 100)")):
+        with pytest.raises(SystemExit):
+            bayeslab.main([command, "--help"])
+        text = capsys.readouterr().out
+        assert default in text and "(default: None)" not in text, command
+    with pytest.raises(SystemExit):
+        bayeslab.main(["--help"])
+    assert "parses arguments" not in capsys.readouterr().out  # not the developer docstring
+
+
+def test_progress_bars_stay_out_of_a_log(tmp_path, capsys):
+    assert bayeslab.main(["evaluate", "--runs", "1", "--episodes", "2", "--intervals", "2",
+                          "--detectors", "oracle", "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert "\r" not in err and "\x1b" not in err  # stderr is not a terminal here
+
+
+_PLUGIN = '''
+from detection.detectors import Detector, register
+
+
+@register
+class Broken(Detector):
+    name = "broken"
+
+    def reset(self):
+        pass
+
+    def choose(self):
+        return 0
+
+    def belief(self):
+        import numpy as np
+        return np.full(self.n_types, 1 / self.n_types)
+
+    def update(self, signals):
+        raise ValueError("a bug in my update")
+'''
+
+
+def test_an_error_inside_a_plugin_shows_its_traceback_and_names_the_plugin(tmp_path, capsys):
+    plugin = tmp_path / "broken.py"
+    plugin.write_text(_PLUGIN)
+    argv = ["evaluate", "--runs", "1", "--episodes", "2", "--intervals", "2", "--plugin",
+            str(plugin), "--detectors", "broken", "--out", str(tmp_path / "o")]
+    assert bayeslab.main(argv) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "in update" in err
+    assert err.strip().splitlines()[-1] == (f"bayeslab: error in detector plugin {str(plugin)!r}: "
+                                            "a bug in my update")
+    # Bad input keeps its one line, and --debug shows the traceback of that too.
+    assert bayeslab.main(["evaluate", "--runs", "1", "--order", "nobody"]) == 2
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+    assert bayeslab.main(["--debug", "evaluate", "--runs", "1", "--order", "nobody"]) == 1
+    assert "Traceback" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_interruption_ends_in_one_line_and_stops_the_workers(sig, tmp_path):
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "bayeslab", "evaluate", "--runs", "2", "--intervals",
+               "4,10", "--workers", "2", "--detectors", "bayes-lab", "--out", str(out)]
+    process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    time.sleep(15.0)  # the workers are playing by now
+    process.send_signal(sig)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130
+    assert err.strip().splitlines() == [
+        "bayeslab: interrupted; nothing was written (a command writes its outputs when it ends)"]
+    assert not out.exists()

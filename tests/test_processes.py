@@ -13,10 +13,10 @@ PARENT = """
 import sys, time
 sys.path.insert(0, {root!r})
 from learning.processes import worker_pool
-pool = worker_pool(1)
-print(pool.submit(__import__("os").getpid).result(), flush=True)
-pool.submit(time.sleep, 120)
-time.sleep(120)
+with worker_pool(1) as pool:
+    print(pool.submit(__import__("os").getpid).result(), flush=True)
+    pool.submit(time.sleep, 120)
+    time.sleep(120)
 """
 
 
