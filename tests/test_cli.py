@@ -96,7 +96,8 @@ def test_evaluate_writes_one_runs_outputs_with_per_run_rows_and_provenance(tmp_p
     out = tmp_path / "a"
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(["results.json", "table1.md", "runs.csv", "provenance.json",
-                            "figure11.png", "figure12.png"])
+                            "figure8_interval2.png", "figure9_interval2.png",
+                            "figure10_interval2.png", "figure11.png", "figure12.png"])
     assert {stat.S_IMODE((out / n).stat().st_mode) for n in names} == {0o644}
     results = json.loads((out / "results.json").read_text())
     rows = list(csv.DictReader(io.StringIO((out / "runs.csv").read_text())))

@@ -1,20 +1,26 @@
 """The paper's figures as PNG files (matplotlib, headless).
 
-Figures 4-7 come from the offline models (`extras["offline"]` of a library), Figures 8-11 from
-the online experiment's results.json.
+Figures 4-7 come from the offline models (`extras["offline"]` of a library), Figures 8-12 from
+the online experiment's results.json (`online_figures`). The `build_*` functions return a
+figure not yet saved, for a test to inspect.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from statistics import NormalDist
 
 import matplotlib
 
 matplotlib.use("Agg")  # headless: never needs a display
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
 
+from detection.detectors import DETECTORS
+from detection.report import block_order, confidence_interval
 from learning.files import atomic_path
 
 TAU_LABELS = ("tau_1 vertical", "tau_2 horizontal", "tau_3 clockwise", "tau_4 counterclockwise")
@@ -79,33 +85,160 @@ def reward_matrix(mean: np.ndarray, std: np.ndarray, path: Path) -> Path:
     return _save(fig, path)
 
 
+# Every detector keeps one colour and line style in every figure: by its place in DETECTORS, on
+# nine colours (tab10 without its grey, which means "the other detectors" here), then the same
+# colours dashed, dotted and dash-dotted.
+_COLOURS = tuple(c for k, c in enumerate(plt.get_cmap("tab10").colors) if k != 7)
+_LINESTYLES = ("-", "--", ":", "-.")
+_OTHERS = "0.82"  # the other detectors, behind each small multiple's own
+_Z95 = NormalDist().inv_cdf(0.975)
+_SWITCH = "0.88"  # the vertical lines where the predators switch
+
+
+def detector_styles(names: Sequence[str]) -> dict[str, tuple[tuple[float, ...], str]]:
+    """(colour, line style) of every detector named, distinct for up to 36 detectors and the
+    same whichever others a figure draws: by its place in `DETECTORS`, detectors unknown there
+    (a plugin not loaded) after them in name order."""
+    known = list(DETECTORS)
+    unknown = sorted(n for n in set(names) if n not in DETECTORS)
+    styles = {}
+    for name in names:
+        k = known.index(name) if name in DETECTORS else len(known) + unknown.index(name)
+        styles[name] = (_COLOURS[k % len(_COLOURS)],
+                        _LINESTYLES[k // len(_COLOURS) % len(_LINESTYLES)])
+    return styles
+
+
+def wilson_interval(p: float | np.ndarray, n: int,
+                    z: float = _Z95) -> tuple[np.ndarray, np.ndarray]:
+    """The Wilson score interval (95% by default) of a proportion `p` of `n` trials:
+    (p + z²/2n ± z sqrt(p(1 - p)/n + z²/4n²)) / (1 + z²/n), elementwise, within [0, 1]."""
+    if n < 1:
+        raise ValueError(f"a proportion of {n} trials has no interval")
+    p = np.clip(np.asarray(p, dtype=float), 0, 1)
+    scale = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / scale
+    half = z / scale * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return np.clip(centre - half, 0, 1), np.clip(centre + half, 0, 1)
+
+
+def _legend_outside(fig: plt.Figure, **kwargs) -> None:
+    """The figure's legend to the right of all its panels (`_save`'s tight box takes it in)."""
+    right = max(ax.get_position().x1 for ax in fig.axes)
+    fig.legend(loc="upper left", bbox_to_anchor=(right + 0.01, 0.9), fontsize=8, **kwargs)
+
+
+def _switching(block: str) -> str:
+    return f"predators switch every {block} episodes" if block.isdigit() else \
+        f"predators switch every {block}"
+
+
+def _suffix(block: str, main: str) -> str:
+    """'' for the block of the paper's file names, else _interval4 or _steps150."""
+    if block == main:
+        return ""
+    return f"_interval{block}" if block.isdigit() else f"_steps{block.split()[0]}"
+
+
+_EPISODE_FIGURES = {  # number: (results key, cumulative, what, y label)
+    8: ("episodic_reward", False, "episodic reward", "reward"),
+    9: ("episodic_reward", True, "accumulated reward", "accumulated reward"),
+    10: ("episodic_detection", False, "detection accuracy", "fraction of runs detecting"),
+}
+
+
+def build_episode_figure(number: int, per_detector: dict, block: str,
+                         runs: int | None) -> plt.Figure:
+    """Figure 8, 9 or 10 of one block: small multiples, one panel per detector (its mean over
+    `runs` runs by episode, in its colour) with every other detector faint grey behind it.
+
+    Bands: results.json keeps per-episode means over runs only, no per-episode spread, so
+    Figures 8 and 9 draw no band by episode (their caption says so); Figure 9 draws, at the
+    last episode, the 95% confidence interval (t) of the mean accumulated reward, from its
+    stored mean and std; Figure 10's band is the Wilson 95% interval of a fraction of `runs`
+    runs (no band without `runs`).
+    """
+    key, cumulative, what, ylabel = _EPISODE_FIGURES[number]
+    names = list(per_detector)
+    styles = detector_styles(names)
+    curves = {d: np.cumsum(r[key]) if cumulative else np.asarray(r[key], dtype=float)
+              for d, r in per_detector.items()}
+    episodes = np.arange(1, len(curves[names[0]]) + 1)
+    ncols = min(4, len(names))
+    nrows = -(-len(names) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.1 * ncols, 2.1 * nrows + 0.8),
+                             sharex=True, sharey=True, squeeze=False)
+    for k, ax in enumerate(axes.flat):
+        if k >= len(names):
+            fig.delaxes(ax)
+            continue
+        if k + ncols >= len(names):  # nothing below it: it shows the episode numbers
+            ax.tick_params(labelbottom=True)
+        detector = names[k]
+        colour, linestyle = styles[detector]
+        for other in names:
+            if other != detector:
+                ax.plot(episodes, curves[other], color=_OTHERS, lw=0.7, zorder=1)
+        ax.plot(episodes, curves[detector], color=colour, linestyle=linestyle, lw=1.4, zorder=3)
+        if number == 10 and runs:
+            lo, hi = wilson_interval(curves[detector], runs)
+            ax.fill_between(episodes, lo, hi, color=colour, alpha=0.25, lw=0, zorder=2)
+        if number == 9 and runs:
+            total = per_detector[detector]["accumulated_reward"]
+            ci = confidence_interval(total["mean"], total["std"], runs)
+            if ci is not None:
+                ax.errorbar(episodes[-1], total["mean"],
+                            yerr=[[total["mean"] - ci[0]], [ci[1] - total["mean"]]],
+                            color=colour, capsize=3, lw=1.2, zorder=4)
+        if block.isdigit():
+            for switch in range(int(block), len(episodes), int(block)):
+                ax.axvline(switch + 0.5, color=_SWITCH, lw=0.6, zorder=0)
+        ax.set_title(detector, fontsize=9, color=colour)
+    handles = [Line2D([], [], color="k", lw=1.4, label="the panel's detector"),
+               Line2D([], [], color=_OTHERS, lw=0.7, label="the other detectors")]
+    if number == 10 and runs:
+        band = f"band: Wilson 95% interval of the fraction of n = {runs} runs"
+        handles.append(Patch(color="k", alpha=0.25, label="Wilson 95% band"))
+    elif number == 9:
+        band = ("no band by episode (results.json keeps per-episode means only); bar at the "
+                "last episode: 95% CI of the mean accumulated reward"
+                + ("" if runs and runs >= 3 else " (none: fewer than 3 runs)"))
+        handles.append(Line2D([], [], color="k", marker="|", markersize=10, linestyle="none",
+                              label="95% CI of the total"))
+    else:
+        band = "no band: results.json keeps per-episode means over runs only, no spread"
+    if block.isdigit():
+        handles.append(Line2D([], [], color=_SWITCH, lw=1.2, label="predators switch"))
+    _legend_outside(fig, handles=handles)
+    fig.supxlabel("episode")
+    fig.supylabel(ylabel)
+    over = f", mean over {runs} runs" if runs else ""
+    fig.suptitle(f"Figure {number}: {what} ({_switching(block)}{over})\n{band}", fontsize=10)
+    return fig
+
+
 def online_figures(results: dict, out: Path, interval: str = "10") -> list[Path]:
-    """Figures 8, 9 and 10 at one interval, Figure 11 over all intervals and Figure 12,
-    detection by step after a switch (at `interval`, or the first block measured by step)."""
+    """Every figure of the online experiment's results.json; the paths written.
+
+    Figures 8, 9 and 10 (`build_episode_figure`) for every block evaluated: figure8.png,
+    figure9.png and figure10.png for the block `interval`, figure8_interval4.png (an interval
+    of 4 episodes) or figure8_steps150.png (a switch every 150 steps) and so on for the
+    others; Figure 11 over all intervals (figure11.png) and Figure 12, detection by step after
+    a switch, at `interval` or the first block measured by step (figure12.png).
+    """
     written = []
-    per_detector = results["results"].get(interval)
-    if per_detector is not None:
-        for key, title, ylabel, cumulative, name in (
-            ("episodic_reward", "Figure 8: episodic reward", "reward", False, "figure8.png"),
-            ("episodic_reward", "Figure 9: accumulated reward", "accumulated reward", True,
-             "figure9.png"),
-            ("episodic_detection", "Figure 10: detection accuracy", "fraction of runs", False,
-             "figure10.png"),
-        ):
-            fig, ax = plt.subplots(figsize=(9, 4))
-            for detector, r in per_detector.items():
-                y = np.array(r[key])
-                ax.plot(np.cumsum(y) if cumulative else y, label=detector, lw=1.2)
-            for k in range(0, len(y), int(interval)):
-                ax.axvline(k, color="0.85", lw=0.6, zorder=0)
-            ax.set_xlabel("episode")
-            ax.set_ylabel(ylabel)
-            ax.set_title(f"{title} (switch every {interval} episodes)")
-            ax.legend(fontsize=8, ncol=2)
-            written.append(_save(fig, out / name))
-    intervals = sorted((k for k in results["results"] if k.isdigit()), key=int)
+    runs = results.get("config", {}).get("runs")
+    blocks = sorted(results["results"], key=block_order)
+    for block in blocks:
+        per_detector = results["results"][block]
+        if not per_detector or "episodic_reward" not in next(iter(per_detector.values())):
+            continue
+        for number in _EPISODE_FIGURES:
+            written.append(_save(build_episode_figure(number, per_detector, block, runs),
+                                 out / f"figure{number}{_suffix(block, interval)}.png"))
+    intervals = [block for block in blocks if block.isdigit()]
     if intervals:
-        written.append(_interval_figure(results, intervals, out / "figure11.png"))
+        written.append(_save(build_interval_figure(results, intervals), out / "figure11.png"))
     block = interval if interval in results.get("steps", {}) else next(iter(results.get(
         "steps", {})), None)
     if block is not None:
@@ -113,33 +246,60 @@ def online_figures(results: dict, out: Path, interval: str = "10") -> list[Path]
     return written
 
 
-def switch_figure(per_detector: dict, block: str, path: Path) -> Path:
+def build_switch_figure(per_detector: dict, block: str) -> plt.Figure:
     """Figure 12 (this project's): the fraction of switches whose new type each detector
-    names, by step after the switch; every detector on one plot."""
+    names, by step after the switch; every detector on one plot in its own colour and line
+    style (`detector_styles`). No band: its number of switches by step is not stored."""
     fig, ax = plt.subplots(figsize=(11, 4.5))
-    colours = plt.get_cmap("tab10").colors
-    for k, (detector, r) in enumerate(per_detector.items()):
+    styles = detector_styles(list(per_detector))
+    for detector, r in per_detector.items():
         y = np.array([np.nan if v is None else v for v in r["detection_after_switch"]])
-        # Ten colours, then the same colours dashed, then dotted: every line stays its own.
-        ax.plot(np.arange(len(y)), y, label=detector, lw=1.3, color=colours[k % 10],
-                linestyle=("-", "--", ":")[k // 10 % 3])
+        colour, linestyle = styles[detector]
+        ax.plot(np.arange(len(y)), y, label=detector, lw=1.3, color=colour,
+                linestyle=linestyle)
     ax.set_xlabel("steps after a switch")
     ax.set_ylabel("fraction of switches detected")
-    where = f"every {block} episodes" if block.isdigit() else f"every {block}"
-    ax.set_title(f"Figure 12: detection after a switch (predators switch {where})")
+    ax.set_title(f"Figure 12: detection after a switch ({_switching(block)})")
     ax.set_ylim(-0.02, 1.02)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return _save(fig, path)
+    return fig
 
 
-def _interval_figure(results: dict, intervals: list[str], path: Path) -> Path:
+def switch_figure(per_detector: dict, block: str, path: Path) -> Path:
+    """Figure 12 (`build_switch_figure`) written to `path`."""
+    return _save(build_switch_figure(per_detector, block), path)
+
+
+def build_interval_figure(results: dict, intervals: list[str]) -> plt.Figure:
+    """Figure 11: detection accuracy and accumulated reward by switching interval, every
+    detector in its own colour and line style and shifted a little sideways so that none
+    hides another; bars: the 95% confidence interval (t) of the mean over the runs, from the
+    stored mean and std (none for fewer than 3 runs)."""
+    runs = results.get("config", {}).get("runs") or 0
     detectors = list(results["results"][intervals[0]])
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for detector in detectors:
-        acc = [results["results"][i][detector]["detection_accuracy"]["mean"] for i in intervals]
-        ax.plot([int(i) for i in intervals], acc, marker="o", label=detector)
-    ax.set_xlabel("switching interval (episodes)")
-    ax.set_ylabel("detection accuracy")
-    ax.set_title("Figure 11: switching interval vs detection accuracy")
-    ax.legend(fontsize=8)
-    return _save(fig, path)
+    styles = detector_styles(detectors)
+    x = np.array([int(i) for i in intervals], dtype=float)
+    spread = min(0.6 * np.diff(x).min(), 1.2) if len(x) > 1 else 0.6  # episodes, all dodged
+    offsets = (np.arange(len(detectors)) - (len(detectors) - 1) / 2) * spread / len(detectors)
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    for ax, measure, ylabel in zip(axes, ("detection_accuracy", "accumulated_reward"),
+                                   ("detection accuracy", "accumulated reward"), strict=True):
+        for k, detector in enumerate(detectors):
+            stats = [results["results"][i][detector][measure] for i in intervals]
+            mean = np.array([s["mean"] for s in stats])
+            cis = [confidence_interval(s["mean"], s["std"], runs) for s in stats]
+            yerr = None if None in cis else np.array(
+                [mean - [c[0] for c in cis], [c[1] for c in cis] - mean])
+            colour, linestyle = styles[detector]
+            ax.errorbar(x + offsets[k], mean, yerr=yerr, color=colour, linestyle=linestyle,
+                        marker="o", markersize=3.5, capsize=2, lw=1.1,
+                        label=detector if ax is axes[0] else None)
+        ax.set_xticks(x, intervals)
+        ax.set_xlabel("switching interval (episodes)")
+        ax.set_ylabel(ylabel)
+    bars = (f"bars: 95% CI of the mean over {runs} runs" if runs >= 3
+            else "no bars: fewer than 3 runs")
+    fig.suptitle(f"Figure 11: switching interval vs detection accuracy and accumulated reward"
+                 f"\n{bars}", fontsize=10)
+    _legend_outside(fig)
+    return fig
