@@ -190,7 +190,7 @@ def _evaluate(args: argparse.Namespace) -> int:
                               detectors=tuple(args.detectors or DETECTORS), seed=args.seed,
                               order=order, reward_likelihood=args.reward_likelihood,
                               plugins=plugins, switch_steps=args.switch_steps,
-                              episodes=args.episodes)
+                              episodes=args.episodes, segments=args.segments)
     where, library = _load_library(args.library)
     try:
         load_offline(library)  # before any worker starts
@@ -346,6 +346,10 @@ def build_parser() -> argparse.ArgumentParser:
                                "per run")
     evaluate.add_argument("--episodes", type=positive_int, default=100, metavar="N",
                           help="episodes per run (the paper's 100)")
+    evaluate.add_argument("--segments", type=positive_int, metavar="K",
+                          help="runs of K switching segments (K x interval episodes) instead "
+                               "of --episodes at every interval: --segments 10 is the reading "
+                               "under which the paper's Table 1 rewards grow with the interval")
     evaluate.add_argument("--detectors", nargs="+", metavar="NAME",
                           help=f"detectors to compare (default all: {', '.join(DETECTORS)}, "
                                "and those of the plugins)")

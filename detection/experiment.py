@@ -88,6 +88,16 @@ class ExperimentConfig:
     """If set, the predators switch every this many steps, across episode boundaries, instead
     of every `interval` episodes at episode starts; each interval is then one more block of
     runs with seeds of its own."""
+    segments: int | None = None
+    """If set, a run at interval i holds this many switching segments, segments x i episodes
+    (instead of `episodes` at every interval): the reading of the paper's Table 1 under which
+    its accumulated rewards grow with the interval (10 segments)."""
+
+    def episodes_at(self, interval: int) -> int:
+        """Episodes per run of the block `interval` (`segments` x interval, or `episodes`)."""
+        if self.segments is None or self.switch_steps is not None:
+            return self.episodes
+        return self.segments * interval
 
     def __post_init__(self) -> None:
         load_plugins(self.plugins)
@@ -102,6 +112,10 @@ class ExperimentConfig:
         check_reward_likelihood(self.reward_likelihood)
         if self.runs < 1 or self.episodes < 1:
             raise ValueError("runs and episodes must be at least 1")
+        if self.segments is not None and self.segments < 1:
+            raise ValueError(f"segments must be at least 1, got {self.segments}")
+        if self.segments is not None and self.switch_steps is not None:
+            raise ValueError("segments count switching intervals: not with switch_steps")
         if self.switch_steps is not None and self.switch_steps < 1:
             raise ValueError(f"switch_steps must be at least 1, got {self.switch_steps}")
         for interval in self.intervals:
@@ -163,7 +177,7 @@ def run_interval(
     """
     models, rho = load_offline(library)
     names = library.names
-    n_types, runs, episodes = len(names), config.runs, config.episodes
+    n_types, runs, episodes = len(names), config.runs, config.episodes_at(interval)
     steps = library.world.episode_steps
     types = _true_types(config, interval, n_types, steps)  # (runs, episodes, steps)
     layout_seeds = np.stack([
@@ -297,7 +311,8 @@ def _true_types(config: ExperimentConfig, interval: int, n_types: int, steps: in
     for r in range(config.runs):
         rng = np.random.default_rng(_seed_tree(config.seed, _SCHEDULE, interval, r))
         if config.switch_steps is None:
-            by_episode = schedule(config.episodes, interval, n_types, rng, config.order)
+            by_episode = schedule(config.episodes_at(interval), interval, n_types, rng,
+                                  config.order)
             out.append(np.repeat(by_episode[:, None], steps, axis=1))
         else:
             out.append(step_schedule(config.episodes, steps, config.switch_steps, n_types, rng,

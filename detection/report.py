@@ -29,8 +29,11 @@ def table1(results: dict) -> str:
     intervals = sorted(per_interval, key=block_order)
     detectors = list(per_interval[intervals[0]])
     runs = results["config"]["runs"]
+    segments = results["config"].get("segments")
+    length = (f"{segments} switching segments a run ({segments} x interval episodes)"
+              if segments else f"{results['config']['episodes']} episodes")
     lines = [
-        f"# Table 1: accumulated reward over {results['config']['episodes']} episodes "
+        f"# Table 1: accumulated reward over {length} "
         f"(mean ± std over {runs} runs [95% confidence interval of the mean])",
         "",
         "| detector | " + " | ".join(f"{_label(i)}: ours | paper" for i in intervals) + " |",
@@ -53,11 +56,7 @@ def table1(results: dict) -> str:
             r = per_interval[i][d]["detection_accuracy"]
             cells.append(f"{r['mean']:.3f} ± {r['std']:.3f}{_ci(r, runs, '.3f')}")
         lines.append(f"| {d} | " + " | ".join(cells) + " |")
-    episodes = results["config"]["episodes"]
-    lines += ["", "The paper's runs may not all have 100 episodes: its accumulated rewards grow "
-              "with the interval as if a run held ten switches; ours hold "
-              f"{episodes} episodes at every interval.", "",
-              _order_rule(results["config"]), ""]
+    lines += ["", _length_rule(results["config"]), "", _order_rule(results["config"]), ""]
     if "steps" in results:
         lines += _step_table(results["steps"], intervals)
     return "\n".join(lines)
@@ -67,6 +66,18 @@ def _ci(measure: dict, runs: int, form: str) -> str:
     """ " [lo, hi]": the 95% confidence interval of a mean ± std cell (none under 3 runs)."""
     ci = confidence_interval(measure["mean"], measure["std"], runs)
     return "" if ci is None else f" [{ci[0]:{form}}, {ci[1]:{form}}]"
+
+
+def _length_rule(config: dict) -> str:
+    """How long our runs are, and which reading of the paper's run length that matches."""
+    if config.get("segments"):
+        return (f"Our runs hold {config['segments']} switching segments, {config['segments']} x "
+                "interval episodes: the reading under which the paper's accumulated rewards "
+                "grow with the interval, as its Table 1's do (a run of ten switches).")
+    return (f"Our runs hold {config['episodes']} episodes at every interval. The paper's "
+            "accumulated rewards grow with the interval as if its runs held ten switching "
+            "segments (10 x interval episodes); `bayeslab evaluate --segments 10` plays runs "
+            "of that length, to compare with the paper's column like for like.")
 
 
 def _order_rule(config: dict) -> str:

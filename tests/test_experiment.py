@@ -8,6 +8,7 @@ import pytest
 import bayeslab
 from detection.experiment import ExperimentConfig, run_experiment
 from detection.offline import load_offline
+from detection.report import table1
 from learning.library import load_library
 
 
@@ -114,3 +115,24 @@ def test_a_detector_plays_alone_as_it_plays_beside_others(library):
         alone = run_experiment(lib, ExperimentConfig(**base, detectors=(name,)),
                                progress=False)["results"]["3"]
         assert alone[name] == together[name], name
+
+
+def test_runs_of_k_segments_hold_k_times_the_interval(library):
+    """--segments: the reading of the paper's Table 1 whose runs hold ten switches."""
+    lib, _ = library
+    config = ExperimentConfig(runs=2, intervals=(2, 3), segments=2, seed=5,
+                              detectors=("oracle", "bpr-plus"))
+    result = run_experiment(lib, config, progress=False)
+    for block, episodes in (("2", 4), ("3", 6)):
+        for r in result["results"][block].values():
+            assert len(r["episodic_reward"]) == episodes
+        # the oracle earns each episode's reward: its accumulated reward sums `episodes` of them
+        oracle = result["results"][block]["oracle"]
+        assert oracle["accumulated_reward"]["mean"] == pytest.approx(
+            sum(oracle["episodic_reward"]))
+    text = table1(result)
+    assert "2 switching segments a run" in text and "--segments" not in text
+    with pytest.raises(ValueError, match="segments must be at least 1"):
+        ExperimentConfig(segments=0)
+    with pytest.raises(ValueError, match="not with switch_steps"):
+        ExperimentConfig(segments=2, switch_steps=50)
