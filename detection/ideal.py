@@ -18,6 +18,7 @@ import numpy as np
 from sim.actions import N_ACTIONS
 from sim.config import WorldConfig
 from sim.opponents import NOISE_PER_PREDATOR, OPPONENTS, random_move_probability
+from sim.scenario import PREY_POSITION, predator_positions
 
 
 def move_probabilities(obs: np.ndarray, names: Sequence[str], config: WorldConfig) -> np.ndarray:
@@ -28,7 +29,7 @@ def move_probabilities(obs: np.ndarray, names: Sequence[str], config: WorldConfi
         names: the types, as named in `sim.opponents.OPPONENTS`.
     """
     obs = np.asarray(obs, dtype=np.float64)
-    offsets = obs[..., None, 0:2] - obs[..., 4:10].reshape(*obs.shape[:-1], 3, 2)
+    offsets = obs[..., None, PREY_POSITION] - predator_positions(obs)
     never_random = np.ones((*offsets.shape[:-1], NOISE_PER_PREDATOR))
     out = []
     for name in names:

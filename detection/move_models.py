@@ -16,6 +16,7 @@ import numpy as np
 
 from detection.sighting_models import SightingModels
 from sim.actions import N_ACTIONS
+from sim.scenario import PREY_POSITION, predator_positions
 
 HIDDEN = 64
 """Width of the hidden layers."""
@@ -30,7 +31,7 @@ def offsets(obs: np.ndarray) -> np.ndarray:
     """(..., 3, 2) the prey's position minus each predator's, from (..., 14) observations (a
     masked predator's row is meaningless)."""
     obs = np.asarray(obs)
-    return obs[..., None, 0:2] - obs[..., 4:10].reshape(*obs.shape[:-1], 3, 2)
+    return obs[..., None, PREY_POSITION] - predator_positions(obs)
 
 
 class MoveModels(SightingModels):

@@ -38,7 +38,7 @@ import numpy as np
 from sim.actions import DIRECTIONS, N_ACTIONS, STANDBY
 from sim.config import WorldConfig
 from sim.physics import N_AGENTS, N_PREDATORS, PhysicsWorld
-from sim.scenario import target_velocities
+from sim.scenario import PREY_POSITION, obstacle_positions, predator_positions, target_velocities
 
 PARKED = 30.0
 """Unseen predators wait at (PARKED + 3k, PARKED) (m), far outside the walls."""
@@ -55,8 +55,7 @@ that one move a model ruled out cannot rule the model out."""
 def seen_in(obs: np.ndarray, config: WorldConfig) -> np.ndarray:
     """(..., 3) which predators (..., 14) observations show: a masked one reads mask_value."""
     obs = np.asarray(obs)
-    return obs[..., 4:10].reshape(*obs.shape[:-1], N_PREDATORS, 2)[..., 0] != np.float32(
-        config.mask_value)
+    return predator_positions(obs)[..., 0] != np.float32(config.mask_value)
 
 
 class SyncedPlanner:
@@ -72,7 +71,7 @@ class SyncedPlanner:
         obs = np.asarray(obs, dtype=np.float64)
         parked = np.array([[0.0, 0.0]] + [[PARKED + 3.0 * k, PARKED] for k in range(3)])
         zero = np.zeros((N_AGENTS, 2))
-        self._worlds = [[PhysicsWorld(config, parked, zero, o[10:14].reshape(2, 2),
+        self._worlds = [[PhysicsWorld(config, parked, zero, obstacle_positions(o),
                                       np.zeros(N_PREDATORS, dtype=bool))
                          for _ in range(N_ACTIONS)] for o in obs]
         self._parked = parked[1:]
@@ -95,16 +94,16 @@ class SyncedPlanner:
         obs, next_obs = np.asarray(obs), np.asarray(next_obs)
         seen = seen_in(obs, self.config)
         seen_next = seen_in(next_obs, self.config)
-        predators = np.where(seen[:, :, None], obs[:, 4:10].reshape(-1, 3, 2).astype(np.float64),
+        predators = np.where(seen[:, :, None], predator_positions(obs).astype(np.float64),
                              self._parked)
-        after = next_obs[:, 4:10].reshape(-1, 3, 2).astype(np.float64)
+        after = predator_positions(next_obs).astype(np.float64)
         prey_targets = target_velocities(np.asarray(prey_actions, dtype=np.int64),
                                          np.zeros((len(obs), 3), dtype=np.int64), self.config)
         out = np.full((len(obs), N_PREDATORS, N_ACTIONS, 2), np.nan)
         for n, worlds in enumerate(self._worlds):
             if not (seen[n] & seen_next[n]).any():
                 continue  # no move of a predator the prey sees twice to score
-            place = [float(obs[n, 0]), float(obs[n, 1]), *predators[n].reshape(-1).tolist()]
+            place = [*obs[n, PREY_POSITION].tolist(), *predators[n].reshape(-1).tolist()]
             prey = prey_targets[n, 0].tolist()
             for a, world in enumerate(worlds):
                 out[n, :, a] = self._step(world, place, prey, np.full(3, a), seen[n])
@@ -198,7 +197,7 @@ def fit_move_noise(candidates: np.ndarray, obs: np.ndarray, true_actions: np.nda
         true_actions: (T, N, 3) the predators' real actions.
     """
     moves = seen_moves(obs, config)
-    y = obs[1:, :, 4:10].reshape(*moves.shape, 2).astype(np.float64)
+    y = predator_positions(obs[1:]).astype(np.float64)
     predicted = np.take_along_axis(candidates, true_actions[..., None, None], axis=3)[..., 0, :]
     error = np.linalg.norm((y - predicted)[moves], axis=1)
     if not len(error):
@@ -228,7 +227,7 @@ def move_log_likelihoods(candidates: np.ndarray, obs: np.ndarray, probs: np.ndar
         config: the world's constants.
     """
     moves = seen_moves(obs, config)
-    y = obs[1:, :, 4:10].reshape(*moves.shape, 1, 2).astype(np.float64)
+    y = predator_positions(obs[1:])[..., None, :].astype(np.float64)
     d2 = np.where(moves[..., None], ((y - candidates) ** 2).sum(axis=-1), 0.0)  # (T, N, 3, 5)
     s2 = noise.std ** 2
     log_gauss = math.log1p(-noise.outlier) - d2 / (2.0 * s2) - math.log(2.0 * math.pi * s2)

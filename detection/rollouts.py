@@ -17,6 +17,7 @@ import torch
 from learning.agent import Agent
 from learning.models import OpponentModel
 from sim.actions import STANDBY
+from sim.scenario import PREY_POSITION, predator_positions
 from sim.vector import VectorPredatorPrey
 
 
@@ -238,12 +239,11 @@ def sightings_in(obs: np.ndarray, vision: np.ndarray, speed_step: float) -> tupl
     """
     seen = vision[:-1] & vision[1:]  # (T, N, 3)
     t, world, k = np.nonzero(seen)
-    before = obs[t, world].reshape(-1, 7, 2)
-    after = obs[t + 1, world].reshape(-1, 7, 2)
-    position = before[np.arange(len(k)), 2 + k]
-    move = after[np.arange(len(k)), 2 + k] - position
+    before, after = obs[t, world], obs[t + 1, world]
+    position = predator_positions(before)[np.arange(len(k)), k]
+    move = predator_positions(after)[np.arange(len(k)), k] - position
     horizontal = np.abs(move[:, 0]) > np.abs(move[:, 1])
     action = np.where(horizontal, np.where(move[:, 0] > 0, 1, 3), np.where(move[:, 1] > 0, 0, 2))
     action = np.where(np.abs(move).max(axis=1) < speed_step / 3, STANDBY, action)
-    features = np.concatenate([position, before[:, 0] - position], axis=1)
+    features = np.concatenate([position, before[:, PREY_POSITION] - position], axis=1)
     return world, features.astype(np.float32), action.astype(np.int64)

@@ -9,6 +9,7 @@ import torch
 from torch.nn import functional as F
 
 from learning.models import ActorCritic, OpponentModel
+from sim.scenario import OBS_DIM
 
 
 @dataclass(frozen=True)
@@ -91,8 +92,8 @@ class Agent:
         if self._state is None or self._prev is None:
             raise RuntimeError("call reset(n_worlds) before act()")
         o = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-        if o.shape != (self.n_worlds, 14):
-            raise ValueError(f"expected observations of shape ({self.n_worlds}, 14), "
+        if o.shape != (self.n_worlds, OBS_DIM):
+            raise ValueError(f"expected observations of shape ({self.n_worlds}, {OBS_DIM}), "
                              f"got {tuple(o.shape)}")
         mean, logvar, self._state = self.model.encode_step(o, self._prev, self._state)
         z = mean if self.greedy else self.model.sample(mean, logvar, self.generator)
@@ -127,8 +128,8 @@ class Agent:
         """
         o = torch.as_tensor(np.asarray(prey_obs, dtype=np.float32))
         a = torch.as_tensor(np.asarray(prey_actions, dtype=np.int64))
-        if o.ndim != 2 or o.shape[1] != 14 or a.shape != (o.shape[0],):
-            raise ValueError(f"expected (T, 14) observations and (T,) actions, got "
+        if o.ndim != 2 or o.shape[1] != OBS_DIM or a.shape != (o.shape[0],):
+            raise ValueError(f"expected (T, {OBS_DIM}) observations and (T,) actions, got "
                              f"{tuple(o.shape)} and {tuple(a.shape)}")
         prev = torch.cat([torch.full((1,), -1, dtype=torch.int64), a[:-1]])
         mean, _, _ = self.model.encode(o.unsqueeze(1), prev.unsqueeze(1),

@@ -21,7 +21,13 @@ from torch.nn import functional as F
 from sim.actions import N_ACTIONS
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.physics import N_OBSTACLES, N_PREDATORS
-from sim.scenario import OBS_DIM, PREDATOR_OBS_DIM
+from sim.scenario import (
+    OBS_DIM,
+    PREDATOR_OBS_DIM,
+    PREY_POSITION,
+    obstacle_positions,
+    predator_positions,
+)
 
 FEATURE_DIM = OBS_DIM + 2 * N_PREDATORS + N_PREDATORS + 2 * N_OBSTACLES
 """Width of `ObservationFeatures`' output: 14 + 6 + 3 + 4 = 27."""
@@ -76,9 +82,9 @@ class ObservationFeatures(nn.Module):
     def forward(self, obs: Tensor) -> Tensor:
         """(..., 14) observations in metres -> (..., FEATURE_DIM) features."""
         scaled = obs / self.half_size
-        prey = scaled[..., 0:2]
-        predators = scaled[..., 4:10].unflatten(-1, (N_PREDATORS, 2))
-        obstacles = scaled[..., 10:14].unflatten(-1, (N_OBSTACLES, 2))
+        prey = scaled[..., PREY_POSITION]
+        predators = predator_positions(scaled)
+        obstacles = obstacle_positions(scaled)
         seen = (predators.abs() <= 1.0).all(-1).to(obs.dtype)
         predator_offsets = (predators - prey.unsqueeze(-2)) * seen.unsqueeze(-1)
         obstacle_offsets = obstacles - prey.unsqueeze(-2)
@@ -126,7 +132,7 @@ class PolicyFeatures(ObservationFeatures):
         close = close.gather(-1, order).unsqueeze(-1)
         unit = unit.gather(-2, order.unsqueeze(-1).expand(*order.shape, 2))
         predators = torch.cat([close, unit, close * unit], dim=-1).flatten(-2)
-        prey = base[..., 0:2]
+        prey = base[..., PREY_POSITION]  # the features start with the scaled observation
         walls = self._closeness(torch.cat([1.0 - prey, 1.0 + prey], dim=-1))
         obstacles = base[..., 23:27].unflatten(-1, (N_OBSTACLES, 2))
         gap = obstacles.norm(dim=-1).clamp(min=1e-6)

@@ -82,6 +82,10 @@ class PredatorPreyEnv(gym.Env):
     | 4-9   | predators 0-2 position x, y  | [-half_size, half_size] or mask_value  |
     | 10-13 | obstacles 0-1 position x, y  | [-half_size, half_size]                |
 
+    The four rows are the named slices `sim.scenario.PREY_POSITION`, `PREY_VELOCITY`, `PREDATORS`
+    and `OBSTACLES`; `predator_positions` and `obstacle_positions` there give (..., 3, 2) and
+    (..., 2, 2) positions.
+
     A predator whose centre is farther than `vision_radius` from the prey's is masked: both of its
     coordinates are `mask_value` (-5 m by default, outside the arena). Obstacles are static and
     always given. Predators see everything (their view is not part of this env's observation).

@@ -6,6 +6,7 @@ Pure functions over arrays with a leading world axis N, so one env and many shar
 from __future__ import annotations
 
 import functools
+from typing import TypeVar
 
 import numpy as np
 from gymnasium import spaces
@@ -15,6 +16,35 @@ from sim.config import WorldConfig
 from sim.physics import N_AGENTS, N_OBSTACLES, N_PREDATORS
 
 OBS_DIM = 14
+"""Length of the prey's observation: the four named slices below, in this order (the table of
+`sim.env.PredatorPreyEnv`). Slice an observation with these names, never with literal indices."""
+
+PREY_POSITION = slice(0, 2)
+"""The prey's own position x, y (m)."""
+PREY_VELOCITY = slice(2, 4)
+"""The prey's own velocity x, y (m/s): its body's velocity after the last step, contacts
+included, capped at `max_speed` (zero after a reset)."""
+PREDATORS = slice(4, 10)
+"""Predators 0-2 positions x0, y0, x1, y1, x2, y2 (m), in index order; both coordinates of a
+predator farther than `vision_radius` from the prey are `mask_value` (see `predator_positions`)."""
+OBSTACLES = slice(10, 14)
+"""Obstacles 0-1 positions x0, y0, x1, y1 (m), always given (see `obstacle_positions`)."""
+
+
+_Array = TypeVar("_Array")  # a numpy array or a torch tensor: both slice and reshape alike
+
+
+def predator_positions(obs: _Array) -> _Array:
+    """(..., 3, 2) the predators' positions (mask_value where unseen) of (..., 14) observations,
+    a numpy array or a torch tensor (the numbers as they are: no copy where a view will do)."""
+    return obs[..., PREDATORS].reshape(*obs.shape[:-1], N_PREDATORS, 2)
+
+
+def obstacle_positions(obs: _Array) -> _Array:
+    """(..., 2, 2) the obstacles' positions of (..., 14) observations (array or tensor)."""
+    return obs[..., OBSTACLES].reshape(*obs.shape[:-1], N_OBSTACLES, 2)
+
+
 REWARD_TABLE = np.array([0.1, -1.0, -5.0, -10.0])
 """Prey reward for 0, 1, 2 and 3 predators in contact during the step (paper, section 4.1)."""
 
@@ -23,7 +53,7 @@ def observation_space(config: WorldConfig) -> spaces.Box:
     """The prey's 14 observation numbers (see `sim.env.PredatorPreyEnv` for the table)."""
     bound = max(config.half_size, abs(config.mask_value))
     high = np.full(OBS_DIM, bound, dtype=np.float32)
-    high[2:4] = config.max_speed
+    high[PREY_VELOCITY] = config.max_speed
     return spaces.Box(-high, high, dtype=np.float32)
 
 
@@ -109,11 +139,11 @@ def observe(
     """(N, 14) float32 prey observations; unseen predators' coordinates become `mask_value`."""
     n = len(agent_positions)
     obs = np.empty((n, OBS_DIM), dtype=np.float32)
-    obs[:, 0:2] = agent_positions[:, 0]
-    obs[:, 2:4] = prey_velocity
+    obs[:, PREY_POSITION] = agent_positions[:, 0]
+    obs[:, PREY_VELOCITY] = prey_velocity
     predators = np.where(seen[:, :, None], agent_positions[:, 1:], config.mask_value)
-    obs[:, 4:10] = predators.reshape(n, 2 * N_PREDATORS)
-    obs[:, 10:14] = obstacle_positions.reshape(n, 2 * N_OBSTACLES)
+    obs[:, PREDATORS] = predators.reshape(n, 2 * N_PREDATORS)
+    obs[:, OBSTACLES] = obstacle_positions.reshape(n, 2 * N_OBSTACLES)
     return obs
 
 
