@@ -8,6 +8,7 @@ import numpy as np
 from detection.models import OfflineModels
 from detection.move_models import MoveModels, fit_move_models, offsets
 from sim.actions import DOWN, LEFT, RIGHT, UP
+from sim.scenario import OBS_DIM, PREDATORS, PREY_POSITION
 from tests.test_detectors import models  # noqa: F401  (the fixture)
 
 
@@ -15,9 +16,9 @@ def _episodes(rng, steps=60, worlds=8):
     """(T, N, 14) observations with the prey and three predators anywhere in the arena, and the
     moves of two hand-made types: tau_0 goes right or left towards the prey, tau_1 up or
     down."""
-    obs = np.zeros((steps, worlds, 14), dtype=np.float32)
-    obs[..., 0:2] = rng.uniform(-4, 4, size=(steps, worlds, 2))
-    obs[..., 4:10] = rng.uniform(-4, 4, size=(steps, worlds, 6))
+    obs = np.zeros((steps, worlds, OBS_DIM), dtype=np.float32)
+    obs[..., PREY_POSITION] = rng.uniform(-4, 4, size=(steps, worlds, 2))
+    obs[..., PREDATORS] = rng.uniform(-4, 4, size=(steps, worlds, 6))
     d = offsets(obs)
     moves = [np.where(d[..., 0] > 0, RIGHT, LEFT), np.where(d[..., 1] > 0, UP, DOWN)]
     return obs, moves

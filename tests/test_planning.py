@@ -21,6 +21,7 @@ from detection.rollouts import PlayedEpisodes, planning_similarity, play_episode
 from sim.actions import STANDBY
 from sim.config import DEFAULT_CONFIG
 from sim.opponents import OPPONENT_NAMES
+from sim.scenario import predator_positions
 from sim.vector import VectorPredatorPrey
 from sim.worlds import WorldState
 
@@ -63,7 +64,7 @@ def test_env_p_replaying_the_true_predator_actions_has_similarity_zero(played):
 def _displacement_reading(episodes) -> np.ndarray:
     """(T, N, 3) a seen predator's action read off its displacement alone (the dominant axis;
     standby below a third of a move), as `detection.rollouts.sightings` does for Deep BPR+."""
-    move = np.diff(episodes.obs[:, :, 4:10].reshape(-1, N, 3, 2).astype(np.float64), axis=0)
+    move = np.diff(predator_positions(episodes.obs).astype(np.float64), axis=0)
     horizontal = np.abs(move[..., 0]) > np.abs(move[..., 1])
     action = np.where(horizontal, np.where(move[..., 0] > 0, 1, 3),
                       np.where(move[..., 1] > 0, 0, 2))
@@ -77,7 +78,7 @@ def test_the_synced_world_predicts_every_seen_move_blocked_ones_too(played):
     for episodes in played.values():
         candidates = candidate_moves(episodes.obs, episodes.actions, config)
         moves = seen_moves(episodes.obs, config)
-        y = episodes.obs[1:, :, 4:10].reshape(-1, N, 3, 2).astype(np.float64)
+        y = predator_positions(episodes.obs[1:]).astype(np.float64)
         error = np.linalg.norm(candidates - y[:, :, :, None], axis=-1)  # (T, N, 3, 5)
         true = np.take_along_axis(error, episodes.predator_actions[..., None], axis=-1)[..., 0]
         hits += (true[moves] < 1e-3).sum()
@@ -194,8 +195,8 @@ def _joint_episode(unseen_start: list[list[float]], unseen_actions: np.ndarray) 
     n, t = 1, 100
     return PlayedEpisodes(obs, prey[:, None].astype(np.int64), np.zeros((t, n, 3), np.int64),
                           np.zeros((t, n)), np.zeros((t, n, 3), bool),
-                          (obs[:, :, 4:10].reshape(t + 1, n, 3, 2)[..., 0]
-                           != config.mask_value), np.zeros((t + 1, n, 6, 2)), None,
+                          predator_positions(obs)[..., 0] != config.mask_value,
+                          np.zeros((t + 1, n, 6, 2)), None,
                           np.zeros(0, np.int64))
 
 

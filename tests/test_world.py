@@ -17,7 +17,14 @@ from rerun.chunk import RrdReader
 import sim
 from sim import rendering
 from sim.opponents import OPPONENT_NAMES
-from sim.scenario import REWARD_TABLE, rewards, sample_layout
+from sim.scenario import (
+    OBSTACLES,
+    PREY_POSITION,
+    REWARD_TABLE,
+    predator_positions,
+    rewards,
+    sample_layout,
+)
 from sim.vector import VectorPredatorPrey
 from tests.conftest import assert_same_rollouts, rollout
 from viz.replay import read_component, read_static
@@ -262,13 +269,13 @@ def test_observation_masks_unseen_predators():
     for seed in range(20):
         obs, info = env.reset(seed=seed)
         p = env.world.positions()
-        assert np.array_equal(obs[0:2], p[0].astype(np.float32))
-        assert np.array_equal(obs[10:14], p[4:6].reshape(-1).astype(np.float32))
+        assert np.array_equal(obs[PREY_POSITION], p[0].astype(np.float32))
+        assert np.array_equal(obs[OBSTACLES], p[4:6].reshape(-1).astype(np.float32))
         for k in range(3):
             near = np.linalg.norm(p[1 + k] - p[0]) <= config.vision_radius
             assert info["vision"][k] == near
             expected = p[1 + k] if near else [config.mask_value] * 2
-            assert np.array_equal(obs[4 + 2 * k: 6 + 2 * k], np.float32(expected))
+            assert np.array_equal(predator_positions(obs)[k], np.float32(expected))
             seen_and_masked[0 if near else 1] += 1
     assert min(seen_and_masked) > 0
 
