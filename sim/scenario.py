@@ -120,22 +120,40 @@ def observe(
 PREDATOR_OBS_DIM = 14
 
 
+def predator_observation_space(config: WorldConfig) -> spaces.Box:
+    """One predator's 14 observation numbers (see `predator_observations`): nothing is masked,
+    so positions lie in the arena and the velocity within `max_speed`."""
+    high = np.full(PREDATOR_OBS_DIM, config.half_size, dtype=np.float32)
+    high[2:4] = config.max_speed
+    return spaces.Box(-high, high, dtype=np.float32)
+
+
+def _predator_columns() -> np.ndarray:
+    """(3, 14) where each predator's numbers lie in a world's [agent positions (8), agent
+    velocities (8), obstacle positions (4)]: one gather builds every row."""
+    columns = []
+    for k in range(N_PREDATORS):
+        own = 2 * (1 + k)
+        others = [2 * (1 + j) + c for j in range(N_PREDATORS) if j != k for c in (0, 1)]
+        columns.append([own, own + 1, 8 + own, 9 + own, 0, 1, *others, 16, 17, 18, 19])
+    return np.array(columns)
+
+
+_PREDATOR_COLUMNS = _predator_columns()
+
+
 def predator_observations(
     agent_positions: np.ndarray, agent_velocities: np.ndarray, obstacle_positions: np.ndarray
 ) -> np.ndarray:
     """(N, 3, 14) float32 observations of the predators, who see everything (no mask).
 
     Predator k's row: its own position (2) and velocity (2), the prey's position (2), the other
-    two predators' positions in index order (4), the obstacles' positions (4). Used only as the
-    training signal of the opponent models (centralised training); the prey never sees them.
+    two predators' positions in index order (4), the obstacles' positions (4). The opponent
+    models' training signal (centralised training) and the predators' observations of
+    `sim.multiagent`; the prey never sees them.
     """
     n = len(agent_positions)
-    obs = np.empty((n, 3, PREDATOR_OBS_DIM), dtype=np.float32)
-    for k in range(3):
-        others = [j for j in range(3) if j != k]
-        obs[:, k, 0:2] = agent_positions[:, 1 + k]
-        obs[:, k, 2:4] = agent_velocities[:, 1 + k]
-        obs[:, k, 4:6] = agent_positions[:, 0]
-        obs[:, k, 6:10] = agent_positions[:, [1 + j for j in others]].reshape(n, 4)
-        obs[:, k, 10:14] = obstacle_positions.reshape(n, 4)
-    return obs
+    flat = np.concatenate([agent_positions.reshape(n, 2 * N_AGENTS),
+                           agent_velocities.reshape(n, 2 * N_AGENTS),
+                           obstacle_positions.reshape(n, 2 * N_OBSTACLES)], axis=1)
+    return flat[:, _PREDATOR_COLUMNS].astype(np.float32)
