@@ -12,6 +12,7 @@ from contextlib import contextmanager
 from multiprocessing import get_context
 
 import torch
+from tqdm import tqdm
 
 
 @contextmanager
@@ -40,6 +41,9 @@ def worker_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
 
 def _worker_start(parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # tqdm's default lock is a multiprocessing semaphore: a worker terminated while holding
+    # one leaks it, and the resource tracker warns at the command's exit.
+    tqdm.set_lock(threading.RLock())
 
     def watch() -> None:
         while os.getppid() == parent:
