@@ -207,10 +207,12 @@ def _evaluate(args: argparse.Namespace) -> int:
         for observer in observers:
             observer.abort()
         raise
+    wall = time.perf_counter() - start
+    made = provenance(library=where, wall_s=wall, processes=workers, argv=args.argv)
     for observer in observers:
+        observer.send_provenance(made)
         print(f"recorded the first {args.record_runs} run(s) of every detector to "
               f"{observer.close()}")
-    wall = time.perf_counter() - start
     runs = results.pop("runs")  # one row per run: runs.csv, not results.json
     table = table1(results)
 
@@ -218,9 +220,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         return [atomic_write(folder / "results.json", json.dumps(results, indent=1)),
                 atomic_write(folder / "table1.md", table),
                 atomic_write(folder / "runs.csv", run_rows(runs)),
-                atomic_write(folder / "provenance.json", json.dumps(
-                    provenance(library=where, wall_s=wall, processes=workers,
-                               argv=args.argv), indent=2)),
+                atomic_write(folder / "provenance.json", json.dumps(made, indent=2)),
                 *figures.online_figures(results, folder)]
 
     written = publish_outputs(out, EVALUATE_OUTPUTS, write)

@@ -128,6 +128,20 @@ def test_several_prefixes_share_a_file(tmp_path: Path) -> None:
     assert [e.seed for e in read_episodes(path, "bayes-lab/run1")] == [None]
 
 
+def test_a_recording_says_where_it_came_from(tmp_path: Path) -> None:
+    path = tmp_path / "made.rrd"
+    made = {"command": "bayeslab evaluate --runs 1", "wall_s": 1.5, "git": None}
+    with Recorder(path) as recorder:
+        recorder.send_provenance(made)
+    summary = summarize(path)
+    assert summary["provenance"] == made
+    assert not any(e.startswith("/__properties") for e in summary["entities"])
+    assert "made by `bayeslab evaluate --runs 1`" in viz.replay.format_summary(summary)
+    with Recorder(tmp_path / "plain.rrd"):
+        pass
+    assert summarize(tmp_path / "plain.rrd")["provenance"] is None
+
+
 def test_failed_recording_leaves_no_file(tmp_path: Path) -> None:
     path = tmp_path / "never.rrd"
     with pytest.raises(RuntimeError), Recorder(path):

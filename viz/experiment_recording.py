@@ -182,6 +182,10 @@ class ExperimentRecorder:
         else:
             self.abort()
 
+    def send_provenance(self, provenance: dict[str, Any]) -> None:
+        """Store where the recording came from as its property (`Recorder.send_provenance`)."""
+        self._recorder.send_provenance(provenance)
+
     def close(self) -> Path:
         """Send what is pending, finish the file and move it to `path`; returns `path`.
 

@@ -33,6 +33,7 @@ that `viz.replay.read_episodes` gives back precisely what the rollout produced.
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -453,6 +454,12 @@ class Recorder:
         for p, track in self._tracks.items():
             if track.pending:
                 self._send_pending(p, track)
+
+    def send_provenance(self, provenance: dict[str, Any]) -> None:
+        """Store where the recording came from (`learning.provenance.provenance`) as the
+        recording's property `provenance` (one JSON string; `viz.replay.summarize` reads it)."""
+        self._stream.send_property("provenance", rr.AnyValues(
+            provenance=json.dumps(provenance, sort_keys=True)))
 
     def send_columns(self, entity: str, indexes: list[rr.TimeColumn], columns: Any) -> None:
         """Send columns to the file's stream (for callers that add entities of their own).

@@ -10,6 +10,7 @@ written, or not rerun at all) raises `ValueError`; both with a one-line message,
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -86,9 +87,12 @@ def summarize(path: str | os.PathLike[str]) -> dict[str, Any]:
     store = reader.recordings()[0]
     entities: set[str] = set()
     runs: dict[str, dict[str, int]] = {}
+    provenance = None
     for chunk in _chunks(reader):
         entity = chunk.entity_path
-        if entity == _PROPERTIES:
+        if entity == f"{_PROPERTIES}/provenance":
+            provenance = json.loads(chunk.to_record_batch().column("provenance")[0][0].as_py())
+        if entity.startswith(_PROPERTIES):
             continue
         entities.add(entity)
         if chunk.is_static:
@@ -105,6 +109,7 @@ def summarize(path: str | os.PathLike[str]) -> dict[str, Any]:
         "runs": dict(sorted(runs.items())),
         "steps": sum(r["steps"] for r in runs.values()),
         "episodes": sum(r["episodes"] for r in runs.values()),
+        "provenance": provenance,
     }
 
 
@@ -112,8 +117,10 @@ def format_summary(summary: dict[str, Any]) -> str:
     """One line describing a `summarize` result."""
     runs = ", ".join(f"{p} ({r['episodes']} episodes, {r['steps']} steps)"
                      for p, r in summary["runs"].items()) or "no episodes"
+    made = summary.get("provenance")
     return (f"{summary['path']}: {summary['episodes']} episodes, {summary['steps']} steps, "
-            f"{len(summary['entities'])} entities; runs: {runs}")
+            f"{len(summary['entities'])} entities; runs: {runs}"
+            + (f"; made by `{made['command']}`" if made else ""))
 
 
 def _flatten(column: pa.ChunkedArray | pa.Array) -> np.ndarray:

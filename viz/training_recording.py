@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -60,6 +61,10 @@ class TrainingRecorder(Observer):
         self._recorder.send_columns(
             f"{prefix}/batch", [rr.TimeColumn("episode", sequence=[index])],
             rr.Scalars.columns(scalars=[float(rows[0].batch)]))
+
+    def send_provenance(self, provenance: dict[str, Any]) -> None:
+        """Store where the recording came from as its property (`Recorder.send_provenance`)."""
+        self._recorder.send_provenance(provenance)
 
     def close(self) -> Path:
         """Finish the file and move it into place; returns its path."""
