@@ -1,3 +1,4 @@
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -50,3 +51,20 @@ def untrained_library(tmp_path_factory: pytest.TempPathFactory) -> tuple[Library
     path = tmp_path_factory.mktemp("lib") / "library"
     lib.save(path)
     return lib, path
+
+
+@pytest.fixture
+def forget_plugins():
+    """The test starts and ends with the built-in detectors, as a new `bayeslab` process
+    would: what a plugin registers is forgotten afterwards."""
+    from detection import plugins
+    from detection.detectors import DETECTORS
+
+    detectors = dict(DETECTORS)
+    yield
+    DETECTORS.clear()
+    DETECTORS.update(detectors)
+    for name in [m for m in sys.modules if m.startswith(("tests.plugins.", "bayeslab_plugin_"))]:
+        del sys.modules[name]
+    plugins._load.cache_clear()
+    plugins._FILES.clear()

@@ -189,6 +189,7 @@ class Broken(Detector):
 '''
 
 
+@pytest.mark.usefixtures("forget_plugins")
 def test_an_error_inside_a_plugin_shows_its_traceback_and_names_the_plugin(tmp_path, capsys):
     plugin = tmp_path / "broken.py"
     plugin.write_text(_PLUGIN)

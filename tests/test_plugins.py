@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +10,6 @@ import pytest
 import torch
 
 import bayeslab
-from detection import plugins
 from detection.detectors import (
     DETECTORS,
     SIGNALS,
@@ -26,16 +24,7 @@ from detection.plugins import load_plugins
 EXAMPLE = str(Path(__file__).parent / "plugins" / "forgetful_omega.py")
 
 
-@pytest.fixture(autouse=True)
-def _forget_plugins():
-    """Each test starts from the built-in detectors, as a new `bayeslab` process would."""
-    detectors = dict(DETECTORS)
-    yield
-    DETECTORS.clear()
-    DETECTORS.update(detectors)
-    for name in [m for m in sys.modules if m.startswith(("tests.plugins.", "bayeslab_plugin_"))]:
-        del sys.modules[name]
-    plugins._load.cache_clear()
+pytestmark = pytest.mark.usefixtures("forget_plugins")
 
 
 class _Unnamed(Detector):
