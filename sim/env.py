@@ -58,7 +58,26 @@ class Snapshot:
         return env
 
 
-class PredatorPreyEnv(gym.Env):
+class OneWorld:
+    """The live world of an env adapter over a one-world `WorldBatch` (`self._batch`)."""
+
+    _batch: WorldBatch
+
+    @property
+    def world(self) -> PhysicsWorld:
+        """The live physics world (available after `reset`)."""
+        world = self._batch.worlds[0]
+        if world is None:
+            raise RuntimeError("call reset() before using the world")
+        return world
+
+    @property
+    def elapsed_steps(self) -> int:
+        """Steps taken in the current episode."""
+        return self._batch.t
+
+
+class PredatorPreyEnv(OneWorld, gym.Env):
     """A prey evades three predators among two obstacles in a walled 2-D arena (Pymunk physics).
 
     The paper's predator-prey game (Wang et al., Appl. Sci. 2022, section 4.1). All bodies are
@@ -168,22 +187,9 @@ class PredatorPreyEnv(gym.Env):
         self._steps_taken = 0
 
     @property
-    def world(self) -> PhysicsWorld:
-        """The live physics world (available after `reset`)."""
-        world = self._batch.worlds[0]
-        if world is None:
-            raise RuntimeError("call reset() before using the world")
-        return world
-
-    @property
     def opponent(self) -> str:
         """Name of the predators' policy in the current (or next) episode."""
         return OPPONENT_NAMES[self._opponent]
-
-    @property
-    def elapsed_steps(self) -> int:
-        """Steps taken in the current episode."""
-        return self._batch.t
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -19,8 +19,8 @@ from pettingzoo import ParallelEnv
 from sim import rendering, scenario
 from sim.actions import N_ACTIONS, as_actions
 from sim.config import DEFAULT_CONFIG, WorldConfig
-from sim.env import Snapshot, step_info
-from sim.physics import N_PREDATORS, PhysicsWorld
+from sim.env import OneWorld, Snapshot, step_info
+from sim.physics import N_PREDATORS
 from sim.worlds import WorldBatch
 
 PREDATORS = tuple(f"adversary_{k}" for k in range(N_PREDATORS))
@@ -46,7 +46,7 @@ class ParallelSnapshot(Snapshot):
         return env
 
 
-class PredatorPreyParallelEnv(ParallelEnv):
+class PredatorPreyParallelEnv(OneWorld, ParallelEnv):
     """The world of `sim.env.PredatorPreyEnv` as a PettingZoo `ParallelEnv`: a prey evades three
     predators among two obstacles in a walled 2-D arena (Pymunk physics), and every agent acts.
 
@@ -156,19 +156,6 @@ class PredatorPreyParallelEnv(ParallelEnv):
         if self._rng is None:
             self._rng, _ = seeding.np_random()
         return self._rng
-
-    @property
-    def world(self) -> PhysicsWorld:
-        """The live physics world (available after `reset`)."""
-        world = self._batch.worlds[0]
-        if world is None:
-            raise RuntimeError("call reset() before using the world")
-        return world
-
-    @property
-    def elapsed_steps(self) -> int:
-        """Steps taken in the current episode."""
-        return self._batch.t
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
