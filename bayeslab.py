@@ -141,7 +141,12 @@ def _train(args: argparse.Namespace) -> int:
         for observer in observers:
             observer.abort()
         raise
+    from learning.provenance import provenance
+
+    made = provenance(library=None, wall_s=time.perf_counter() - start, processes=workers,
+                      argv=args.argv)
     for observer in observers:
+        observer.send_provenance(made)
         print(f"recorded training episodes to {observer.close()}")
     library.extras["training"] = {
         "command": f"bayeslab train --out {args.out} --seed {args.seed}"
@@ -221,7 +226,7 @@ def _evaluate(args: argparse.Namespace) -> int:
                 atomic_write(folder / "table1.md", table),
                 atomic_write(folder / "runs.csv", run_rows(runs)),
                 atomic_write(folder / "provenance.json", json.dumps(made, indent=2)),
-                *figures.online_figures(results, folder)]
+                *figures.online_figures(results, folder, runs=runs)]
 
     written = publish_outputs(out, EVALUATE_OUTPUTS, write)
     print(table)

@@ -173,7 +173,8 @@ def run_interval(
 
     Returns:
         results[detector] (the episode measures), steps[detector] (`step_summary`) and
-        runs[detector] (every measure of every run, in run order: `RUN_MEASURES`).
+        runs[detector] (every measure of every run, in run order: the columns of
+        `detection.report.RUN_COLUMNS`, and every episode's reward).
     """
     models, rho = load_offline(library)
     names = library.names
@@ -301,7 +302,8 @@ def run_interval(
         per_run[d] = {"accumulated_reward": accumulated.tolist(),
                       "detection_accuracy": accuracy.tolist(),
                       "response_accuracy": right_policy[rows].mean(axis=1).tolist(),
-                      **run_step_measures(detected_by_step, true_by_step)}
+                      **run_step_measures(detected_by_step, true_by_step),
+                      "episodic_reward": rewards[rows].tolist()}  # (runs, episodes)
     return results, step_results, per_run
 
 

@@ -153,8 +153,12 @@ def run_rows(runs: dict) -> str:
 
 def t_quantile(p: float, df: int) -> float:
     """Student's t quantile by the Cornish-Fisher expansion about the normal quantile z
-    (Abramowitz and Stegun 26.7.5). At p = 0.975 it gives 3.179 for df 3 (exact 3.182), 2.5703
-    for df 5 (2.5706) and is within 2e-5 from df 9 on."""
+    (Abramowitz and Stegun 26.7.5), exact in closed form for df 1 and 2. At p = 0.975 it gives
+    3.179 for df 3 (exact 3.182), 2.5703 for df 5 (2.5706) and is within 2e-5 from df 9 on."""
+    if df == 1:
+        return math.tan(math.pi * (p - 0.5))
+    if df == 2:
+        return (2 * p - 1) / math.sqrt(2 * p * (1 - p))
     z = NormalDist().inv_cdf(p)
     g1 = (z ** 3 + z) / 4
     g2 = (5 * z ** 5 + 16 * z ** 3 + 3 * z) / 96
@@ -166,7 +170,7 @@ def t_quantile(p: float, df: int) -> float:
 def confidence_interval(mean: float, std: float, runs: int) -> tuple[float, float] | None:
     """The 95% confidence interval of a mean over `runs` runs whose population std (ddof 0,
     as results.json stores it) is `std`: mean ± t_{0.975, n-1} std / sqrt(n - 1); None for
-    fewer than 3 runs."""
+    fewer than 3 runs. `mean` and `std` may be arrays."""
     if runs < 3:
         return None
     half = t_quantile(0.975, runs - 1) * std / math.sqrt(runs - 1)

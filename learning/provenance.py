@@ -44,14 +44,16 @@ def git_commit(folder: Path = PROJECT) -> dict[str, Any] | None:
         return None
 
 
-def provenance(*, library: Path, wall_s: float, processes: int,
+def provenance(*, library: Path | None, wall_s: float, processes: int,
                argv: list[str]) -> dict[str, Any]:
     """The JSON-ready provenance of one command: its command line, the library's path and
-    digest, the package versions, the git commit, the wall time and the processes used."""
+    digest (None for a command that reads none), the package versions, the git commit, the
+    wall time and the processes used."""
     return {
         "command": shlex.join(["bayeslab", *argv]),
         "cwd": os.getcwd(),
-        "library": {"path": str(library.resolve()), "sha256": library_digest(library)},
+        "library": None if library is None else {"path": str(library.resolve()),
+                                                 "sha256": library_digest(library)},
         "package_versions": package_versions(),
         "platform": platform.platform(),
         "git": git_commit(),

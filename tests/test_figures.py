@@ -149,3 +149,31 @@ def test_bands_come_only_from_what_results_json_stores():
     assert not any(ax.collections or ax.containers for ax in fig.axes)
     assert "no band" in fig.get_suptitle()
     figures.plt.close("all")
+
+
+def test_every_runs_rewards_give_figures_8_and_9_their_bands():
+    """Three runs whose rewards at an episode are 1, 2 and 6: mean 3, std (ddof 0) sqrt(14/3),
+    so the 95% interval is 3 ± t_{0.975, 2} sqrt(14/3) / sqrt(2) (t_{0.975, 2} = 4.303)."""
+    per_detector = _results()["results"]["10"]
+    rewards = np.tile([[1.0], [2.0], [6.0]], (1, EPISODES))
+    per_run = {name: {"episodic_reward": rewards.tolist()} for name in NAMES}
+    for number, mean, spread in ((8, 3.0, [1.0, 2.0, 6.0]),
+                                 (9, 3.0 * EPISODES, [EPISODES, 2 * EPISODES, 6 * EPISODES])):
+        fig = figures.build_episode_figure(number, per_detector, "10", 3, per_run)
+        lo, hi = confidence_interval(mean, float(np.std(spread)), 3)
+        assert hi - mean == pytest.approx(4.303 * np.std(spread) / np.sqrt(2), rel=5e-3)
+        for ax in fig.axes:
+            (band,) = [c for c in ax.collections
+                       if isinstance(c, matplotlib.collections.PolyCollection)]
+            y = band.get_paths()[0].vertices[:, 1]
+            assert y.max() == pytest.approx(hi) and y.min() <= lo + 1e-9
+        assert "confidence interval" in fig.get_suptitle()
+    figures.plt.close("all")
+
+
+def test_t_quantiles_against_the_tables():
+    from detection.report import t_quantile
+
+    for df, table in ((1, 12.706), (2, 4.303), (3, 3.182), (4, 2.776), (9, 2.262), (29, 2.045),
+                      (499, 1.965)):
+        assert t_quantile(0.975, df) == pytest.approx(table, abs=4e-3)

@@ -180,7 +180,11 @@ def test_cli_record_and_replay(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
     assert bayeslab.main(["record", "--opponent", "horizontal", "--episodes", "1", "--seed", "3",
                      "--out", str(out)]) == 0
     assert str(out) in capsys.readouterr().out
-    assert replay(out)["episodes"] == 1
+    summary = replay(out)
+    assert summary["episodes"] == 1
+    assert summary["provenance"]["command"] == (f"bayeslab record --opponent horizontal "
+                                                f"--episodes 1 --seed 3 --out {out}")
+    assert summary["provenance"]["library"] is None  # a random prey reads no library
     printed = capsys.readouterr().out
     assert f"rerun {out}" in printed
     assert bayeslab.main(["replay", str(tmp_path / "missing.rrd")]) == 2

@@ -37,3 +37,15 @@ def test_recorded_training_episodes_equal_the_training_rollouts(tmp_path):
 def test_bad_sampling_rate_is_refused(tmp_path):
     with pytest.raises(ValueError, match="at least 1"):
         TrainingRecorder(tmp_path / "x.rrd", every=0)
+
+
+def test_a_training_recording_says_where_it_came_from(tmp_path, capsys):
+    import bayeslab
+    from viz.replay import summarize
+
+    path = tmp_path / "train.rrd"
+    assert bayeslab.main(["train", "--out", str(tmp_path / "lib"), "--steps", "1", "--workers",
+                          "1", "--record", str(path), "--record-every", "1"]) == 0
+    made = summarize(path)["provenance"]
+    assert made["command"].startswith("bayeslab train --out ") and made["processes"] == 1
+    assert made["library"] is None and made["wall_s"] >= 0

@@ -12,6 +12,7 @@ arguments that returns the exit status and raises ValueError / FileNotFoundError
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 from typing import Any
 
@@ -105,7 +106,7 @@ class _LibraryPrey:
 
 def record(opponent: str, episodes: int, seed: int, out: str | Path | None = None,
            prefix: str = "rollout", *, policy: str = RANDOM_POLICY,
-           library: str | Path | None = None) -> Path:
+           library: str | Path | None = None, argv: list[str] | None = None) -> Path:
     """Record `episodes` rollouts of a prey policy against `opponent`.
 
     Episode k is reset with seed `seed + k`. The prey plays either uniformly random actions
@@ -121,6 +122,7 @@ def record(opponent: str, episodes: int, seed: int, out: str | Path | None = Non
         prefix: entity-path prefix of the episodes in the file.
         policy: "random", or the name of a library policy (the opponent it answers).
         library: the policy library folder; `DEFAULT_LIBRARY` if None (unused for "random").
+        argv: the command line, for the recording's provenance (it is stored when given).
 
     Returns:
         The file written.
@@ -130,6 +132,8 @@ def record(opponent: str, episodes: int, seed: int, out: str | Path | None = Non
         FileNotFoundError: the library folder does not exist.
     """
     # Imported here so that `bayeslab --help` does not pay for rerun's import.
+    from learning.library import DEFAULT_LIBRARY
+    from learning.provenance import provenance
     from viz.recording import EpisodeBuffer, Recorder, run_episode
 
     if episodes < 1:
@@ -145,18 +149,23 @@ def record(opponent: str, episodes: int, seed: int, out: str | Path | None = Non
     # The library is read before the recorder starts: a bad one leaves no file behind.
     prey = _RandomPrey(seed) if policy == RANDOM_POLICY else _LibraryPrey(policy, library)
     buffer = EpisodeBuffer()
+    start = time.perf_counter()
     with Recorder(path, prefix=prefix, config=env.config) as recorder:
         for k in tqdm(range(episodes), desc="record", unit="episode", leave=False,
                       disable=episodes < 10):
             prey.reset()
             run_episode(env, prey, seed=seed + k, buffer=buffer)
             recorder.write_episode(buffer)
+        if argv is not None:
+            used = None if policy == RANDOM_POLICY else Path(library or DEFAULT_LIBRARY)
+            recorder.send_provenance(provenance(library=used, argv=argv, processes=1,
+                                                wall_s=time.perf_counter() - start))
     return path
 
 
 def _record(args: argparse.Namespace) -> int:
     path = record(args.opponent, args.episodes, args.seed, args.out, args.prefix,
-                  policy=args.policy, library=args.library)
+                  policy=args.policy, library=args.library, argv=args.argv)
     prey = ("a uniformly random prey" if args.policy == RANDOM_POLICY
             else f"the prey's {args.policy} response policy")
     print(f"record: {args.episodes} episodes of {prey} against {args.opponent} "

@@ -148,15 +148,17 @@ _EPISODE_FIGURES = {  # number: (results key, cumulative, what, y label)
 
 
 def build_episode_figure(number: int, per_detector: dict, block: str,
-                         runs: int | None) -> plt.Figure:
+                         runs: int | None, per_run: dict | None = None) -> plt.Figure:
     """Figure 8, 9 or 10 of one block: small multiples, one panel per detector (its mean over
     `runs` runs by episode, in its colour) with every other detector faint grey behind it.
 
-    Bands: results.json keeps per-episode means over runs only, no per-episode spread, so
-    Figures 8 and 9 draw no band by episode (their caption says so); Figure 9 draws, at the
-    last episode, the 95% confidence interval (t) of the mean accumulated reward, from its
-    stored mean and std; Figure 10's band is the Wilson 95% interval of a fraction of `runs`
-    runs (no band without `runs`).
+    Bands: given every run's episodic rewards (`per_run[detector]["episodic_reward"]`, as
+    `run_experiment(...)["runs"][block]` holds them), Figures 8 and 9 draw the 95% confidence
+    interval (t) of the mean reward, and of the mean accumulated reward, at every episode.
+    results.json alone keeps per-episode means only: then Figures 8 and 9 draw no band by
+    episode (their caption says so) and Figure 9 draws, at the last episode, the interval of
+    the mean accumulated reward from its stored mean and std. Figure 10's band is the Wilson
+    95% interval of a fraction of `runs` runs (no band without `runs`).
     """
     key, cumulative, what, ylabel = _EPISODE_FIGURES[number]
     names = list(per_detector)
@@ -183,7 +185,13 @@ def build_episode_figure(number: int, per_detector: dict, block: str,
         if number == 10 and runs:
             lo, hi = wilson_interval(curves[detector], runs)
             ax.fill_between(episodes, lo, hi, color=colour, alpha=0.25, lw=0, zorder=2)
-        if number == 9 and runs:
+        spread = None if per_run is None else per_run.get(detector, {}).get("episodic_reward")
+        if number in (8, 9) and spread is not None and len(spread) >= 3:
+            values = np.asarray(spread, dtype=float)  # (runs, episodes)
+            values = np.cumsum(values, axis=1) if cumulative else values
+            lo, hi = confidence_interval(values.mean(axis=0), values.std(axis=0), len(values))
+            ax.fill_between(episodes, lo, hi, color=colour, alpha=0.25, lw=0, zorder=2)
+        elif number == 9 and runs:
             total = per_detector[detector]["accumulated_reward"]
             ci = confidence_interval(total["mean"], total["std"], runs)
             if ci is not None:
@@ -199,6 +207,9 @@ def build_episode_figure(number: int, per_detector: dict, block: str,
     if number == 10 and runs:
         band = f"band: Wilson 95% interval of the fraction of n = {runs} runs"
         handles.append(Patch(color="k", alpha=0.25, label="Wilson 95% band"))
+    elif per_run is not None and runs and runs >= 3:
+        band = f"band: 95% confidence interval (t) of the mean over n = {runs} runs"
+        handles.append(Patch(color="k", alpha=0.25, label="95% CI of the mean"))
     elif number == 9:
         band = ("no band by episode (results.json keeps per-episode means only); bar at the "
                 "last episode: 95% CI of the mean accumulated reward"
@@ -217,8 +228,10 @@ def build_episode_figure(number: int, per_detector: dict, block: str,
     return fig
 
 
-def online_figures(results: dict, out: Path, interval: str = "10") -> list[Path]:
-    """Every figure of the online experiment's results.json; the paths written.
+def online_figures(results: dict, out: Path, interval: str = "10", *,
+                   runs: dict | None = None) -> list[Path]:
+    """Every figure of the online experiment's results.json; the paths written. With every
+    run's measures (`runs`, `run_experiment(...)["runs"]`), Figures 8 and 9 get their bands.
 
     Figures 8, 9 and 10 (`build_episode_figure`) for every block evaluated: figure8.png,
     figure9.png and figure10.png for the block `interval`, figure8_interval4.png (an interval
@@ -227,15 +240,16 @@ def online_figures(results: dict, out: Path, interval: str = "10") -> list[Path]
     a switch, at `interval` or the first block measured by step (figure12.png).
     """
     written = []
-    runs = results.get("config", {}).get("runs")
+    n_runs = results.get("config", {}).get("runs")
     blocks = sorted(results["results"], key=block_order)
     for block in blocks:
         per_detector = results["results"][block]
         if not per_detector or "episodic_reward" not in next(iter(per_detector.values())):
             continue
         for number in _EPISODE_FIGURES:
-            written.append(_save(build_episode_figure(number, per_detector, block, runs),
-                                 out / f"figure{number}{_suffix(block, interval)}.png"))
+            figure = build_episode_figure(number, per_detector, block, n_runs,
+                                          None if runs is None else runs.get(block))
+            written.append(_save(figure, out / f"figure{number}{_suffix(block, interval)}.png"))
     intervals = [block for block in blocks if block.isdigit()]
     if intervals:
         written.append(_save(build_interval_figure(results, intervals), out / "figure11.png"))
