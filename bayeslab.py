@@ -300,8 +300,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "run keeps its checkpoints and the same command goes on from them.")
     train.add_argument("--out", required=True, help="library folder to write")
     train.add_argument("--seed", type=seed_int, default=0, help="run seed")
+    from learning.config import TrainConfig
+
     train.add_argument("--steps", type=positive_int,
-                       help="world steps per pair (default: the config's)")
+                       help=f"world steps per pair (default: {TrainConfig().total_timesteps}, "
+                            "as the shipped library was trained)")
     train.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                        help="processes (pairs in parallel; same library as one)")
     train.add_argument("--record", metavar="FILE.rrd", help="record a sample of training episodes")

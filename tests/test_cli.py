@@ -149,7 +149,7 @@ def test_a_library_without_offline_models_is_refused_before_any_output(tmp_path,
 
 def test_help_shows_defaults_and_a_description_for_users(capsys):
     for command, default in (("evaluate", "(default: 10)"), ("train", "(default: 0)"),
-                             ("offline", "(default: 100)")):
+                             ("train", "(default: 8000000"), ("offline", "(default: 100)")):
         with pytest.raises(SystemExit):
             bayeslab.main([command, "--help"])
         text = capsys.readouterr().out
