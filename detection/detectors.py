@@ -49,8 +49,8 @@ class EpisodeSignals:
     sighting_log_likelihood: np.ndarray | None = None
     """(n_tau,) tempered log rho_tau of the predator moves the prey saw (Deep BPR+)."""
     move_log_likelihood: np.ndarray | None = None
-    """(n_x,) log-likelihood of the predator moves the prey saw, scored in the synced planning
-    world under every opponent model x of the library (`detection.planning`)."""
+    """(n_tau,) log-likelihood of the predator moves the prey saw, scored in the synced planning
+    world under every type's move model (`detection.planning`, `detection.move_models`)."""
     ideal_log_likelihood: np.ndarray | None = None
     """(n_tau,) the same under every type's true scripted policy (references only)."""
 
@@ -69,7 +69,7 @@ class StepSignals:
     reward: float
     """The prey's reward at this step."""
     move_log_likelihood: np.ndarray | None = None
-    """(n_x,) log-likelihood of this step's seen predator moves under every opponent model x
+    """(n_tau,) log-likelihood of this step's seen predator moves under every type's move model
     (`EpisodeSignals.move_log_likelihood` is their sum over the episode); 0 with none seen."""
     ideal_log_likelihood: np.ndarray | None = None
     """(n_tau,) the same under every type's scripted policy (references only)."""
