@@ -457,7 +457,8 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, previous)
 
 
-_NOTHING_KEPT = "nothing was written (a command writes its outputs when it ends)"
+_NOTHING_KEPT = ("no output was left half-written (a command writes its outputs at once, "
+                 "when it ends)")
 
 
 if __name__ == "__main__":

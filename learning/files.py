@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -137,17 +139,35 @@ def publish_outputs(folder: Path, patterns: Sequence[str],
                     write: Callable[[Path], Sequence[Path]]) -> list[Path]:
     """Write a run's outputs at once: `write(staging)` writes them into a staging folder inside
     `folder` and returns them; then the old outputs (`patterns`) are removed and the new ones
-    renamed in. Nothing of the new run appears unless all of it was written."""
+    renamed in, with SIGINT and SIGTERM held back until the last rename (from the main
+    thread). Nothing of the new run appears unless all of it was written, and a folder made
+    here is removed again if nothing was published into it."""
+    created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".outputs-", dir=folder))
     try:
         written = list(write(staging))
-        for old in run_outputs(folder, patterns):
-            old.unlink()
-        out = []
-        for path in written:
-            os.replace(path, folder / path.name)
-            out.append(folder / path.name)
-        return out
+        with _signals_held():
+            for old in run_outputs(folder, patterns):
+                old.unlink()
+            for path in written:
+                os.replace(path, folder / path.name)
+        return [folder / path.name for path in written]
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+        if created and not any(folder.iterdir()):
+            folder.rmdir()
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back during the block (a signal that came is handled after it);
+    nothing to hold outside the main thread, where no handler runs."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)

@@ -210,7 +210,7 @@ def test_an_error_inside_a_plugin_shows_its_traceback_and_names_the_plugin(tmp_p
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_an_interruption_ends_in_one_line_and_stops_the_workers(sig, tmp_path):
     out = tmp_path / "out"
-    command = [sys.executable, "-m", "bayeslab", "evaluate", "--runs", "2", "--intervals",
+    command = [sys.executable, "-m", "bayeslab", "evaluate", "--runs", "40", "--intervals",
                "4,10", "--workers", "2", "--detectors", "bayes-lab", "--out", str(out)]
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
@@ -219,5 +219,6 @@ def test_an_interruption_ends_in_one_line_and_stops_the_workers(sig, tmp_path):
     _, err = process.communicate(timeout=120)
     assert process.returncode == 130
     assert err.strip().splitlines() == [
-        "bayeslab: interrupted; nothing was written (a command writes its outputs when it ends)"]
+        "bayeslab: interrupted; no output was left half-written (a command writes its outputs "
+        "at once, when it ends)"]
     assert not out.exists()

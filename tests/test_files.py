@@ -5,7 +5,7 @@ import stat
 
 import pytest
 
-from learning.files import AtomicTarget, atomic_path, atomic_write
+from learning.files import AtomicTarget, atomic_path, atomic_write, publish_outputs
 
 
 @pytest.fixture
@@ -52,3 +52,23 @@ def test_a_discarded_target_is_removed_and_the_path_untouched(tmp_path):
     target.tmp.write_bytes(b"partial")
     target.discard()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_run_that_fails_before_publishing_leaves_no_folder_and_no_old_output_lost(tmp_path):
+    def failing(staging):
+        atomic_write(staging / "results.json", "new")
+        raise KeyboardInterrupt  # Ctrl-C while the figures are drawn
+
+    with pytest.raises(KeyboardInterrupt):
+        publish_outputs(tmp_path / "new", ["results.json"], failing)
+    assert list(tmp_path.iterdir()) == []  # the folder it made is gone again
+    old = tmp_path / "old"
+    atomic_write(old / "results.json", "old")
+    with pytest.raises(KeyboardInterrupt):
+        publish_outputs(old, ["results.json"], failing)
+    assert [p.name for p in old.iterdir()] == ["results.json"]
+    assert (old / "results.json").read_text() == "old"
+    written = publish_outputs(old, ["results.json"],
+                              lambda staging: [atomic_write(staging / "results.json", "new")])
+    assert written == [old / "results.json"] and written[0].read_text() == "new"
+    assert [p.name for p in old.iterdir()] == ["results.json"]
