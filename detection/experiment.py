@@ -167,7 +167,7 @@ def run_interval(
     observers: Sequence[Observer] = (),
     progress: bool = True,
     bar_position: int = 0,
-) -> tuple[dict[str, dict], dict[str, dict]]:
+) -> tuple[dict[str, dict], dict[str, dict], dict[str, dict]]:
     """Every detector's runs at one switching interval (or, with `config.switch_steps`, one
     block of runs whose predators switch every so many steps, seeded by `interval`).
 

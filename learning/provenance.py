@@ -21,13 +21,10 @@ PROJECT = Path(__file__).resolve().parents[1]
 
 
 def library_digest(folder: Path) -> str:
-    """sha256 over the library's manifest and every file it lists, in name order: two libraries
-    with the same digest hold the same bytes."""
-    digest = hashlib.sha256()
-    for path in sorted(p for p in folder.iterdir() if p.is_file()):
-        if path.name == MANIFEST or path.suffix == ".safetensors":
-            digest.update(path.name.encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()
+    """sha256 of the library's manifest, which holds the sha256 of every weight file (and
+    `load_library` refuses weights that do not match it): two libraries with the same digest
+    hold the same bytes."""
+    return hashlib.sha256((folder / MANIFEST).read_bytes()).hexdigest()
 
 
 def git_commit(folder: Path = PROJECT) -> dict[str, Any] | None:

@@ -51,6 +51,12 @@ class Snapshot:
         """Steps taken in the episode so far."""
         return self.world.step
 
+    def generator(self) -> np.random.Generator:
+        """A new generator in the env's generator's state at the snapshot."""
+        rng = np.random.Generator(np.random.PCG64())
+        rng.bit_generator.state = pickle.loads(self.rng_state)
+        return rng
+
     def fork(self) -> PredatorPreyEnv:
         """A new unwrapped env in exactly this state."""
         env = PredatorPreyEnv(config=self.config, opponent=self.opponent)
@@ -59,9 +65,46 @@ class Snapshot:
 
 
 class OneWorld:
-    """The live world of an env adapter over a one-world `WorldBatch` (`self._batch`)."""
+    """What both env adapters over a one-world `WorldBatch` (`self._batch`) share: the live
+    world, rendering and snapshots."""
 
+    config: WorldConfig
+    render_mode: str | None
+    np_random: np.random.Generator
     _batch: WorldBatch
+    _snapshot_type: ClassVar[type[Snapshot]]
+
+    def _start_rendering(self, render_mode: str | None) -> None:
+        if render_mode is not None and render_mode not in rendering.RENDER_MODES:
+            known = ", ".join(rendering.RENDER_MODES)
+            raise ValueError(f"unknown render_mode {render_mode!r}; known: {known}")
+        self.render_mode = render_mode
+        self._painter = (rendering.FramePainter(self.config) if render_mode == "rgb_array"
+                         else None)
+        self._episodes = 0  # resets and steps since this env was made: the rerun timelines
+        self._steps_taken = 0
+
+    def render(self) -> np.ndarray | None:
+        """The current frame (`rgb_array`), or None after logging to rerun (`rerun`); see the
+        class docstring. Without a render mode it warns and returns None, as Gymnasium's envs."""
+        if self.render_mode is None:
+            gym.logger.warn("render() was called without a render_mode; pass render_mode="
+                            "'rgb_array' or 'rerun' when making the env")
+            return None
+        positions = self.world.positions()
+        seen = scenario.vision(positions[None, :4], self.config)[0]
+        if self._painter is not None:
+            return self._painter.draw(positions, seen)
+        rendering.log_to_rerun(positions, seen, self.config, step=self._steps_taken,
+                               episode=self._episodes - 1)
+        return None
+
+    def snapshot(self) -> Snapshot:
+        """An immutable snapshot of the complete state; see the class docstring."""
+        if self._batch.worlds[0] is None:
+            raise RuntimeError("call reset() before snapshot()")
+        rng_state = pickle.dumps(self.np_random.bit_generator.state)
+        return self._snapshot_type(self.config, self._batch.state(0), rng_state)
 
     @property
     def world(self) -> PhysicsWorld:
@@ -167,13 +210,12 @@ class PredatorPreyEnv(OneWorld, gym.Env):
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": list(rendering.RENDER_MODES),
                                           "render_fps": 1 / DEFAULT_CONFIG.dt}
+    _snapshot_type = Snapshot
 
     def __init__(self, opponent: str = "vertical", config: WorldConfig = DEFAULT_CONFIG,
                  render_mode: str | None = None) -> None:
-        if render_mode is not None and render_mode not in rendering.RENDER_MODES:
-            known = ", ".join(rendering.RENDER_MODES)
-            raise ValueError(f"unknown render_mode {render_mode!r}; known: {known}")
         self.config = config
+        self._start_rendering(render_mode)
         self._opponent = opponent_index(opponent)
         self.action_space = spaces.Discrete(N_ACTIONS)
         self.observation_space = scenario.observation_space(config)
@@ -181,10 +223,6 @@ class PredatorPreyEnv(OneWorld, gym.Env):
         # Per instance: the frame rate follows this config's dt, and wrappers that append
         # render modes (RenderCollection) must not change the class's list.
         self.metadata = {"render_modes": list(rendering.RENDER_MODES), "render_fps": 1 / config.dt}
-        self.render_mode = render_mode
-        self._painter = rendering.FramePainter(config) if render_mode == "rgb_array" else None
-        self._episodes = 0  # resets and steps since this env was made: the rerun timelines
-        self._steps_taken = 0
 
     @property
     def opponent(self) -> str:
@@ -210,31 +248,9 @@ class PredatorPreyEnv(OneWorld, gym.Env):
         reward = float(result.rewards[0])
         return result.obs[0], reward, False, result.truncated, step_info(result, 0)
 
-    def render(self) -> np.ndarray | None:
-        """The current frame (`rgb_array`), or None after logging to rerun (`rerun`); see the
-        class docstring. Without a render mode it warns and returns None, as Gymnasium's envs."""
-        if self.render_mode is None:
-            gym.logger.warn("render() was called without a render_mode; pass render_mode="
-                            "'rgb_array' or 'rerun' when making the env")
-            return None
-        positions = self.world.positions()
-        seen = scenario.vision(positions[None, :4], self.config)[0]
-        if self._painter is not None:
-            return self._painter.draw(positions, seen)
-        rendering.log_to_rerun(positions, seen, self.config, step=self._steps_taken,
-                               episode=self._episodes - 1)
-        return None
-
     def predator_observations(self) -> np.ndarray:
         """(3, 14) float32: what each predator observes now (see `sim.scenario`)."""
         return self._batch.predator_observations()[0]
-
-    def snapshot(self) -> Snapshot:
-        """An immutable snapshot of the complete state; see the class docstring."""
-        if self._batch.worlds[0] is None:
-            raise RuntimeError("call reset() before snapshot()")
-        rng_state = pickle.dumps(self.np_random.bit_generator.state)
-        return Snapshot(self.config, self._batch.state(0), rng_state)
 
     def __getstate__(self) -> dict[str, Any]:
         # Pymunk spaces hold C pointers and callbacks: copy and pickle the snapshot instead.
@@ -259,5 +275,4 @@ class PredatorPreyEnv(OneWorld, gym.Env):
             raise ValueError("the snapshot was taken in a world with other constants")
         self._batch.load(0, snapshot.world)
         self._opponent = snapshot.world.opponent
-        self.np_random = np.random.Generator(np.random.PCG64())
-        self.np_random.bit_generator.state = pickle.loads(snapshot.rng_state)
+        self.np_random = snapshot.generator()

@@ -6,11 +6,9 @@ The only module of `sim` that imports PettingZoo (an optional extra: `pip instal
 
 from __future__ import annotations
 
-import pickle
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -115,14 +113,12 @@ class PredatorPreyParallelEnv(OneWorld, ParallelEnv):
                                           "render_modes": list(rendering.RENDER_MODES),
                                           "render_fps": 1 / DEFAULT_CONFIG.dt,
                                           "is_parallelizable": True}
+    _snapshot_type = ParallelSnapshot
 
     def __init__(self, *, config: WorldConfig = DEFAULT_CONFIG,
                  render_mode: str | None = None) -> None:
-        if render_mode is not None and render_mode not in rendering.RENDER_MODES:
-            known = ", ".join(rendering.RENDER_MODES)
-            raise ValueError(f"unknown render_mode {render_mode!r}; known: {known}")
         self.config = config
-        self.render_mode = render_mode
+        self._start_rendering(render_mode)
         self.metadata = {**self.metadata, "render_fps": 1 / config.dt}
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
@@ -137,9 +133,6 @@ class PredatorPreyParallelEnv(OneWorld, ParallelEnv):
                                       dtype=np.float32)
         self._batch = WorldBatch(config, 1)
         self._rng: np.random.Generator | None = None
-        self._painter = rendering.FramePainter(config) if render_mode == "rgb_array" else None
-        self._episodes = 0  # resets and steps since this env was made: the rerun timelines
-        self._steps_taken = 0
         self._prey_obs = np.zeros(scenario.OBS_DIM, dtype=np.float32)
         self._predator_obs = np.zeros((N_PREDATORS, scenario.PREDATOR_OBS_DIM), dtype=np.float32)
         self._seen = np.zeros(N_PREDATORS, dtype=bool)
@@ -221,34 +214,12 @@ class PredatorPreyParallelEnv(OneWorld, ParallelEnv):
             raise RuntimeError("call reset() before state()")
         return np.concatenate([self._predator_obs.reshape(-1), self._prey_obs])
 
-    def render(self) -> np.ndarray | None:
-        """As `PredatorPreyEnv.render`: an RGB frame (`rgb_array`), or None after logging to
-        rerun (`rerun`) or without a render mode."""
-        if self.render_mode is None:
-            gym.logger.warn("render() was called without a render_mode; pass render_mode="
-                            "'rgb_array' or 'rerun' when making the env")
-            return None
-        positions = self.world.positions()
-        if self._painter is not None:
-            return self._painter.draw(positions, self._seen)
-        rendering.log_to_rerun(positions, self._seen, self.config, step=self._steps_taken,
-                               episode=self._episodes - 1)
-        return None
-
-    def snapshot(self) -> ParallelSnapshot:
-        """An immutable snapshot of the complete state; see the class docstring."""
-        if self._batch.worlds[0] is None:
-            raise RuntimeError("call reset() before snapshot()")
-        rng_state = pickle.dumps(self.np_random.bit_generator.state)
-        return ParallelSnapshot(self.config, self._batch.state(0), rng_state)
-
     def restore(self, snapshot: Snapshot) -> None:
         """Put this env in exactly the state of `snapshot` (either env's; same config)."""
         if snapshot.config != self.config:
             raise ValueError("the snapshot was taken in a world with other constants")
         self._batch.load(0, snapshot.world)
-        self._rng = np.random.Generator(np.random.PCG64())
-        self._rng.bit_generator.state = pickle.loads(snapshot.rng_state)
+        self._rng = snapshot.generator()
         self._observe()
         self.agents = [] if snapshot.step >= self.config.episode_steps else list(AGENTS)
 
