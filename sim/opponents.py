@@ -95,7 +95,8 @@ _RANDOM_MOVE = {"vertical": "greedy_noise", "horizontal": "greedy_noise",
 def random_move_probability(name: str, config: WorldConfig) -> float:
     """The probability that a predator of policy `name` replaces its move by a uniformly random
     one (what `_with_noise` is given): `greedy_noise` or `circling_noise`."""
-    return float(getattr(config, _RANDOM_MOVE[OPPONENT_NAMES[opponent_index(name)]]))
+    opponent_index(name)  # a clear error for an unknown name
+    return float(getattr(config, _RANDOM_MOVE[name]))
 
 
 def opponent_index(name: str) -> int:

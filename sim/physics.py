@@ -235,5 +235,9 @@ class PhysicsWorld:
 
     def radii(self) -> np.ndarray:
         """(6,) float64 radii, rows as in `positions` (m)."""
-        c = self.config
-        return np.array([c.agent_radius] * N_AGENTS + [c.obstacle_radius] * N_OBSTACLES)
+        return radii(self.config)
+
+
+def radii(config: WorldConfig) -> np.ndarray:
+    """(6,) float64 radii of the prey, predators 0-2 and obstacles 0-1 (m), as `positions`."""
+    return np.array([config.agent_radius] * N_AGENTS + [config.obstacle_radius] * N_OBSTACLES)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from sim.config import WorldConfig
-from sim.physics import N_AGENTS, N_OBSTACLES, N_PREDATORS
+from sim.physics import N_AGENTS, N_OBSTACLES, N_PREDATORS, radii
 
 RENDER_MODES = ("rgb_array", "rerun")
 
@@ -46,8 +46,7 @@ class FramePainter:
         self._background[:] = WALL_COLOR
         inner = slice(WALL_PIXELS, FRAME_PIXELS - WALL_PIXELS)
         self._background[inner, inner] = FLOOR_COLOR
-        self._radii = np.array([config.agent_radius] * N_AGENTS
-                               + [config.obstacle_radius] * N_OBSTACLES)
+        self._radii = radii(config)
 
     def draw(self, positions: np.ndarray, vision: np.ndarray) -> np.ndarray:
         """A new frame of the bodies at `positions` (6, 2); predators not in `vision` paler."""

@@ -65,6 +65,9 @@ def _rrd_path(path: str | Path, option: str) -> Path:
 class _RandomPrey:
     """A uniformly random prey, its actions drawn from a generator seeded once."""
 
+    where = None
+    """No library: a random prey reads none."""
+
     def __init__(self, seed: int) -> None:
         self._rng = np.random.default_rng(seed)
 
@@ -87,6 +90,8 @@ class _LibraryPrey:
         from learning.library import DEFAULT_LIBRARY
 
         where = Path(library) if library is not None else DEFAULT_LIBRARY
+        self.where = where
+        """The library folder the policy comes from."""
         if not where.exists():
             raise FileNotFoundError(f"no policy library at {where}")
         loaded = load_library(where)
@@ -132,7 +137,6 @@ def record(opponent: str, episodes: int, seed: int, out: str | Path | None = Non
         FileNotFoundError: the library folder does not exist.
     """
     # Imported here so that `bayeslab --help` does not pay for rerun's import.
-    from learning.library import DEFAULT_LIBRARY
     from learning.provenance import provenance
     from viz.recording import EpisodeBuffer, Recorder, run_episode
 
@@ -157,8 +161,8 @@ def record(opponent: str, episodes: int, seed: int, out: str | Path | None = Non
             run_episode(env, prey, seed=seed + k, buffer=buffer)
             recorder.write_episode(buffer)
         if argv is not None:
-            used = None if policy == RANDOM_POLICY else Path(library or DEFAULT_LIBRARY)
-            recorder.send_provenance(provenance(library=used, argv=argv, processes=1,
+            recorder.send_provenance(provenance(library=prey.where,
+                                                argv=argv, processes=1,
                                                 wall_s=time.perf_counter() - start))
     return path
 

@@ -186,11 +186,14 @@ def build_episode_figure(number: int, per_detector: dict, block: str,
             lo, hi = wilson_interval(curves[detector], runs)
             ax.fill_between(episodes, lo, hi, color=colour, alpha=0.25, lw=0, zorder=2)
         spread = None if per_run is None else per_run.get(detector, {}).get("episodic_reward")
-        if number in (8, 9) and spread is not None and len(spread) >= 3:
+        interval = None
+        if number in (8, 9) and spread is not None:
             values = np.asarray(spread, dtype=float)  # (runs, episodes)
             values = np.cumsum(values, axis=1) if cumulative else values
-            lo, hi = confidence_interval(values.mean(axis=0), values.std(axis=0), len(values))
-            ax.fill_between(episodes, lo, hi, color=colour, alpha=0.25, lw=0, zorder=2)
+            interval = confidence_interval(values.mean(axis=0), values.std(axis=0),
+                                           len(values))
+        if interval is not None:
+            ax.fill_between(episodes, *interval, color=colour, alpha=0.25, lw=0, zorder=2)
         elif number == 9 and runs:
             total = per_detector[detector]["accumulated_reward"]
             ci = confidence_interval(total["mean"], total["std"], runs)
@@ -256,7 +259,8 @@ def online_figures(results: dict, out: Path, interval: str = "10", *,
     block = interval if interval in results.get("steps", {}) else next(iter(results.get(
         "steps", {})), None)
     if block is not None:
-        written.append(switch_figure(results["steps"][block], block, out / "figure12.png"))
+        written.append(_save(build_switch_figure(results["steps"][block], block),
+                             out / "figure12.png"))
     return written
 
 
@@ -277,11 +281,6 @@ def build_switch_figure(per_detector: dict, block: str) -> plt.Figure:
     ax.set_ylim(-0.02, 1.02)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return fig
-
-
-def switch_figure(per_detector: dict, block: str, path: Path) -> Path:
-    """Figure 12 (`build_switch_figure`) written to `path`."""
-    return _save(build_switch_figure(per_detector, block), path)
 
 
 def build_interval_figure(results: dict, intervals: list[str]) -> plt.Figure:

@@ -48,7 +48,7 @@ import rerun as rr
 
 from learning.files import AtomicTarget
 from sim.config import DEFAULT_CONFIG, WorldConfig
-from sim.physics import N_AGENTS, N_BODIES, N_OBSTACLES, N_PREDATORS
+from sim.physics import N_AGENTS, N_BODIES, N_OBSTACLES, N_PREDATORS, radii
 
 STEP_TIMELINE = "step"
 EPISODE_TIMELINE = "episode"
@@ -336,8 +336,7 @@ class Recorder:
         self.prefix = normalize_prefix(prefix)
         self.config = config
         self.batch_steps = batch_steps
-        self._radii = np.array([config.agent_radius] * N_AGENTS
-                               + [config.obstacle_radius] * N_OBSTACLES)
+        self._radii = radii(config)
         self._target = AtomicTarget(self.path)  # rerun writes the temporary beside it
         self._tracks: dict[str, _Track] = {}
         self._closed = False
