@@ -50,8 +50,10 @@ def _offline(args: argparse.Namespace) -> int:
     from learning.files import atomic_write, check_output_folder, publish_outputs
     from learning.provenance import provenance
     from viz import figures
+    from viz.cli import load_opponent_plugins
 
     where, library = _load_library(args.library)
+    load_opponent_plugins(args, *library.names)
     out = check_output_folder(args.out, OFFLINE_OUTPUTS, overwrite=args.overwrite)
     start = time.perf_counter()
     entry = fit_offline(library, OfflineConfig(episodes=args.episodes, seed=args.seed),
@@ -75,26 +77,29 @@ def _offline(args: argparse.Namespace) -> int:
     }
     wall = time.perf_counter() - start
 
+    names = library.names
+
     def write(folder: Path) -> list[Path]:
         return [
             atomic_write(folder / "offline.json", json.dumps(report, indent=2)),
             atomic_write(folder / "provenance.json", json.dumps(
                 provenance(library=where, wall_s=wall, processes=1, argv=args.argv), indent=2)),
-            figures.reconstruction_bars(diag_accuracy, folder / "figure4.png"),
+            figures.reconstruction_bars(diag_accuracy, folder / "figure4.png", names),
             figures.gaussian_grid(models["performance"],
                                   "Figure 5: performance model P(U | tau, pi)",
-                                  "episodic reward u", folder / "figure5.png"),
+                                  "episodic reward u", folder / "figure5.png", names),
             figures.gaussian_grid(models["accuracy"],
                                   "Figure 6: reconstruction accuracy model Omega", "accuracy w",
-                                  folder / "figure6.png"),
+                                  folder / "figure6.png", names),
             figures.gaussian_grid(models["similarity"],
                                   "Figure 7: planning similarity model Theta",
-                                  "observation MSE q (m^2)", folder / "figure7.png"),
-            figures.reward_matrix(perf_mean, perf_std, folder / "reward_matrix.png"),
+                                  "observation MSE q (m^2)", folder / "figure7.png", names),
+            figures.reward_matrix(perf_mean, perf_std, folder / "reward_matrix.png", names),
         ]
 
     written = publish_outputs(out, OFFLINE_OUTPUTS, write)
-    print("mean episodic reward (rows tau_1..4, columns pi_1..4):")
+    print(f"mean episodic reward (rows tau_1..{len(library.names)}, columns "
+          f"pi_1..{len(library.names)}):")
     for name, row in zip(library.names, perf_mean, strict=True):
         print(f"  {name:>16}: " + " ".join(f"{v:7.2f}" for v in row))
     print("reconstruction accuracy of x_i with pi_i against tau_i: "
@@ -107,23 +112,35 @@ def _offline(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    """Train all four pairs (pi_i, x_i) and write a library; resumable."""
+    """Train one pair (pi_i, x_i) per opponent and write a library; resumable."""
     import shutil
 
     from learning.config import TrainConfig
     from learning.library import check_library_target
-    from learning.train import train_library
+    from learning.train import reusable, train_library
+    from sim.opponents import OPPONENT_NAMES
+    from viz.cli import load_opponent_plugins
 
     out = Path(args.out)
+    opponents = list(args.opponents)
+    plugins = load_opponent_plugins(args, *opponents)
     check_library_target(out)  # before hours of training, not after
+    reuse = None
+    if args.reuse:
+        _, reuse = _load_library(args.reuse)
     checkpoints = out.with_name(out.name + ".checkpoints")  # survives an interruption
     checkpoints.mkdir(parents=True, exist_ok=True)
     args.kept = f"the checkpoints are kept in {checkpoints}: rerun the same command to resume"
     config = TrainConfig(seed=args.seed)
     if args.steps is not None:
         config = TrainConfig(seed=args.seed, total_timesteps=args.steps)
-    print(f"training 4 pairs, {config.total_timesteps} steps each, seed {args.seed}; "
-          f"checkpoints in {checkpoints} (rerun the same command to resume)")
+    kept = [] if reuse is None else reusable(reuse, config, opponents)
+    print(f"training {len(opponents) - len(kept)} pair(s) ("
+          + ", ".join(n for n in opponents if n not in kept)
+          + f"), {config.total_timesteps} steps each, seed {args.seed}"
+          + (f"; reusing {', '.join(kept)} from {args.reuse} (trained with this config)"
+             if kept else "")
+          + f"; checkpoints in {checkpoints} (rerun the same command to resume)")
     import time
 
     observers, workers = [], args.workers
@@ -135,8 +152,9 @@ def _train(args: argparse.Namespace) -> int:
               "(one process: the recorder lives in it)")
     start = time.perf_counter()
     try:
-        library = train_library(config, checkpoint_dir=checkpoints, workers=workers,
-                                observers=observers, progress=_progress(args))
+        library = train_library(config, opponents=opponents, checkpoint_dir=checkpoints,
+                                workers=workers, observers=observers, progress=_progress(args),
+                                plugins=plugins, reuse=reuse)
     except BaseException:
         for observer in observers:
             observer.abort()
@@ -150,8 +168,12 @@ def _train(args: argparse.Namespace) -> int:
         print(f"recorded training episodes to {observer.close()}")
     library.extras["training"] = {
         "command": f"bayeslab train --out {args.out} --seed {args.seed}"
-                   + ("" if args.steps is None else f" --steps {args.steps}"),
-        "seed": args.seed, "workers": workers,
+                   + ("" if args.steps is None else f" --steps {args.steps}")
+                   + "".join(f" --opponent-plugin {p}" for p in plugins)
+                   + ("" if opponents == list(OPPONENT_NAMES)
+                      else " --opponents " + " ".join(opponents)),
+        "seed": args.seed, "workers": workers, "opponents": opponents,
+        "opponent_plugins": list(plugins), "reused": kept,
         "wall_s": round(time.perf_counter() - start, 1),
         "note": "wall time of this invocation (a resumed run counts only its last part)",
     }
@@ -176,27 +198,27 @@ def _evaluate(args: argparse.Namespace) -> int:
     import time
 
     from detection.detectors import DETECTORS
-    from detection.experiment import ExperimentConfig, run_experiment
+    from detection.experiment import ExperimentConfig, check_opponents, run_experiment
     from detection.offline import load_offline
-    from detection.plugins import load_plugins
     from detection.report import run_rows, table1
     from learning.files import atomic_write, check_output_folder, publish_outputs
     from learning.provenance import provenance
-    from sim.opponents import opponent_index
+    from sim.plugins import load_plugins
     from viz import figures
-    from viz.cli import experiment_observers
+    from viz.cli import experiment_observers, load_opponent_plugins
 
-    order = None
-    if args.order:
-        order = tuple(opponent_index(name) for name in args.order.split(","))
+    order = tuple(args.order.split(",")) if args.order else None
     plugins = tuple(args.plugin)
     load_plugins(plugins)  # before the default below: every detector registered by then
     config = ExperimentConfig(runs=args.runs, intervals=args.intervals,
                               detectors=tuple(args.detectors or DETECTORS), seed=args.seed,
                               order=order, reward_likelihood=args.reward_likelihood,
-                              plugins=plugins, switch_steps=args.switch_steps,
+                              plugins=plugins, opponent_plugins=tuple(args.opponent_plugin),
+                              switch_steps=args.switch_steps,
                               episodes=args.episodes, segments=args.segments)
     where, library = _load_library(args.library)
+    load_opponent_plugins(args, *library.names)
+    check_opponents(library, config)
     try:
         load_offline(library)  # before any worker starts
     except ValueError as error:
@@ -238,11 +260,14 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _demo(args: argparse.Namespace) -> int:
     """A seeded rollout of the world: a random prey against each predator policy."""
-    from sim import OPPONENT_NAMES, PredatorPreyEnv
+    from sim import PredatorPreyEnv
+    from sim.opponents import opponent_names
+    from viz.cli import load_opponent_plugins
 
+    load_opponent_plugins(args)
     rng = np.random.default_rng(args.seed)
     print(f"demo: {args.episodes} episodes per opponent, uniformly random prey, seed {args.seed}")
-    for name in OPPONENT_NAMES:
+    for name in opponent_names():
         env = PredatorPreyEnv(opponent=name)
         returns = []
         for episode in range(args.episodes):
@@ -276,7 +301,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from viz.cli import positive_int, seed_int
+    from sim.opponents import OPPONENT_NAMES
+    from viz.cli import add_opponent_plugin_argument, positive_int, seed_int
 
     parser = _Parser(prog="bayeslab", description=DESCRIPTION,
                      formatter_class=_Help)
@@ -285,11 +311,13 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
     demo = commands.add_parser(
         "demo", help="seeded demo rollouts of the world", formatter_class=_Help,
-        description="Roll the world out: a uniformly random prey against each of the four "
-                    "predator policies, seeded, and print each episode's return.")
+        description="Roll the world out: a uniformly random prey against each predator policy "
+                    "(the paper's four and those of --opponent-plugin), seeded, and print each "
+                    "episode's return.")
     demo.add_argument("--episodes", type=positive_int, default=5,
                       help="episodes per opponent policy")
     demo.add_argument("--seed", type=seed_int, default=0, help="seed of layouts and prey actions")
+    add_opponent_plugin_argument(demo)
     demo.set_defaults(run=_demo)
 
     train = commands.add_parser(
@@ -299,6 +327,15 @@ def build_parser() -> argparse.ArgumentParser:
                     "and the VAE's loss, the paper's section 3). Resumable: an interrupted "
                     "run keeps its checkpoints and the same command goes on from them.")
     train.add_argument("--out", required=True, help="library folder to write")
+    train.add_argument("--opponents", nargs="+", metavar="NAME", default=list(OPPONENT_NAMES),
+                       help="the predator policies to answer, one pair each, in library order "
+                            "(two or more for detection; default: the paper's four, "
+                            f"{' '.join(OPPONENT_NAMES)})")
+    add_opponent_plugin_argument(train)
+    train.add_argument("--reuse", metavar="LIBRARY",
+                       help="take the pairs of this library that were trained with exactly this "
+                            "run's seed, steps and hyper-parameters as they are (training is "
+                            "deterministic: they are the pairs this run would train)")
     train.add_argument("--seed", type=seed_int, default=0, help="run seed")
     from learning.config import TrainConfig
 
@@ -328,6 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
                          help="episodes per (tau, pi)")
     offline.add_argument("--seed", type=seed_int, default=0, help="seed of the episodes")
     offline.add_argument("--out", required=True, help="folder for offline.json and figures")
+    add_opponent_plugin_argument(offline)
     offline.add_argument("--overwrite", action="store_true",
                          help="replace the outputs of an earlier run in --out")
     offline.add_argument("--quiet", action="store_true",
@@ -364,7 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--plugin", action="append", default=[], metavar="MODULE",
                           help="a module (dotted name, or a .py file) that registers detectors "
                                "of your own with detection.detectors.register; repeatable")
-    evaluate.add_argument("--order", help="explicit switching order, comma-separated names")
+    add_opponent_plugin_argument(evaluate)
+    evaluate.add_argument("--order", help="explicit switching order, comma-separated names of "
+                                          "the library's types")
     evaluate.add_argument("--switch-steps", type=positive_int, metavar="K",
                           help="the predators switch every K steps, across episode boundaries "
                                "(instead of every interval episodes; --intervals is then unused)")
@@ -408,9 +448,10 @@ def _raised_where(error: BaseException) -> str:
 
 
 def _plugin_in(error: BaseException) -> str | None:
-    """The detector plugin one of whose frames is in `error`'s traceback, or in that of the
-    worker process it came from (a pool re-raises it with the worker's traceback as text)."""
-    from detection.plugins import plugin_files
+    """The plugin (detector or opponent) one of whose frames is in `error`'s traceback, or in
+    that of the worker process it came from (a pool re-raises it with the worker's traceback as
+    text)."""
+    from sim.plugins import plugin_files
 
     files = plugin_files()
     tb = error.__traceback__
@@ -446,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, "debug", False) or plugin is not None \
                 or not (own or isinstance(error, OSError)):
             traceback.print_exception(error)
-            where = (f"in detector plugin {plugin!r}" if plugin is not None
+            where = (f"in plugin {plugin!r}" if plugin is not None
                      else "outside bayes-lab's checks of its input (a bug?)")
             print(f"bayeslab: error {where}: {error}", file=sys.stderr)
             return 1

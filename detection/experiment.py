@@ -38,7 +38,6 @@ from detection.ideal import move_probabilities
 from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
 from detection.offline import load_offline
 from detection.planning import candidate_moves, scored_moves
-from detection.plugins import load_plugins
 from detection.rollouts import (
     PlayedEpisodes,
     library_accuracies,
@@ -48,7 +47,7 @@ from detection.rollouts import (
     reconstructions,
     sightings,
 )
-from detection.schedule import schedule, step_schedule
+from detection.schedule import default_order, order_indices, schedule, step_schedule
 from detection.sighting_models import SightingModels
 from detection.step_metrics import run_step_measures, step_summary
 from detection.step_play import play_step_episode
@@ -56,6 +55,8 @@ from learning.agent import Agent
 from learning.library import Library
 from learning.processes import torch_threads, worker_pool
 from sim.garbage import collect_when_told
+from sim.opponents import OPPONENTS
+from sim.plugins import load_plugins
 from sim.vector import VectorPredatorPrey
 
 _SCHEDULE, _WORLDS = 21, 22  # seed-tree branches
@@ -75,15 +76,19 @@ class ExperimentConfig:
     """Root of the schedules' and the world layouts' seeds."""
     episodes: int = 100
     """Episodes per run."""
-    order: tuple[int, ...] | None = None
-    """Explicit switching order (policy indices); default: the paper's at interval 10, else a
-    seeded draw per run that never repeats a policy twice in a row."""
+    order: tuple[str, ...] | None = None
+    """Explicit switching order (opponent names, cycled); default: the paper's at interval 10
+    for a library of the paper's four types, else a seeded draw per run that never repeats a
+    policy twice in a row."""
     reward_likelihood: RewardLikelihood = "split"
     """How the BPR-family detectors' beliefs read u: "split" (caught or not, then a Gaussian of
     u if caught) or "gaussian" (the paper's P); see `OfflineModels.reward_log_likelihood`."""
     plugins: tuple[str, ...] = ()
     """Modules (dotted names or .py files) that register detectors of your own; imported here
-    and in every worker process (`detection.plugins`)."""
+    and in every worker process (`sim.plugins`)."""
+    opponent_plugins: tuple[str, ...] = ()
+    """Modules that register predator policies of your own (`sim.opponents.register_opponent`),
+    the library's types among them; imported as `plugins` are."""
     switch_steps: int | None = None
     """If set, the predators switch every this many steps, across episode boundaries, instead
     of every `interval` episodes at episode starts; each interval is then one more block of
@@ -100,7 +105,7 @@ class ExperimentConfig:
         return self.segments * interval
 
     def __post_init__(self) -> None:
-        load_plugins(self.plugins)
+        load_plugins((*self.opponent_plugins, *self.plugins))
         unknown = [d for d in self.detectors if d not in DETECTORS]
         if unknown:
             raise ValueError(f"unknown detector {unknown[0]!r}; known: {', '.join(DETECTORS)}")
@@ -176,11 +181,12 @@ def run_interval(
         runs[detector] (every measure of every run, in run order: the columns of
         `detection.report.RUN_COLUMNS`, and every episode's reward).
     """
+    check_opponents(library, config)
     models, rho = load_offline(library)
     names = library.names
     n_types, runs, episodes = len(names), config.runs, config.episodes_at(interval)
     steps = library.world.episode_steps
-    types = _true_types(config, interval, n_types, steps)  # (runs, episodes, steps)
+    types = _true_types(config, interval, names, steps)  # (runs, episodes, steps)
     layout_seeds = np.stack([
         _seed_tree(config.seed, _WORLDS, interval, r).generate_state(episodes, np.uint32)
         for r in range(runs)]).astype(np.int64)
@@ -307,18 +313,22 @@ def run_interval(
     return results, step_results, per_run
 
 
-def _true_types(config: ExperimentConfig, interval: int, n_types: int, steps: int) -> np.ndarray:
-    """(runs, episodes, steps) the predators' policy at every step of every run."""
+def _true_types(config: ExperimentConfig, interval: int, names: Sequence[str],
+                steps: int) -> np.ndarray:
+    """(runs, episodes, steps) the predators' policy (index into `names`) at every step of
+    every run."""
     out = []
+    n_types = len(names)
+    order = (order_indices(config.order, names) if config.order is not None
+             else None if config.switch_steps is not None else default_order(interval, names))
     for r in range(config.runs):
         rng = np.random.default_rng(_seed_tree(config.seed, _SCHEDULE, interval, r))
         if config.switch_steps is None:
-            by_episode = schedule(config.episodes_at(interval), interval, n_types, rng,
-                                  config.order)
+            by_episode = schedule(config.episodes_at(interval), interval, n_types, rng, order)
             out.append(np.repeat(by_episode[:, None], steps, axis=1))
         else:
             out.append(step_schedule(config.episodes, steps, config.switch_steps, n_types, rng,
-                                     config.order))
+                                     order))
     return np.stack(out)
 
 
@@ -429,9 +439,30 @@ def _select_worlds(
                           played.positions[:, rows], None, start_worlds)
 
 
+def check_opponents(library: Library, config: ExperimentConfig) -> None:
+    """Refuse, in one line, an experiment its library cannot play: fewer than two types, a type
+    whose policy is not registered (its plugin not loaded), or an order naming an opponent the
+    library has no pair for.
+
+    Raises:
+        ValueError: what is wrong, and how to mend it.
+    """
+    names = library.names
+    if len(names) < 2:
+        raise ValueError(f"the library holds {len(names)} type(s) ({', '.join(names)}); "
+                         "detection needs two or more")
+    unknown = [name for name in names if name not in OPPONENTS]
+    if unknown:
+        raise ValueError(f"the library's type {unknown[0]!r} is not a registered opponent "
+                         "policy; load the module that registers it with --opponent-plugin")
+    if config.order is not None:
+        order_indices(config.order, names)
+
+
 def _interval_worker(library: Library, config: ExperimentConfig, interval: int, progress: bool,
                      bar_position: int) -> tuple[dict, dict, dict]:
-    load_plugins(config.plugins)  # a spawned process starts with the built-in detectors only
+    # A spawned process starts with the built-in detectors and opponents only.
+    load_plugins((*config.opponent_plugins, *config.plugins))
     return run_interval(library, config, interval, progress=progress, bar_position=bar_position)
 
 
@@ -460,6 +491,7 @@ def run_experiment(
     """
     if workers > 1 and observers:
         raise ValueError("observers (recording) need workers=1")
+    check_opponents(library, config)
     keys = blocks(config)
     if workers <= 1:
         results = [run_interval(library, config, interval, observers=observers,
@@ -470,7 +502,7 @@ def run_experiment(
                                    1 + k % workers)
                        for k, (_, interval) in enumerate(keys)]
             results = [f.result() for f in tqdm(futures, desc="intervals", disable=not progress)]
-    return {"config": asdict(config),
+    return {"config": asdict(config), "opponents": library.names,
             "results": {key: r[0] for (key, _), r in zip(keys, results, strict=True)},
             "steps": {key: r[1] for (key, _), r in zip(keys, results, strict=True)},
             "runs": {key: r[2] for (key, _), r in zip(keys, results, strict=True)}}

@@ -1,9 +1,10 @@
 """The ideal observer's move model: the scripted predators' exact move probabilities.
 
 A reference, like `oracle`: it reads the world's code (`sim.opponents`), which no detector may.
-Given what the prey sees in o_t (its own position and a seen predator's), type tau's policy
-picks one move deterministically and replaces it by a uniformly random move (standby included)
-with probability eps_tau (`greedy_noise` or `circling_noise`), so
+Given what the prey sees in o_t (its own position, a seen predator's, the obstacles), type tau's
+policy picks one move deterministically and replaces it by a uniformly random move (standby
+included) with probability eps_tau (`greedy_noise` or `circling_noise` for the paper's four;
+`sim.opponents.ScriptedTeam`), so
     P_tau(a | o_t) = (1 - eps_tau) [a = tau(o_t)] + eps_tau / 5.
 Scored on the synced planning world's predictions (`detection.planning`), this is the exact
 likelihood of the predator moves the prey saw, up to the float32 rounding of its observations.
@@ -15,10 +16,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sim.actions import N_ACTIONS
 from sim.config import WorldConfig
-from sim.opponents import NOISE_PER_PREDATOR, OPPONENTS, random_move_probability
-from sim.scenario import PREY_POSITION, predator_positions
+from sim.opponents import PredatorView, opponent
+from sim.scenario import PREY_POSITION, obstacle_positions, predator_positions
 
 
 def move_probabilities(obs: np.ndarray, names: Sequence[str], config: WorldConfig) -> np.ndarray:
@@ -26,18 +26,10 @@ def move_probabilities(obs: np.ndarray, names: Sequence[str], config: WorldConfi
     (rows of unseen predators are meaningless and must be masked by the caller).
 
     Args:
-        names: the types, as named in `sim.opponents.OPPONENTS`.
+        names: the types, as registered in `sim.opponents.OPPONENTS`; each must state its
+            move probabilities (`Opponent.move_probabilities`), as the scripted teams do.
     """
     obs = np.asarray(obs, dtype=np.float64)
-    offsets = obs[..., None, PREY_POSITION] - predator_positions(obs)
-    never_random = np.ones((*offsets.shape[:-1], NOISE_PER_PREDATOR))
-    out = []
-    for name in names:
-        if name not in OPPONENTS:
-            raise ValueError(f"the ideal observer knows the scripted policies only, not {name!r}")
-        eps = random_move_probability(name, config)
-        chosen = OPPONENTS[name](offsets, never_random, config)
-        p = np.full((*chosen.shape, N_ACTIONS), eps / N_ACTIONS)
-        np.put_along_axis(p, chosen[..., None], 1.0 - eps + eps / N_ACTIONS, axis=-1)
-        out.append(p)
-    return np.stack(out)
+    positions = np.concatenate([obs[..., None, PREY_POSITION], predator_positions(obs)], axis=-2)
+    view = PredatorView(positions, obstacle_positions(obs))
+    return np.stack([opponent(name).move_probabilities(view, config) for name in names])

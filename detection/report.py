@@ -5,7 +5,10 @@ from __future__ import annotations
 import csv
 import io
 import math
+from collections.abc import Sequence
 from statistics import NormalDist
+
+from detection.schedule import PAPER_ORDER
 
 PAPER_TABLE1 = {
     "bpr-plus": {"4": (-103.9, 73.6), "8": (190.9, 112.3), "10": (376.1, 104.5),
@@ -56,7 +59,8 @@ def table1(results: dict) -> str:
             r = per_interval[i][d]["detection_accuracy"]
             cells.append(f"{r['mean']:.3f} ± {r['std']:.3f}{_ci(r, runs, '.3f')}")
         lines.append(f"| {d} | " + " | ".join(cells) + " |")
-    lines += ["", _length_rule(results["config"]), "", _order_rule(results["config"]), ""]
+    lines += ["", _length_rule(results["config"]), "",
+              _order_rule(results["config"], results.get("opponents", PAPER_ORDER)), ""]
     if "steps" in results:
         lines += _step_table(results["steps"], intervals)
     return "\n".join(lines)
@@ -80,7 +84,7 @@ def _length_rule(config: dict) -> str:
             "of that length, to compare with the paper's column like for like.")
 
 
-def _order_rule(config: dict) -> str:
+def _order_rule(config: dict, opponents: Sequence[str]) -> str:
     """Which order of predator policies the runs played, in one sentence."""
     if config.get("order"):
         return ("Every run switches between the policies in the order given "
@@ -89,6 +93,9 @@ def _order_rule(config: dict) -> str:
         return ("The predators switch every "
                 f"{config['switch_steps']} steps, in a seeded draw per run that never repeats "
                 "a policy twice in a row.")
+    if sorted(opponents) != sorted(set(PAPER_ORDER)):
+        return (f"The library's {len(opponents)} types ({', '.join(opponents)}) switch in a "
+                "seeded draw per run that never repeats a policy twice in a row.")
     return ("Interval 10 plays the paper's switching order (section 4.3: tau_2, tau_3, tau_1, "
             "tau_3, tau_4, tau_1, tau_4, tau_1, tau_3, tau_1); the other intervals a seeded draw "
             "per run that never repeats a policy twice in a row.")

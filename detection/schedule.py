@@ -7,9 +7,31 @@ from collections.abc import Sequence
 
 import numpy as np
 
-PAPER_ORDER = (1, 2, 0, 2, 3, 0, 3, 0, 2, 0)
+PAPER_ORDER = ("horizontal", "clockwise", "vertical", "clockwise", "counterclockwise",
+               "vertical", "counterclockwise", "vertical", "clockwise", "vertical")
 """The paper's switching order at interval 10 (section 4.3): tau_2, tau_3, tau_1, tau_3, tau_4,
-tau_1, tau_4, tau_1, tau_3, tau_1 (0-based indices)."""
+tau_1, tau_4, tau_1, tau_3, tau_1."""
+
+
+def order_indices(order: Sequence[str], names: Sequence[str]) -> tuple[int, ...]:
+    """A switching order of policy names as indices into a library's `names`.
+
+    Raises:
+        ValueError: one line, for a name the library has no pair for.
+    """
+    missing = [name for name in order if name not in names]
+    if missing:
+        raise ValueError(f"the library has no pair for opponent {missing[0]!r}; it has: "
+                         f"{', '.join(names)}")
+    return tuple(list(names).index(name) for name in order)
+
+
+def default_order(interval: int, names: Sequence[str]) -> tuple[int, ...] | None:
+    """The paper's order at interval 10 for a library of exactly the paper's four types (in
+    any order); None (a seeded draw per run) otherwise."""
+    if interval != 10 or sorted(names) != sorted(set(PAPER_ORDER)):
+        return None
+    return order_indices(PAPER_ORDER, names)
 
 
 def random_order(n_segments: int, n_types: int, rng: np.random.Generator) -> list[int]:
@@ -34,14 +56,15 @@ def schedule(
         n_episodes: episodes in the run.
         interval: episodes between switches, >= 1.
         n_types: size of the opponent library.
-        rng: draws the order when none is given and `interval` is not the paper's 10.
-        order: the policies of the successive segments, cycled if too short.
+        rng: draws the order when none is given.
+        order: the policies of the successive segments, cycled if too short (e.g.
+            `default_order`); default a seeded draw that never repeats a policy twice in a row.
     """
     if interval < 1:
         raise ValueError(f"the switching interval must be at least 1, got {interval}")
     n_segments = math.ceil(n_episodes / interval)
     if order is None:
-        order = PAPER_ORDER if interval == 10 else random_order(n_segments, n_types, rng)
+        order = random_order(n_segments, n_types, rng)
     if not order or any(not 0 <= k < n_types for k in order):
         raise ValueError(f"an order names policies 0..{n_types - 1}, got {list(order)}")
     segments = [order[s % len(order)] for s in range(n_segments)]

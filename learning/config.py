@@ -13,7 +13,7 @@ class TrainConfig:
     """Everything that decides what `learning.train.train` computes (stored in the manifest)."""
 
     opponent: str = "vertical"
-    """The predators' policy tau_i to train against (a name in `sim.OPPONENT_NAMES`)."""
+    """The predators' policy tau_i to train against (a registered name: `sim.opponents`)."""
     seed: int = 0
     """Run seed: weights, sampling, the VAE's noise and every world layout derive from it."""
     num_envs: int = 64

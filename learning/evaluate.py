@@ -9,7 +9,7 @@ import numpy as np
 from learning.agent import Agent
 from learning.processes import torch_threads
 from sim.config import DEFAULT_CONFIG, WorldConfig
-from sim.opponents import opponent_index
+from sim.opponents import seed_key
 from sim.vector import VectorPredatorPrey
 
 _EVAL = 7  # spawn-key branch of evaluation world seeds (training uses other branches)
@@ -18,7 +18,7 @@ _EVAL = 7  # spawn-key branch of evaluation world seeds (training uses other bra
 def evaluation_seeds(seed: int, opponent: str, episodes: int) -> list[int]:
     """World seeds of `episodes` evaluation episodes against `opponent` (disjoint branch of the
     seed tree from training's)."""
-    sequence = np.random.SeedSequence(seed, spawn_key=(_EVAL, opponent_index(opponent)))
+    sequence = np.random.SeedSequence(seed, spawn_key=(_EVAL, seed_key(opponent)))
     return [int(s) for s in sequence.generate_state(episodes, np.uint32)]
 
 

@@ -33,7 +33,7 @@ from learning.config import TrainConfig
 from learning.files import atomic_path
 from learning.models import ActorCritic, ModelConfig, OpponentModel, build_models
 from sim.config import DEFAULT_CONFIG, WorldConfig
-from sim.opponents import OPPONENT_NAMES
+from sim.opponents import OPPONENT_NAME
 
 FORMAT_VERSION = 2
 """Version of the on-disk layout; `load_library` accepts only this one (2: the policies read
@@ -73,7 +73,8 @@ class TrainedPair:
 
 @dataclass
 class Library:
-    """Pairs (pi_i, x_i) keyed by opponent name, in `sim.OPPONENT_NAMES` order when complete."""
+    """Pairs (pi_i, x_i) keyed by opponent name, two or more, in library order: the order of
+    `names`, which is the index space of every type the detectors and results number."""
 
     pairs: dict[str, TrainedPair]
     """The trained pairs, keyed by the opponent they answer."""
@@ -186,8 +187,8 @@ def save_library(library: Library, path: str | os.PathLike[str]) -> Path:
 
 def _load_pair(folder: Path, entry: dict[str, Any], world: WorldConfig) -> TrainedPair:
     name = entry["opponent"]
-    if name not in OPPONENT_NAMES:
-        raise ValueError(f"unknown opponent {name!r}")
+    if not isinstance(name, str) or not OPPONENT_NAME.fullmatch(name):
+        raise ValueError(f"opponent name {name!r} is not a policy's name")
     if Path(entry["weights"]).name != entry["weights"]:
         raise ValueError(f"weights file {entry['weights']!r} is not a plain file name")
     file = folder / entry["weights"]

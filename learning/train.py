@@ -13,9 +13,9 @@ into rollouts of `rollout_steps` steps. After each rollout
 
 Randomness: weights from `build_models(seed=...)`; action and z sampling from one
 `torch.Generator`, the VAE's noise and MMD prior samples from another; world layouts from seeds
-derived per batch. All derive from `TrainConfig.seed` and the opponent's index, so a run
-repeated with the same config is bit-identical, and a run resumed from a checkpoint continues
-exactly as if it had not stopped.
+derived per batch. All derive from `TrainConfig.seed` and the opponent (`sim.opponents.seed_key`),
+so a run repeated with the same config is bit-identical, and a run resumed from a checkpoint
+continues exactly as if it had not stopped.
 """
 
 from __future__ import annotations
@@ -41,8 +41,10 @@ from learning.losses import a2c_loss, gae, vae_loss
 from learning.models import build_models
 from learning.processes import worker_pool
 from sim.config import DEFAULT_CONFIG, WorldConfig
-from sim.opponents import OPPONENT_NAMES, opponent_index
+from sim.opponents import OPPONENT_NAMES, opponent, seed_key
+from sim.plugins import load_plugins
 from sim.vector import VectorPredatorPrey
+from sim.worlds import check_opponents
 
 CHECKPOINT_VERSION = 1
 
@@ -58,7 +60,7 @@ def derive_seed(seed: int, *key: int) -> int:
 
 def world_seeds(seed: int, opponent: str, batch: int, num_envs: int) -> list[int]:
     """Seeds of the num_envs worlds of training batch `batch` of the run (seed, opponent)."""
-    sequence = np.random.SeedSequence(seed, spawn_key=(opponent_index(opponent), _WORLDS, batch))
+    sequence = np.random.SeedSequence(seed, spawn_key=(seed_key(opponent), _WORLDS, batch))
     return [int(s) for s in sequence.generate_state(num_envs, np.uint32)]
 
 
@@ -165,7 +167,8 @@ class Trainer:
         if world.episode_steps % config.rollout_steps:
             raise ValueError(f"rollout_steps {config.rollout_steps} must divide the episode "
                              f"length {world.episode_steps}")
-        opponent = opponent_index(config.opponent)
+        opponent(config.opponent)  # a clear error for an unknown name
+        key = seed_key(config.opponent)
         self.config = config
         self.world = world
         self.checkpoint = None if checkpoint is None else Path(checkpoint)
@@ -173,13 +176,13 @@ class Trainer:
         self.progress = progress
         self.bar_position = bar_position
         self.policy, self.model = build_models(config.model, world,
-                                               seed=derive_seed(config.seed, opponent, _INIT))
+                                               seed=derive_seed(config.seed, key, _INIT))
         self.policy_opt = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr,
                                            eps=config.adam_eps)
         self.vae_opt = torch.optim.Adam(self.model.parameters(), lr=config.vae_lr,
                                         eps=config.adam_eps)
-        self.act_gen = torch.Generator().manual_seed(derive_seed(config.seed, opponent, _ACT))
-        self.vae_gen = torch.Generator().manual_seed(derive_seed(config.seed, opponent, _VAE))
+        self.act_gen = torch.Generator().manual_seed(derive_seed(config.seed, key, _ACT))
+        self.vae_gen = torch.Generator().manual_seed(derive_seed(config.seed, key, _VAE))
         self.envs = VectorPredatorPrey(config.num_envs, opponent=config.opponent, config=world)
         steps_per_batch = config.num_envs * world.episode_steps
         self.n_batches = math.ceil(config.total_timesteps / steps_per_batch)
@@ -400,7 +403,7 @@ class Trainer:
                     "entropy": float(np.mean([r.entropy for r in rows])),
                 })
         tail = self.history[-max(1, len(self.history) // 10):]
-        opponent = opponent_index(self.config.opponent)
+        key = seed_key(self.config.opponent)
         return {
             "batches": self.batch,
             "timesteps": self.batch * self.config.num_envs * self.world.episode_steps,
@@ -411,9 +414,9 @@ class Trainer:
             "final_action_accuracy": (float(np.mean([r.action_accuracy for r in tail]))
                                       if tail else None),
             "seeds": {"run": self.config.seed,
-                      "init": derive_seed(self.config.seed, opponent, _INIT),
-                      "act": derive_seed(self.config.seed, opponent, _ACT),
-                      "vae": derive_seed(self.config.seed, opponent, _VAE),
+                      "init": derive_seed(self.config.seed, key, _INIT),
+                      "act": derive_seed(self.config.seed, key, _ACT),
+                      "vae": derive_seed(self.config.seed, key, _VAE),
                       "worlds": "learning.train.world_seeds(run, opponent, batch, num_envs)"},
             "curve": curve,
         }
@@ -439,11 +442,22 @@ def train(
 
 
 def _train_worker(config: TrainConfig, world: WorldConfig, checkpoint: str | None,
-                  progress: bool, position: int
+                  progress: bool, position: int, plugins: tuple[str, ...]
                   ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    load_plugins(plugins)  # a spawned process knows the built-in opponents only
     pair = train(config, world=world, checkpoint=checkpoint, progress=progress,
                  bar_position=position)
     return pair.policy.state_dict(), pair.model.state_dict(), pair.training
+
+
+def reusable(library: Library, config: TrainConfig, opponents: Sequence[str],
+             world: WorldConfig = DEFAULT_CONFIG) -> list[str]:
+    """The opponents whose pair in `library` was trained with exactly `config` (its opponent
+    replaced) in `world`: what `train_library(reuse=library)` takes instead of training."""
+    if library.world != world:
+        return []
+    return [name for name in opponents if name in library.pairs
+            and library.pairs[name].config == replace(config, opponent=name)]
 
 
 def train_library(
@@ -455,11 +469,14 @@ def train_library(
     workers: int = 1,
     progress: bool = True,
     observers: Sequence[Observer] = (),
+    plugins: Sequence[str] = (),
+    reuse: Library | None = None,
 ) -> Library:
     """Train one pair per opponent: `config` with its `opponent` replaced by each name.
 
     The pairs are independent given (config.seed, opponent), so the result does not depend on
-    `workers` (processes training pairs side by side; each uses config.torch_threads threads).
+    `workers` (processes training pairs side by side; each uses config.torch_threads threads),
+    nor on which other opponents are trained beside them.
 
     Args:
         config: hyper-parameters shared by every pair (its `opponent` field is ignored).
@@ -470,33 +487,42 @@ def train_library(
         progress: show progress bars.
         observers: receive every pair's training data (only with workers=1: they live in this
             process).
+        plugins: modules that register the opponents of your own (`sim.plugins`), loaded in
+            every worker process.
+        reuse: a library whose pairs trained with exactly this run's config (seed, steps and
+            every hyper-parameter) and world are taken as they are instead of trained again:
+            training is deterministic, so they are the pairs this run would train.
 
     Returns:
         The library (not yet saved: call `.save(path)`).
     """
+    load_plugins(plugins)
+    check_opponents(opponents, world)
     configs = [replace(config, opponent=name) for name in opponents]
-    for c in configs:
-        opponent_index(c.opponent)
     folder = None if checkpoint_dir is None else Path(checkpoint_dir)
     checkpoints = [None if folder is None else str(folder / f"{c.opponent}.pt") for c in configs]
     if observers and workers > 1:
         raise ValueError("training observers (recording) need workers=1")
+    pairs = {} if reuse is None else {name: reuse.pairs[name] for name in
+                                      reusable(reuse, config, opponents, world)}
+    todo = [(c, p) for c, p in zip(configs, checkpoints, strict=True) if c.opponent not in pairs]
     if workers <= 1:
-        pairs = [train(c, world=world, checkpoint=p, progress=progress, observers=observers)
-                 for c, p in zip(configs, checkpoints, strict=True)]
-        return Library({p.opponent: p for p in pairs}, world)
-    with worker_pool(workers) as pool:
-        futures = [pool.submit(_train_worker, c, world, p, progress, i % workers)
-                   for i, (c, p) in enumerate(zip(configs, checkpoints, strict=True))]
-        results = [f.result() for f in futures]
-    pairs = []
-    for c, (policy_state, model_state, training) in zip(configs, results, strict=True):
-        policy, model = build_models(c.model, world)
-        policy.load_state_dict(policy_state)
-        model.load_state_dict(model_state)
-        pairs.append(TrainedPair(c.opponent, policy.eval(), model.eval(), c, training))
-    return Library({p.opponent: p for p in pairs}, world)
+        for c, p in todo:
+            pairs[c.opponent] = train(c, world=world, checkpoint=p, progress=progress,
+                                      observers=observers)
+    else:
+        with worker_pool(workers) as pool:
+            futures = [pool.submit(_train_worker, c, world, p, progress, i % workers,
+                                   tuple(plugins))
+                       for i, (c, p) in enumerate(todo)]
+            results = [f.result() for f in futures]
+        for (c, _), (policy_state, model_state, training) in zip(todo, results, strict=True):
+            policy, model = build_models(c.model, world)
+            policy.load_state_dict(policy_state)
+            model.load_state_dict(model_state)
+            pairs[c.opponent] = TrainedPair(c.opponent, policy.eval(), model.eval(), c, training)
+    return Library({c.opponent: pairs[c.opponent] for c in configs}, world)
 
 
-__all__ = ["BatchRecord", "Observer", "StepRecord", "Trainer", "derive_seed", "train",
-           "train_library", "world_seeds"]
+__all__ = ["BatchRecord", "Observer", "StepRecord", "Trainer", "derive_seed", "reusable",
+           "train", "train_library", "world_seeds"]

@@ -13,7 +13,7 @@ from gymnasium import spaces
 from sim import rendering, scenario
 from sim.actions import N_ACTIONS, as_actions
 from sim.config import DEFAULT_CONFIG, WorldConfig
-from sim.opponents import OPPONENT_NAMES, opponent_index
+from sim.opponents import opponent_index, opponent_names
 from sim.physics import PhysicsWorld
 from sim.worlds import StepResult, WorldBatch, WorldState
 
@@ -44,7 +44,7 @@ class Snapshot:
     @property
     def opponent(self) -> str:
         """Name of the predators' policy."""
-        return OPPONENT_NAMES[self.world.opponent]
+        return self.world.opponent
 
     @property
     def step(self) -> int:
@@ -173,7 +173,8 @@ class PredatorPreyEnv(OneWorld, gym.Env):
 
     ## Arguments
     - `opponent`: the predators' policy: `vertical`, `horizontal`, `clockwise` or
-      `counterclockwise` (tau_1..tau_4); `reset(options={"opponent": name})` changes it for the
+      `counterclockwise` (tau_1..tau_4), or any policy registered with
+      `sim.opponents.register_opponent`; `reset(options={"opponent": name})` changes it for the
       next episode.
     - `config`: a `sim.config.WorldConfig` with the world's constants (documented with units).
     - `render_mode`: None, `rgb_array` or `rerun` (see Rendering).
@@ -227,7 +228,7 @@ class PredatorPreyEnv(OneWorld, gym.Env):
     @property
     def opponent(self) -> str:
         """Name of the predators' policy in the current (or next) episode."""
-        return OPPONENT_NAMES[self._opponent]
+        return opponent_names()[self._opponent]
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -274,5 +275,5 @@ class PredatorPreyEnv(OneWorld, gym.Env):
         if snapshot.config != self.config:
             raise ValueError("the snapshot was taken in a world with other constants")
         self._batch.load(0, snapshot.world)
-        self._opponent = snapshot.world.opponent
+        self._opponent = opponent_index(snapshot.world.opponent)
         self.np_random = snapshot.generator()

@@ -1,26 +1,120 @@
-"""The paper's four scripted predator policies (section 4.1), vectorised over worlds.
+"""Predator policies: the paper's four scripted teams (section 4.1) and any registered plugin.
 
-All three predators of a world share one policy. A policy maps the prey's position, the predators'
-positions and a block of uniform noise drawn from the world's own generator to one action per
-predator; it never draws random numbers itself, so the same noise gives the same actions.
+All three predators of a world share one policy, an `Opponent` registered by name with
+`@register_opponent` (the paper's four below are registered the same way). A policy is
 
-Actions: 0 up, 1 right, 2 down, 3 left, 4 standby (`sim.actions`).
+- vectorised over worlds: `act(view, noise, config)` maps a `PredatorView` of N worlds to
+  (N, 3) integer actions in 0..4 (0 up, 1 right, 2 down, 3 left, 4 standby; `sim.actions`);
+- given what the predators see: every body's position and the obstacles' (the predators see
+  everything); the bodies' velocities and the predators' own observations on request;
+- seeded by the world: its randomness is `noise`, (N, 3, NOISE_PER_PREDATOR) uniforms in [0, 1)
+  for this step, drawn for the whole episode at reset from the world's own generator. It never
+  draws random numbers itself, so the same noise gives the same actions;
+- stateless: it keeps no memory from one step to the next, so it is reset with every episode
+  and a world's snapshot (`sim.env.Snapshot`) holds everything a fork needs to step exactly as
+  the original.
+
+A policy may also state its move probabilities P(a | view) (`move_probabilities`), which the
+ideal observer (`detection.ideal`) reads; `ScriptedTeam` gives them for the common kind that
+picks one move and replaces it by a uniformly random one with a fixed probability.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import re
 from collections.abc import Callable
+from typing import ClassVar
 
 import numpy as np
 
+from sim import scenario
 from sim.actions import DOWN, LEFT, N_ACTIONS, RIGHT, UP
 from sim.config import WorldConfig
 
-# (offsets (..., 2) from each predator to the prey, noise (..., 2), config) -> actions
-OpponentPolicy = Callable[[np.ndarray, np.ndarray, WorldConfig], np.ndarray]
-
 NOISE_PER_PREDATOR = 2  # uniforms per predator per step: [0] act randomly?, [1] which action
+
+
+class PredatorView:
+    """What a predator policy reads at one step, for a batch of worlds (leading axes `...`).
+
+    Args:
+        positions: (..., 4, 2) the prey's position, then the three predators' (m).
+        obstacles: (..., 2, 2) the two obstacles' positions (m).
+        velocities: (..., 4, 2) the bodies' velocities (m/s), or a function that reads them
+            (called only if a policy asks: reading the physics costs time), or None where they
+            are unknown (the ideal observer reads positions off the prey's observations).
+    """
+
+    __slots__ = ("_velocities", "obstacles", "positions")
+
+    def __init__(self, positions: np.ndarray, obstacles: np.ndarray,
+                 velocities: np.ndarray | Callable[[], np.ndarray] | None = None) -> None:
+        self.positions = positions
+        self.obstacles = obstacles
+        self._velocities = velocities
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """(..., 3, 2) the prey's position minus each predator's (m)."""
+        return self.positions[..., :1, :] - self.positions[..., 1:, :]
+
+    def velocities(self) -> np.ndarray:
+        """(..., 4, 2) the bodies' velocities (m/s), prey first."""
+        if self._velocities is None:
+            raise ValueError("this view of the world holds no velocities (the ideal observer "
+                             "reads positions only)")
+        if callable(self._velocities):
+            self._velocities = self._velocities()
+        return self._velocities
+
+    def observations(self) -> np.ndarray:
+        """(N, 3, 14) float32 the predators' own observations (`scenario.predator_observations`,
+        as `sim.multiagent` hands them to the predator agents)."""
+        return scenario.predator_observations(self.positions, self.velocities(), self.obstacles)
+
+    def __getitem__(self, rows: np.ndarray | slice) -> PredatorView:
+        """The view of some worlds (rows of the first axis)."""
+        velocities = self._velocities
+        if callable(velocities):
+            velocities = self.velocities()
+        return PredatorView(self.positions[rows], self.obstacles[rows],
+                            None if velocities is None else velocities[rows])
+
+    @classmethod
+    def from_offsets(cls, offsets: np.ndarray, obstacles: np.ndarray | None = None
+                     ) -> PredatorView:
+        """A view with the prey at the origin and the predators at -offsets (the paper's four
+        read the offsets only); the obstacles far away unless given."""
+        offsets = np.asarray(offsets, dtype=np.float64)
+        prey = np.zeros((*offsets.shape[:-2], 1, 2))
+        if obstacles is None:
+            obstacles = np.full((*offsets.shape[:-2], 2, 2), 1e3)
+        return cls(np.concatenate([prey, -offsets], axis=-2), obstacles)
+
+
+class Opponent:
+    """A predator team's policy; subclass it, name it and register it (`register_opponent`)."""
+
+    name: ClassVar[str] = ""
+    """The policy's name: what commands, schedules and libraries call it."""
+
+    def act(self, view: PredatorView, noise: np.ndarray, config: WorldConfig) -> np.ndarray:
+        """(N, 3) integer actions of every predator of every world (see the module docstring).
+
+        Args:
+            view: what the predators see now, N worlds.
+            noise: (N, 3, NOISE_PER_PREDATOR) this step's uniforms in [0, 1).
+            config: the world's constants.
+        """
+        raise NotImplementedError
+
+    def move_probabilities(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
+        """(..., 3, 5) P(a | view) of every predator's move, noise integrated out; only
+        policies that know theirs define it (the ideal observer needs it)."""
+        raise ValueError(f"opponent {self.name!r} does not state its move probabilities "
+                         "(the ideal observer needs them)")
 
 
 def _with_noise(actions: np.ndarray, noise: np.ndarray, p_random: float) -> np.ndarray:
@@ -28,6 +122,140 @@ def _with_noise(actions: np.ndarray, noise: np.ndarray, p_random: float) -> np.n
     random_action = (noise[..., 1] * N_ACTIONS).astype(np.int64)
     return np.where(noise[..., 0] < p_random, random_action, actions)
 
+
+class ScriptedTeam(Opponent):
+    """A policy whose every predator picks one move from what it sees (`choose`) and replaces it
+    by a uniformly random move, standby included, with probability eps (noise[..., 0] < eps,
+    the move int(5 * noise[..., 1])), so that
+        P(a | view) = (1 - eps) [a = choose(view)] + eps / 5.
+    """
+
+    def choose(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
+        """(..., 3) int64 the move each predator picks before the random replacement."""
+        raise NotImplementedError
+
+    def random_move_probability(self, config: WorldConfig) -> float:
+        """eps: the probability that a predator replaces its move by a uniformly random one."""
+        raise NotImplementedError
+
+    def act(self, view: PredatorView, noise: np.ndarray, config: WorldConfig) -> np.ndarray:
+        return _with_noise(self.choose(view, config), noise, self.random_move_probability(config))
+
+    def move_probabilities(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
+        eps = self.random_move_probability(config)
+        chosen = self.choose(view, config)
+        p = np.full((*chosen.shape, N_ACTIONS), eps / N_ACTIONS)
+        np.put_along_axis(p, chosen[..., None], 1.0 - eps + eps / N_ACTIONS, axis=-1)
+        return p
+
+
+OPPONENTS: dict[str, Opponent] = {}
+"""Every registered predator policy by name, the paper's four first (tau_1..tau_4), then the
+plugins' in the order they were loaded."""
+
+OPPONENT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
+"""What a policy's name may be: it names a library's weights file."""
+
+
+def register_opponent(cls: type[Opponent]) -> type[Opponent]:
+    """Class decorator: make a predator policy known by its `name` to the world, the trainer,
+    libraries and every command (`--opponent-plugin MODULE` loads the module that does this).
+
+    Raises:
+        ValueError: not an `Opponent` subclass, no name or one that is not a plain file name
+            (it names the library's weights file), or a name already taken by another class.
+    """
+    if not (isinstance(cls, type) and issubclass(cls, Opponent)):
+        raise ValueError(f"{cls!r} is not a subclass of sim.opponents.Opponent")
+    name = getattr(cls, "name", "")
+    if not isinstance(name, str) or not OPPONENT_NAME.fullmatch(name):
+        raise ValueError(f"opponent class {cls.__qualname__} needs a name of letters, digits, "
+                         f"'_' and '-' (got {name!r})")
+    known = OPPONENTS.get(name)
+    where = f"{cls.__module__}.{cls.__qualname__}"
+    if known is not None and f"{type(known).__module__}.{type(known).__qualname__}" != where:
+        raise ValueError(f"an opponent named {name!r} is already registered "
+                         f"({type(known).__module__}.{type(known).__qualname__})")
+    OPPONENTS[name] = cls()
+    return cls
+
+
+def opponent_names() -> tuple[str, ...]:
+    """Every registered policy's name, in registration order."""
+    return tuple(OPPONENTS)
+
+
+def opponent(name: str) -> Opponent:
+    """The registered policy `name`; a clear ValueError for an unknown name."""
+    try:
+        return OPPONENTS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown opponent policy {name!r}; known: {', '.join(OPPONENTS)} "
+                         "(others come with --opponent-plugin MODULE)") from None
+
+
+def opponent_index(name: str) -> int:
+    """Index of a policy in `opponent_names()` (in this process: the worlds' own numbering);
+    a clear ValueError for an unknown name."""
+    opponent(name)
+    return opponent_names().index(name)
+
+
+def seed_key(name: str) -> int:
+    """The number of policy `name` in seed trees (`numpy.random.SeedSequence` spawn keys): the
+    paper's four keep their indices 0..3, any other name a number derived from the name alone,
+    so seeds never depend on which plugins a process loaded, or in which order."""
+    if name in OPPONENT_NAMES:
+        return OPPONENT_NAMES.index(name)
+    return int.from_bytes(hashlib.sha256(name.encode()).digest()[:8], "big")
+
+
+def predator_actions(
+    opponent_ids: np.ndarray | int, view: PredatorView, noise: np.ndarray, config: WorldConfig
+) -> np.ndarray:
+    """Actions of every predator of every world, each world by its own policy.
+
+    Args:
+        opponent_ids: (N,) index into `opponent_names()` of each world's policy, or one int.
+        view: what the predators of the N worlds see now.
+        noise: (N, 3, NOISE_PER_PREDATOR) uniforms in [0, 1) for this step.
+        config: the world's constants.
+
+    Returns:
+        (N, 3) int64 actions.
+
+    Raises:
+        ValueError: a policy returned actions of another shape, not integers, or out of 0..4.
+    """
+    policies = list(OPPONENTS.values())
+    if isinstance(opponent_ids, int | np.integer):
+        return _checked(policies[opponent_ids], view, noise, config)
+    actions = np.empty(noise.shape[:2], dtype=np.int64)
+    for k in np.unique(opponent_ids).tolist():
+        rows = opponent_ids == k
+        actions[rows] = _checked(policies[k], view[rows], noise[rows], config)
+    return actions
+
+
+def _checked(policy: Opponent, view: PredatorView, noise: np.ndarray,
+             config: WorldConfig) -> np.ndarray:
+    actions = np.asarray(policy.act(view, noise, config))
+    shape = noise.shape[:2]
+    if actions.shape != shape or actions.dtype.kind not in "iu" or (
+            actions.size and not 0 <= int(actions.min()) <= int(actions.max()) < N_ACTIONS):
+        raise ValueError(f"opponent {policy.name!r} returned actions of shape {actions.shape} "
+                         f"and dtype {actions.dtype} (values {_span(actions)}); a policy "
+                         f"returns {shape} integers in 0..{N_ACTIONS - 1}")
+    return actions.astype(np.int64, copy=False)
+
+
+def _span(actions: np.ndarray) -> str:
+    if not actions.size or actions.dtype.kind not in "iufb":
+        return "none"
+    return f"{actions.min()}..{actions.max()}"
+
+
+# The paper's four (section 4.1) ------------------------------------------------------------
 
 _AXIS_MOVES = np.array([DOWN, UP, LEFT, RIGHT])  # [2 * horizontal + towards positive]
 
@@ -37,95 +265,73 @@ def _axis_action(dx: np.ndarray, dy: np.ndarray, horizontal: np.ndarray) -> np.n
     return _AXIS_MOVES[horizontal * 2 + (np.where(horizontal, dx, dy) > 0)]
 
 
-def vertical(offsets: np.ndarray, noise: np.ndarray, config: WorldConfig) -> np.ndarray:
+class _Greedy(ScriptedTeam):
+    def random_move_probability(self, config: WorldConfig) -> float:
+        return config.greedy_noise
+
+
+@register_opponent
+class Vertical(_Greedy):
     """tau_1, vertical-priority pursuit: close the vertical distance first, by moving up or down;
-    once it is below `align_threshold`, move left or right towards the prey."""
-    dx, dy = offsets[..., 0], offsets[..., 1]
-    actions = _axis_action(dx, dy, np.abs(dy) <= config.align_threshold)
-    return _with_noise(actions, noise, config.greedy_noise)
+    once it is below `align_threshold`, move left or right towards the prey. Random moves with
+    probability `greedy_noise`."""
+
+    name = "vertical"
+
+    def choose(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
+        offsets = view.offsets
+        dx, dy = offsets[..., 0], offsets[..., 1]
+        return _axis_action(dx, dy, np.abs(dy) <= config.align_threshold)
 
 
-def horizontal(offsets: np.ndarray, noise: np.ndarray, config: WorldConfig) -> np.ndarray:
-    """tau_2, horizontal-priority pursuit: close the horizontal distance first, by moving left or
-    right; once it is below `align_threshold`, move up or down towards the prey."""
-    dx, dy = offsets[..., 0], offsets[..., 1]
-    actions = _axis_action(dx, dy, np.abs(dx) > config.align_threshold)
-    return _with_noise(actions, noise, config.greedy_noise)
+@register_opponent
+class Horizontal(_Greedy):
+    """tau_2, horizontal-priority pursuit: close the horizontal distance first, by moving left
+    or right; once it is below `align_threshold`, move up or down towards the prey. Random moves
+    with probability `greedy_noise`."""
+
+    name = "horizontal"
+
+    def choose(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
+        offsets = view.offsets
+        dx, dy = offsets[..., 0], offsets[..., 1]
+        return _axis_action(dx, dy, np.abs(dx) > config.align_threshold)
 
 
-def _circling(
-    offsets: np.ndarray, noise: np.ndarray, config: WorldConfig, sign: float
-) -> np.ndarray:
-    # Heading: the line to the prey turned by the circling angle; the closest of the four moves.
-    angle = sign * math.radians(config.circling_angle_deg)
-    c, s = math.cos(angle), math.sin(angle)
-    dx, dy = offsets[..., 0], offsets[..., 1]
-    hx, hy = c * dx - s * dy, s * dx + c * dy
-    actions = _axis_action(hx, hy, np.abs(hx) > np.abs(hy))
-    return _with_noise(actions, noise, config.circling_noise)
+class _Circling(ScriptedTeam):
+    sign: ClassVar[float]
+
+    def random_move_probability(self, config: WorldConfig) -> float:
+        return config.circling_noise
+
+    def choose(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
+        # Heading: the line to the prey turned by the circling angle; the closest of the moves.
+        angle = self.sign * math.radians(config.circling_angle_deg)
+        c, s = math.cos(angle), math.sin(angle)
+        offsets = view.offsets
+        dx, dy = offsets[..., 0], offsets[..., 1]
+        hx, hy = c * dx - s * dy, s * dx + c * dy
+        return _axis_action(hx, hy, np.abs(hx) > np.abs(hy))
 
 
-def clockwise(offsets: np.ndarray, noise: np.ndarray, config: WorldConfig) -> np.ndarray:
+@register_opponent
+class Clockwise(_Circling):
     """tau_3, clockwise pursuit: spiral in on the prey while orbiting it clockwise, so that a
     predator's moves come in the sequence right, down, left, up. Takes a random action with
     probability `circling_noise`, so it is more random than tau_1 and tau_2."""
-    return _circling(offsets, noise, config, +1.0)
+
+    name = "clockwise"
+    sign = +1.0
 
 
-def counterclockwise(offsets: np.ndarray, noise: np.ndarray, config: WorldConfig) -> np.ndarray:
+@register_opponent
+class Counterclockwise(_Circling):
     """tau_4, counterclockwise pursuit: as tau_3, orbiting the other way, so that the moves come
     in the sequence left, down, right, up."""
-    return _circling(offsets, noise, config, -1.0)
+
+    name = "counterclockwise"
+    sign = -1.0
 
 
-OPPONENTS: dict[str, OpponentPolicy] = {
-    "vertical": vertical,
-    "horizontal": horizontal,
-    "clockwise": clockwise,
-    "counterclockwise": counterclockwise,
-}
-"""The opponent library T, in the paper's order tau_1..tau_4."""
-
-OPPONENT_NAMES: tuple[str, ...] = tuple(OPPONENTS)
-
-_RANDOM_MOVE = {"vertical": "greedy_noise", "horizontal": "greedy_noise",
-                "clockwise": "circling_noise", "counterclockwise": "circling_noise"}
-
-
-def random_move_probability(name: str, config: WorldConfig) -> float:
-    """The probability that a predator of policy `name` replaces its move by a uniformly random
-    one (what `_with_noise` is given): `greedy_noise` or `circling_noise`."""
-    opponent_index(name)  # a clear error for an unknown name
-    return float(getattr(config, _RANDOM_MOVE[name]))
-
-
-def opponent_index(name: str) -> int:
-    """Index of a policy in `OPPONENT_NAMES`; a clear ValueError for an unknown name."""
-    try:
-        return OPPONENT_NAMES.index(name)
-    except ValueError:
-        known = ", ".join(OPPONENT_NAMES)
-        raise ValueError(f"unknown opponent policy {name!r}; known: {known}") from None
-
-
-def predator_actions(
-    opponent: np.ndarray | int, offsets: np.ndarray, noise: np.ndarray, config: WorldConfig
-) -> np.ndarray:
-    """Actions of every predator of every world.
-
-    Args:
-        opponent: (N,) index into `OPPONENT_NAMES` of each world's policy, or one int for all.
-        offsets: (N, 3, 2) prey position minus each predator's position (m).
-        noise: (N, 3, NOISE_PER_PREDATOR) uniforms in [0, 1) for this step.
-        config: the world's constants.
-
-    Returns:
-        (N, 3) int64 actions.
-    """
-    if isinstance(opponent, int):
-        return OPPONENTS[OPPONENT_NAMES[opponent]](offsets, noise, config)
-    actions = np.empty(offsets.shape[:2], dtype=np.int64)
-    for k in np.unique(opponent).tolist():
-        rows = opponent == k
-        actions[rows] = OPPONENTS[OPPONENT_NAMES[k]](offsets[rows], noise[rows], config)
-    return actions
+OPPONENT_NAMES: tuple[str, ...] = ("vertical", "horizontal", "clockwise", "counterclockwise")
+"""The paper's opponent library T, in its order tau_1..tau_4: the default library's types."""

@@ -20,7 +20,7 @@ from gymnasium.vector.utils import batch_space
 from sim import scenario
 from sim.actions import N_ACTIONS, as_actions
 from sim.config import DEFAULT_CONFIG, WorldConfig
-from sim.opponents import OPPONENT_NAMES, opponent_index
+from sim.opponents import opponent_index, opponent_names
 from sim.physics import N_PREDATORS
 from sim.worlds import WorldBatch
 
@@ -84,7 +84,8 @@ class VectorPredatorPrey(VectorEnv):
     @property
     def opponents(self) -> list[str]:
         """Each world's opponent policy."""
-        return [OPPONENT_NAMES[k] for k in self._opponents]
+        names = opponent_names()
+        return [names[k] for k in self._opponents]
 
     def reset(
         self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None

@@ -7,13 +7,21 @@ is a batch of one, so a world's trajectory does not depend on how many worlds sh
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from sim import scenario
+from sim.actions import STANDBY
 from sim.config import WorldConfig
-from sim.opponents import NOISE_PER_PREDATOR, predator_actions
+from sim.opponents import (
+    NOISE_PER_PREDATOR,
+    PredatorView,
+    opponent_index,
+    opponent_names,
+    predator_actions,
+)
 from sim.physics import N_PREDATORS, PhysicsWorld, SolverHistory, freeze_arrays
 
 
@@ -27,7 +35,8 @@ class WorldState:
     touching: np.ndarray
     noise: np.ndarray
     """(episode_steps, 3, NOISE_PER_PREDATOR) the predators' uniforms for the whole episode."""
-    opponent: int
+    opponent: str
+    """The predators' policy (a name in `sim.opponents.OPPONENTS`)."""
     step: int
     history: SolverHistory | None = None
     """How the Pymunk space reached this state (its cached contacts and broad phase, which the
@@ -73,11 +82,13 @@ class WorldBatch:
         """Steps taken in the current episode; all worlds of a batch share it."""
 
     def reset_world(self, i: int, rng: np.random.Generator, opponent: int) -> None:
-        """Start a new episode in world i with draws from `rng`: the layout, then the noise."""
+        """Start a new episode in world i with draws from `rng`: the layout, then the noise;
+        `opponent` indexes `sim.opponents.opponent_names()`."""
         agents, obstacles = scenario.sample_layout(rng, self.config)
         noise = rng.random(self.noise.shape[1:])
         self.load(i, WorldState(agents, np.zeros_like(agents), obstacles,
-                                np.zeros(N_PREDATORS, dtype=bool), noise, opponent, 0))
+                                np.zeros(N_PREDATORS, dtype=bool), noise,
+                                opponent_names()[opponent], 0))
 
     def load(self, i: int, state: WorldState) -> None:
         """Put world i in a state: a fresh Pymunk space built from its arrays or, when the state
@@ -93,7 +104,7 @@ class WorldBatch:
         self.prey_velocity[i] = state.agent_velocities[0]
         self.obstacle_positions[i] = state.obstacle_positions
         self.noise[i] = state.noise
-        self.opponent[i] = state.opponent
+        self.opponent[i] = opponent_index(state.opponent)
         self._shared_opponent = None
         self.t = state.step
 
@@ -108,7 +119,7 @@ class WorldBatch:
         world = self.worlds[i]
         return WorldState(world.agent_positions(), world.agent_velocities(),
                           self.obstacle_positions[i], world.touching, self.noise[i],
-                          int(self.opponent[i]), self.t, world.history())
+                          opponent_names()[self.opponent[i]], self.t, world.history())
 
     def observe(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 14) prey observations and (N, 3) vision of the current positions."""
@@ -119,9 +130,12 @@ class WorldBatch:
 
     def predator_observations(self) -> np.ndarray:
         """(N, 3, 14) the predators' own observations now (see `scenario.predator_observations`)."""
-        velocities = np.array([w.agent_velocities() for w in self.worlds])
-        return scenario.predator_observations(self.agent_positions, velocities,
+        return scenario.predator_observations(self.agent_positions, self.velocities(),
                                               self.obstacle_positions)
+
+    def velocities(self) -> np.ndarray:
+        """(N, 4, 2) every body's velocity now, read from the physics."""
+        return np.array([w.agent_velocities() for w in self.worlds])
 
     def step(self, prey_actions: np.ndarray, actions: np.ndarray | None = None) -> StepResult:
         """Advance every world by one step with the prey's (N,) actions.
@@ -132,12 +146,12 @@ class WorldBatch:
         config = self.config
         if actions is None:
             t = min(self.t, config.episode_steps - 1)
-            offsets = self.agent_positions[:, :1] - self.agent_positions[:, 1:]
+            view = PredatorView(self.agent_positions, self.obstacle_positions, self.velocities)
             if self._shared_opponent is None:  # one policy for all worlds is the common case
                 first = int(self.opponent[0])
                 self._shared_opponent = first if (self.opponent == first).all() else -1
             opponent = self.opponent if self._shared_opponent < 0 else self._shared_opponent
-            actions = predator_actions(opponent, offsets, self.noise[:, t], config)
+            actions = predator_actions(opponent, view, self.noise[:, t], config)
         targets = scenario.target_velocities(prey_actions, actions, config)
 
         hits, flat = [], []
@@ -154,3 +168,25 @@ class WorldBatch:
         obs, seen = self.observe()
         return StepResult(obs, scenario.rewards(collisions), self.t >= config.episode_steps,
                           actions, collisions, seen)
+
+
+def check_opponents(names: Sequence[str], config: WorldConfig, steps: int = 5) -> None:
+    """Play each policy a few steps in two seeded worlds, so that an unknown name, or a plugin
+    that returns actions of another shape or out of range, fails in one line before a command
+    has computed or written anything (the world checks every step's actions too).
+
+    Raises:
+        ValueError: the first policy that cannot be played, and why.
+    """
+    twice = sorted({name for name in names if list(names).count(name) > 1})
+    if twice:
+        raise ValueError(f"opponent {twice[0]!r} is named twice")
+    batch = WorldBatch(config, 2)
+    rng = np.random.default_rng(0)
+    standby = np.full(2, STANDBY)
+    for name in names:
+        k = opponent_index(name)
+        for i in range(2):
+            batch.reset_world(i, rng, k)
+        for _ in range(min(steps, config.episode_steps)):
+            batch.step(standby)

@@ -57,8 +57,8 @@ def untrained_library(tmp_path_factory: pytest.TempPathFactory) -> tuple[Library
 def forget_plugins():
     """The test starts and ends with the built-in detectors, as a new `bayeslab` process
     would: what a plugin registers is forgotten afterwards."""
-    from detection import plugins
     from detection.detectors import DETECTORS
+    from sim import plugins
 
     detectors = dict(DETECTORS)
     yield

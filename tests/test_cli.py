@@ -198,7 +198,7 @@ def test_an_error_inside_a_plugin_shows_its_traceback_and_names_the_plugin(tmp_p
     assert bayeslab.main(argv) == 1
     err = capsys.readouterr().err
     assert "Traceback" in err and "in update" in err
-    assert err.strip().splitlines()[-1] == (f"bayeslab: error in detector plugin {str(plugin)!r}: "
+    assert err.strip().splitlines()[-1] == (f"bayeslab: error in plugin {str(plugin)!r}: "
                                             "a bug in my update")
     # Bad input keeps its one line, and --debug shows the traceback of that too.
     assert bayeslab.main(["evaluate", "--runs", "1", "--order", "nobody"]) == 2

@@ -169,11 +169,20 @@ def test_bpr_plus_counts_episodes_no_model_explains(models):
 
 
 def test_schedule_paper_order_and_seeded_draws():
-    from detection.schedule import PAPER_ORDER, schedule
+    from detection.schedule import default_order, order_indices, schedule
 
     rng = np.random.default_rng(0)
-    paper = schedule(100, 10, 4, rng)
-    assert paper[::10].tolist() == list(PAPER_ORDER) and (paper[:10] == 1).all()
+    names = ["vertical", "horizontal", "clockwise", "counterclockwise"]
+    paper = schedule(100, 10, 4, rng, order=default_order(10, names))
+    # Section 4.3: tau_2, tau_3, tau_1, tau_3, tau_4, tau_1, tau_4, tau_1, tau_3, tau_1.
+    assert paper[::10].tolist() == [1, 2, 0, 2, 3, 0, 3, 0, 2, 0] and (paper[:10] == 1).all()
+    # Types are named: a library in another order plays the same policies.
+    reordered = ["clockwise", "vertical", "counterclockwise", "horizontal"]
+    again = schedule(100, 10, 4, rng, order=default_order(10, reordered))
+    assert [reordered[k] for k in again] == [names[k] for k in paper]
+    assert default_order(4, names) is None and default_order(10, [*names, "ambush"]) is None
+    with pytest.raises(ValueError, match="no pair for opponent 'ambush'"):
+        order_indices(["vertical", "ambush"], names)
     a = schedule(100, 4, 4, np.random.default_rng(5))
     b = schedule(100, 4, 4, np.random.default_rng(5))
     assert np.array_equal(a, b) and len(a) == 100

@@ -80,7 +80,7 @@ def test_cli_bad_input_is_one_line_and_nonzero(tmp_path, capsys):
     assert exit_info.value.code == 2
     assert bayeslab.main(["evaluate", "--order", "vertical,diagonal", "--out",
                           str(tmp_path)]) == 2
-    assert "unknown opponent policy 'diagonal'" in capsys.readouterr().err
+    assert "the library has no pair for opponent 'diagonal'" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:
         bayeslab.main(["evaluate", "--reward-likelihood", "tobit", "--out", str(tmp_path)])
     assert exit_info.value.code == 2

@@ -532,9 +532,9 @@ def test_library_refuses_corrupt_or_mismatched(tmp_path):
     _edit_manifest(path, lambda m: m["pairs"][0].update(weights="../good/vertical.safetensors"))
     _refused(path, "not a plain file name")
 
-    path = fresh("opponent")
-    _edit_manifest(path, lambda m: m["pairs"][0].update(opponent="diagonal"))
-    _refused(path, "unknown opponent")
+    path = fresh("opponent")  # any policy's name loads (a plugin's too); a path does not
+    _edit_manifest(path, lambda m: m["pairs"][0].update(opponent="../diagonal"))
+    _refused(path, "'../diagonal' is not a policy's name")
 
     assert load_library(good).names == ["vertical", "clockwise"]
 

@@ -33,7 +33,8 @@ def test_each_named_slice_reads_its_quantity_from_the_world():
     agents = np.array([[0.5, -0.25], [1.5, -0.25], [-3.2, 3.3], [0.5, 1.1]])
     obstacles = np.array([[-2.0, -2.5], [2.6, 2.4]])
     noise = np.zeros((config.episode_steps, 3, 2))
-    state = WorldState(agents, np.zeros((4, 2)), obstacles, np.zeros(3, dtype=bool), noise, 0, 0)
+    state = WorldState(agents, np.zeros((4, 2)), obstacles, np.zeros(3, dtype=bool), noise,
+                       "vertical", 0)
     env.restore(replace(env.snapshot(), world=state))
     obs, _, _, _, info = env.step(RIGHT)  # the prey moves, so its velocity is not zero
 

@@ -1,18 +1,24 @@
-"""Each scripted predator policy does what its name says."""
+"""Each scripted predator policy does what its name says; policies of your own register."""
 
 import numpy as np
 import pytest
 
 import sim
 from sim.actions import DOWN, LEFT, RIGHT, STANDBY, UP
-from sim.opponents import OPPONENTS, predator_actions, random_move_probability
+from sim.opponents import OPPONENTS, PredatorView, predator_actions
 
 CONFIG = sim.DEFAULT_CONFIG
 QUIET = np.full((1, 3, 2), 0.999)  # noise that never triggers a random action
 
 
+def policy(name: str):
+    """The paper's policy `name` as a function of offsets (all it reads) and noise."""
+    return lambda offsets, noise, config: OPPONENTS[name].act(
+        PredatorView.from_offsets(offsets), noise, config)
+
+
 def act(name: str, offsets) -> list[int]:
-    return OPPONENTS[name](np.array(offsets, dtype=float)[None], QUIET, CONFIG)[0].tolist()
+    return policy(name)(np.array(offsets, dtype=float)[None], QUIET, CONFIG)[0].tolist()
 
 
 def test_vertical_closes_vertical_distance_first():
@@ -31,8 +37,8 @@ def test_circling_policies_cycle_in_their_orders():
     # from it to the prey). The heading is the line to the prey turned by the circling angle,
     # so for any angle in (0, 90) degrees the diagonal's move is the axis on the turned side.
     around = [[-1.0, -1.0], [-1.0, 1.0], [1.0, 1.0], [1.0, -1.0]]
-    cw = OPPONENTS["clockwise"](np.array(around)[None], np.full((1, 4, 2), 0.999), CONFIG)
-    ccw = OPPONENTS["counterclockwise"](np.array(around)[None], np.full((1, 4, 2), 0.999), CONFIG)
+    cw = policy("clockwise")(np.array(around)[None], np.full((1, 4, 2), 0.999), CONFIG)
+    ccw = policy("counterclockwise")(np.array(around)[None], np.full((1, 4, 2), 0.999), CONFIG)
     # Clockwise: north-east -> down, south-east -> left, south-west -> up, north-west -> right.
     assert cw[0].tolist() == [DOWN, LEFT, UP, RIGHT]
     # Counterclockwise: north-east -> left, south-east -> up, south-west -> right, north-west
@@ -51,7 +57,7 @@ def _orbit_and_randomness(name: str, episodes: int = 8) -> tuple[float, float]:
             p = env.world.positions()
             offsets = p[:1] - p[1:4]
             _, _, _, _, info = env.step(4)
-            quiet = OPPONENTS[name](offsets[None], np.full((1, 3, 2), 0.999), CONFIG)[0]
+            quiet = policy(name)(offsets[None], np.full((1, 3, 2), 0.999), CONFIG)[0]
             random_moves += int((quiet != info["predator_actions"]).sum())
             moves += 3
             r = env.world.positions()[1:4] - env.world.positions()[0]
@@ -95,9 +101,10 @@ def test_mixed_opponents_in_one_batch_match_separate_batches(rng):
     offsets = rng.normal(size=(8, 3, 2))
     noise = rng.random((8, 3, 2))
     opponent = np.array([0, 1, 2, 3, 3, 2, 1, 0])
-    mixed = predator_actions(opponent, offsets, noise, CONFIG)
+    view = PredatorView.from_offsets(offsets)
+    mixed = predator_actions(opponent, view, noise, CONFIG)
     for i in range(8):
-        alone = predator_actions(opponent[i : i + 1], offsets[i : i + 1], noise[i : i + 1], CONFIG)
+        alone = predator_actions(opponent[i : i + 1], view[i : i + 1], noise[i : i + 1], CONFIG)
         assert np.array_equal(mixed[i], alone[0])
 
 
@@ -106,8 +113,8 @@ def test_random_move_probability_is_the_one_each_policy_uses():
     its policy (the ideal observer's move model reads this number)."""
     config = CONFIG
     offsets = np.array([[[0.0, 2.0]]])  # the prey straight above: every policy moves up or
-    for name, policy in OPPONENTS.items():  # turns from up; the random draw picks standby
-        p = random_move_probability(name, config)
-        chosen = policy(offsets, np.array([[[p + 1e-9, 0.99]]]), config)[0, 0]
-        random = policy(offsets, np.array([[[p - 1e-9, 0.99]]]), config)[0, 0]
+    for name in OPPONENTS:  # turns from up; the random draw picks standby
+        p = OPPONENTS[name].random_move_probability(config)
+        chosen = policy(name)(offsets, np.array([[[p + 1e-9, 0.99]]]), config)[0, 0]
+        random = policy(name)(offsets, np.array([[[p - 1e-9, 0.99]]]), config)[0, 0]
         assert random == STANDBY != chosen, name

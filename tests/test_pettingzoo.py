@@ -63,7 +63,7 @@ def hand_snapshot(agent_positions: list[list[float]]) -> Snapshot:
     """A world at rest, nobody touching, obstacles at (-3, -3) and (3, -3), at step 0."""
     world = WorldState(np.array(agent_positions, dtype=float), np.zeros((4, 2)),
                        np.array([[-3.0, -3.0], [3.0, -3.0]]), np.zeros(3, dtype=bool),
-                       np.zeros((STEPS, 3, NOISE_PER_PREDATOR)), 0, 0)
+                       np.zeros((STEPS, 3, NOISE_PER_PREDATOR)), "vertical", 0)
     rng_state = pickle.dumps(np.random.default_rng(0).bit_generator.state)
     return Snapshot(DEFAULT_CONFIG, world, rng_state)
 

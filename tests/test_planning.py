@@ -183,7 +183,7 @@ def _joint_episode(unseen_start: list[list[float]], unseen_actions: np.ndarray) 
     agents = np.array([[0.0, 0.0], [0.9, 0.2], *unseen_start])
     obstacles = np.array([[-1.5, -1.5], [1.5, -1.8]])
     vec.batch.load(0, WorldState(agents, np.zeros((4, 2)), obstacles, np.zeros(3, dtype=bool),
-                                 np.zeros((100, 3, 2)), 0, 0))
+                                 np.zeros((100, 3, 2)), "vertical", 0))
     rng = np.random.default_rng(7)
     prey = np.where(rng.random(100) < 0.7, STANDBY, rng.integers(4, size=100))
     seen_predator = rng.integers(5, size=100)

@@ -19,7 +19,7 @@ from detection.detectors import (
     register,
 )
 from detection.experiment import ExperimentConfig, run_experiment
-from detection.plugins import load_plugins
+from sim.plugins import load_plugins
 
 EXAMPLE = str(Path(__file__).parent / "plugins" / "forgetful_omega.py")
 
@@ -130,7 +130,8 @@ def test_the_experiment_runs_on_one_thread_however_it_is_called(untrained_librar
 def test_a_plugin_detector_plays_in_the_experiment_with_hand_worked_numbers(untrained_library):
     lib, _ = untrained_library
     # Interval 2 over types 0, 1, 0, 1: tau_1 in half of the 8 episodes.
-    config = ExperimentConfig(runs=2, intervals=(2,), episodes=8, seed=3, order=(0, 1),
+    config = ExperimentConfig(runs=2, intervals=(2,), episodes=8, seed=3,
+                              order=("vertical", "horizontal"),
                               detectors=("first-type", "oracle"),
                               plugins=("tests.plugins.first_type",))
     result = run_experiment(lib, config, progress=False)
@@ -153,12 +154,12 @@ def test_worker_processes_load_the_plugin_and_give_the_results_of_one(untrained_
 
 def test_missing_plugins_are_one_line(tmp_path, capsys):
     for plugin in ("no_such_module_here", str(tmp_path / "missing.py")):
-        with pytest.raises(ValueError, match="cannot load detector plugin") as info:
+        with pytest.raises(ValueError, match="cannot load plugin") as info:
             load_plugins([plugin])
         assert "\n" not in str(info.value)
         assert bayeslab.main(["evaluate", "--plugin", plugin, "--out", str(tmp_path)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "cannot load detector plugin" in err[0]
+        assert len(err) == 1 and "cannot load plugin" in err[0]
     assert bayeslab.main(["evaluate", "--detectors", "nope", "--out", str(tmp_path)]) == 2
     assert "unknown detector 'nope'" in capsys.readouterr().err
 

@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from sim import OPPONENT_NAMES, PredatorPreyEnv
 from sim.actions import N_ACTIONS
+from sim.opponents import opponent as registered_opponent
 
 RANDOM_POLICY = "random"
 """`--policy` value of the uniformly random prey (no library needed)."""
@@ -44,6 +45,32 @@ def positive_int(text: str) -> int:
 def seed_int(text: str) -> int:
     """argparse type of a seed: an integer of at least 0, as `numpy.random.SeedSequence` takes."""
     return _int_from(text, 0)
+
+
+def add_opponent_plugin_argument(parser: argparse.ArgumentParser) -> None:
+    """Add `--opponent-plugin MODULE` (repeatable) to a command that plays opponents."""
+    parser.add_argument("--opponent-plugin", action="append", default=[], metavar="MODULE",
+                        help="a module (dotted name, or a .py file) that registers predator "
+                             "policies of your own with sim.opponents.register_opponent; "
+                             "loaded in every worker process; repeatable")
+
+
+def load_opponent_plugins(args: argparse.Namespace, *names: str) -> tuple[str, ...]:
+    """Load the --opponent-plugin modules and play every policy named a few steps
+    (`sim.worlds.check_opponents`): an unknown name or a policy that returns bad actions ends
+    here, in one line, before anything is computed or written.
+
+    Returns:
+        The plugins, for the worker processes.
+    """
+    from sim import DEFAULT_CONFIG
+    from sim.plugins import load_plugins
+    from sim.worlds import check_opponents
+
+    plugins = tuple(getattr(args, "opponent_plugin", ()))
+    load_plugins(plugins)
+    check_opponents(names, DEFAULT_CONFIG)
+    return plugins
 
 
 def default_record_path(opponent: str, seed: int, policy: str = RANDOM_POLICY) -> Path:
@@ -120,7 +147,7 @@ def record(opponent: str, episodes: int, seed: int, out: str | Path | None = Non
     episodes.
 
     Args:
-        opponent: the predators' policy (one of `sim.OPPONENT_NAMES`).
+        opponent: the predators' policy (a registered name: `sim.opponents`).
         episodes: number of episodes (at least 1).
         seed: seed of the layouts, the predators' noise and the random prey's actions.
         out: the `.rrd` file; `default_record_path(opponent, seed, policy)` if None.
@@ -142,10 +169,7 @@ def record(opponent: str, episodes: int, seed: int, out: str | Path | None = Non
 
     if episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {episodes}")
-    for what, name, known in (("opponent", opponent, OPPONENT_NAMES),
-                              ("policy", policy, (RANDOM_POLICY, *OPPONENT_NAMES))):
-        if name not in known:
-            raise ValueError(f"unknown {what} {name!r}; expected one of {', '.join(known)}")
+    registered_opponent(opponent)  # a one-line error for an unknown name
     path = _rrd_path(out if out is not None else default_record_path(opponent, seed, policy),
                      "--out")
 
@@ -168,6 +192,7 @@ def record(opponent: str, episodes: int, seed: int, out: str | Path | None = Non
 
 
 def _record(args: argparse.Namespace) -> int:
+    load_opponent_plugins(args, args.opponent)
     path = record(args.opponent, args.episodes, args.seed, args.out, args.prefix,
                   policy=args.policy, library=args.library, argv=args.argv)
     prey = ("a uniformly random prey" if args.policy == RANDOM_POLICY
@@ -195,10 +220,12 @@ def add_record_parser(subparsers: argparse._SubParsersAction) -> None:
         description="Record seeded rollouts of the world into a rerun .rrd file, without a "
                     "viewer. The prey plays a response policy of a trained library (greedily) "
                     "or, with --policy random, uniformly random actions seeded by --seed.")
-    rec.add_argument("--opponent", choices=OPPONENT_NAMES, default=OPPONENT_NAMES[0],
-                     help="the predators' policy (default: %(default)s)")
-    rec.add_argument("--policy", choices=(RANDOM_POLICY, *OPPONENT_NAMES),
-                     default=RANDOM_POLICY,
+    rec.add_argument("--opponent", default=OPPONENT_NAMES[0],
+                     help="the predators' policy: one of the paper's four "
+                          f"({', '.join(OPPONENT_NAMES)}) or of --opponent-plugin "
+                          "(default: %(default)s)")
+    add_opponent_plugin_argument(rec)
+    rec.add_argument("--policy", default=RANDOM_POLICY,
                      help="the prey's policy: a library response policy, named after the "
                           "predator policy it answers, or random (default: %(default)s)")
     rec.add_argument("--library", metavar="PATH", default=None,

@@ -23,7 +23,14 @@ from detection.detectors import DETECTORS
 from detection.report import block_order, confidence_interval
 from learning.files import atomic_path
 
-TAU_LABELS = ("tau_1 vertical", "tau_2 horizontal", "tau_3 clockwise", "tau_4 counterclockwise")
+PAPER_FIGURE4 = {"vertical": 0.80, "horizontal": 0.80, "clockwise": 0.44,
+                 "counterclockwise": 0.52}
+"""The paper's Figure 4: each opponent model's reconstruction accuracy, by type."""
+
+
+def type_labels(names: Sequence[str]) -> list[str]:
+    """'tau_1 vertical', ...: a library's types, numbered in library order."""
+    return [f"tau_{i + 1} {name}" for i, name in enumerate(names)]
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
@@ -35,13 +42,16 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-def reconstruction_bars(accuracy: Sequence[float], path: Path) -> Path:
-    """Figure 4: x_i's reconstruction accuracy with pi_i against tau_i, and the paper's."""
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+def reconstruction_bars(accuracy: Sequence[float], path: Path, names: Sequence[str]) -> Path:
+    """Figure 4: x_i's reconstruction accuracy with pi_i against tau_i, and the paper's (for
+    the paper's four types)."""
+    fig, ax = plt.subplots(figsize=(1.5 * len(names) + 0.5, 3.5))
     x = np.arange(len(accuracy))
     ax.bar(x - 0.2, accuracy, 0.4, label="Bayes-Lab (this library)")
-    ax.bar(x + 0.2, [0.80, 0.80, 0.44, 0.52], 0.4, label="paper, Figure 4", alpha=0.6)
-    ax.set_xticks(x, [f"x_{i + 1}" for i in x])
+    paper = [k for k, name in enumerate(names) if name in PAPER_FIGURE4]
+    ax.bar(x[paper] + 0.2, [PAPER_FIGURE4[names[k]] for k in paper], 0.4,
+           label="paper, Figure 4", alpha=0.6)
+    ax.set_xticks(x, [f"x_{i + 1}\n{name}" for i, name in enumerate(names)])
     ax.set_ylim(0, 1)
     ax.set_ylabel("fraction of predator actions recovered")
     ax.set_title("Figure 4: opponent model reconstruction accuracy")
@@ -49,8 +59,9 @@ def reconstruction_bars(accuracy: Sequence[float], path: Path) -> Path:
     return _save(fig, path)
 
 
-def gaussian_grid(model: dict, title: str, xlabel: str, path: Path) -> Path:
-    """Figures 5-7: the 16 Gaussians of one signal model, one panel per response policy."""
+def gaussian_grid(model: dict, title: str, xlabel: str, path: Path,
+                  names: Sequence[str]) -> Path:
+    """Figures 5-7: the n x n Gaussians of one signal model, one panel per response policy."""
     mean, std = np.array(model["mean"]), np.array(model["std"])
     n = mean.shape[0]
     fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.2), sharey=False)
@@ -61,7 +72,7 @@ def gaussian_grid(model: dict, title: str, xlabel: str, path: Path) -> Path:
         for i in range(n):
             density = np.exp(-0.5 * ((grid - mean[i, j]) / std[i, j]) ** 2) / (
                 std[i, j] * np.sqrt(2 * np.pi))
-            ax.plot(grid, density, label=TAU_LABELS[i] if j == 0 else None)
+            ax.plot(grid, density, label=type_labels(names)[i] if j == 0 else None)
         ax.set_title(f"pi_{j + 1}")
         ax.set_xlabel(xlabel)
     fig.suptitle(title, y=1.03)
@@ -69,8 +80,8 @@ def gaussian_grid(model: dict, title: str, xlabel: str, path: Path) -> Path:
     return _save(fig, path)
 
 
-def reward_matrix(mean: np.ndarray, std: np.ndarray, path: Path) -> Path:
-    """The 4x4 matrix of mean episodic reward of every pi_j against every tau_i."""
+def reward_matrix(mean: np.ndarray, std: np.ndarray, path: Path, names: Sequence[str]) -> Path:
+    """The n x n matrix of mean episodic reward of every pi_j against every tau_i."""
     fig, ax = plt.subplots(figsize=(5, 4.2))
     image = ax.imshow(mean, cmap="viridis")
     n = mean.shape[0]
@@ -79,7 +90,7 @@ def reward_matrix(mean: np.ndarray, std: np.ndarray, path: Path) -> Path:
             ax.text(j, i, f"{mean[i, j]:.1f}\n±{std[i, j]:.1f}", ha="center", va="center",
                     color="w" if mean[i, j] < mean.max() - 0.5 * np.ptp(mean) else "k", fontsize=8)
     ax.set_xticks(range(n), [f"pi_{j + 1}" for j in range(n)])
-    ax.set_yticks(range(n), [f"tau_{i + 1}" for i in range(n)])
+    ax.set_yticks(range(n), type_labels(names))
     ax.set_title("mean episodic reward (rows: predators, columns: prey policy)")
     fig.colorbar(image)
     return _save(fig, path)

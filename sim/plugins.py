@@ -1,8 +1,11 @@
-"""Detectors of your own: the modules that register them, imported by name or by file.
+"""Plugins: modules of your own, imported by name or by file, that register what they define.
 
-A plugin is a module that defines a `detection.detectors.Detector` subclass and registers it
-with `@register`; `bayeslab evaluate --plugin mydetector.py --detectors mine bayes-lab-a` then
-plays it beside the paper's detectors, in every worker process, on the same shared episodes.
+A detector plugin defines a `detection.detectors.Detector` subclass and registers it with
+`@register`; `bayeslab evaluate --plugin mydetector.py --detectors mine bayes-lab-a` then plays
+it beside the paper's detectors, in every worker process, on the same shared episodes. An
+opponent plugin defines a `sim.opponents.Opponent` subclass and registers it with
+`@register_opponent`; `--opponent-plugin ambush.py` makes it known to every command and worker.
+Both are loaded the same way (this module sits in `sim`, below every layer that loads them).
 """
 
 from __future__ import annotations
@@ -59,4 +62,4 @@ def _load(plugin: str) -> None:
                 _FILES[str(Path(spec.origin).resolve())] = plugin  # before its code runs
             importlib.import_module(plugin)
     except (ImportError, OSError) as error:
-        raise ValueError(f"cannot load detector plugin {plugin!r}: {error}") from None
+        raise ValueError(f"cannot load plugin {plugin!r}: {error}") from None
