@@ -55,15 +55,18 @@ def untrained_library(tmp_path_factory: pytest.TempPathFactory) -> tuple[Library
 
 @pytest.fixture
 def forget_plugins():
-    """The test starts and ends with the built-in detectors, as a new `bayeslab` process
-    would: what a plugin registers is forgotten afterwards."""
+    """The test starts and ends with the built-in detectors and opponents, as a new
+    `bayeslab` process would: what a plugin registers is forgotten afterwards."""
     from detection.detectors import DETECTORS
     from sim import plugins
+    from sim.opponents import OPPONENTS
 
-    detectors = dict(DETECTORS)
+    detectors, opponents = dict(DETECTORS), dict(OPPONENTS)
     yield
     DETECTORS.clear()
     DETECTORS.update(detectors)
+    OPPONENTS.clear()
+    OPPONENTS.update(opponents)
     for name in [m for m in sys.modules if m.startswith(("tests.plugins.", "bayeslab_plugin_"))]:
         del sys.modules[name]
     plugins._load.cache_clear()
