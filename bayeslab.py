@@ -208,16 +208,17 @@ def _evaluate(args: argparse.Namespace) -> int:
     from viz.cli import experiment_observers, load_opponent_plugins
 
     order = tuple(args.order.split(",")) if args.order else None
+    novel = tuple(args.novel.split(",")) if args.novel else ()
     plugins = tuple(args.plugin)
     load_plugins(plugins)  # before the default below: every detector registered by then
     config = ExperimentConfig(runs=args.runs, intervals=args.intervals,
                               detectors=tuple(args.detectors or DETECTORS), seed=args.seed,
                               order=order, reward_likelihood=args.reward_likelihood,
                               plugins=plugins, opponent_plugins=tuple(args.opponent_plugin),
-                              switch_steps=args.switch_steps,
+                              switch_steps=args.switch_steps, novel=novel,
                               episodes=args.episodes, segments=args.segments)
     where, library = _load_library(args.library)
-    load_opponent_plugins(args, *library.names)
+    load_opponent_plugins(args, *library.names, *novel)
     check_opponents(library, config)
     try:
         load_offline(library)  # before any worker starts
@@ -404,7 +405,12 @@ def build_parser() -> argparse.ArgumentParser:
                                "of your own with detection.detectors.register; repeatable")
     add_opponent_plugin_argument(evaluate)
     evaluate.add_argument("--order", help="explicit switching order, comma-separated names of "
-                                          "the library's types")
+                                          "the library's types (and of --novel's)")
+    evaluate.add_argument("--novel", metavar="NAME[,NAME]",
+                          help="opponents the library has never met, mixed into the schedule "
+                               "beside its types; their segments count as unknown, detected "
+                               "when a detector flags 'none of these'; adds the false-alarm "
+                               "rate and the novelty detection delay")
     evaluate.add_argument("--switch-steps", type=positive_int, metavar="K",
                           help="the predators switch every K steps, across episode boundaries "
                                "(instead of every interval episodes; --intervals is then unused)")

@@ -19,7 +19,15 @@ import numpy as np
 from detection.belief import belief_probs, uniform_log_belief, update_log_belief
 from detection.gaussian import log_pdf, normal_cdf
 from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
+from detection.novelty import cusum_update, novelty_flag
 from detection.selection import bpr_pi
+
+UNKNOWN = -1
+"""The type of a segment played by an opponent the library does not hold ("none of these"): what
+`Reference.reveal` is told then, and what the experiment's accounting calls it."""
+
+NOVELTY_NATS = 10.0
+"""h of the move-based novelty test (`detection.novelty`), in nats: tuned on seed 42."""
 
 BELIEF_FLOOR = 0.01
 """beta <- max(beta, floor) / sum after every update, as in the BPR literature ([J] uses 0.01):
@@ -53,6 +61,11 @@ class EpisodeSignals:
     world under every type's move model (`detection.planning`, `detection.move_models`)."""
     ideal_log_likelihood: np.ndarray | None = None
     """(n_tau,) the same under every type's true scripted policy (references only)."""
+    move_none_log_likelihood: float = math.nan
+    """The same as `move_log_likelihood` under "none of these" (`planning.none_of_these` of the
+    move models; the novelty test's alternative)."""
+    ideal_none_log_likelihood: float = math.nan
+    """The same as `ideal_log_likelihood` under "none of these" (of the scripted policies)."""
 
 
 @dataclass(frozen=True)
@@ -75,6 +88,10 @@ class StepSignals:
     """(n_tau,) the same under every type's scripted policy (references only)."""
     sighting_log_probs: np.ndarray | None = None
     """(M, n_tau) log rho_tau(a | o) of this step's M sightings (Deep BPR+'s models)."""
+    move_none_log_likelihood: float | None = None
+    """This step's seen moves under "none of these" (given with `move_log_likelihood`)."""
+    ideal_none_log_likelihood: float | None = None
+    """The same, of the scripted policies (given with `ideal_log_likelihood`)."""
 
 
 SIGNALS = ("accuracy", "library_accuracy", "similarity", "sightings", "moves", "ideal")
@@ -120,6 +137,11 @@ class Detector(ABC):
     @abstractmethod
     def belief(self) -> np.ndarray:
         """(n_tau,) current belief; its argmax is the detected type."""
+
+    def novel(self) -> bool:
+        """The "none of these" flag: the detector holds that no library type plays now (after
+        its last update). A detector that never decides so leaves it False."""
+        return False
 
 
 class StepDetector(Detector):
@@ -224,16 +246,13 @@ class BayesLabAAll(_BPRFamily):
         return [*super()._log_likelihoods(signals), omega]
 
 
-class BPRPlus(_BPRFamily):
-    """BPR+ (Hernandez-Leal et al., 2016): the performance model P alone.
+class _RewardNovelty(_BPRFamily):
+    """BPR+'s test for a new opponent strategy (Hernandez-Leal et al., 2016), which Deep BPR+
+    keeps: every model explains the recent rewards poorly, i.e. the reward lies outside every
+    model's central 98% (|z| > 2.326 for all tau under P) for `novelty_window` episodes in a row.
+    The flag (`novel`) holds from that episode on while the rewards stay so; `novelty_events`
+    counts how often it was raised. No policy is added (`bayeslab extend` learns one)."""
 
-    Its switch handling declares a new opponent strategy when every model explains the recent
-    rewards poorly. All four policies are known here, so the test runs and is counted
-    (`novelty_events`) without adding policies: the reward lies outside every model's central
-    98% (|z| > 2.326 for all tau) for `novelty_window` episodes in a row.
-    """
-
-    name = "bpr-plus"
     novelty_window: ClassVar[int] = 3
     novelty_z: ClassVar[float] = 2.326
 
@@ -248,15 +267,58 @@ class BPRPlus(_BPRFamily):
         self._poorly_explained = self._poorly_explained + 1 if z.min() > self.novelty_z else 0
         if self._poorly_explained == self.novelty_window:
             self.novelty_events += 1
-            self._poorly_explained = 0
         super().update(signals)
 
+    def novel(self) -> bool:
+        return self._poorly_explained >= self.novelty_window
 
-class DeepBPRPlus(_BPRFamily):
+
+class BPRPlus(_RewardNovelty):
+    """BPR+ (Hernandez-Leal et al., 2016): the performance model P alone, with its test for a
+    new opponent strategy (`_RewardNovelty`)."""
+
+    name = "bpr-plus"
+
+
+def _none_of(signal: str) -> str:
+    """The field of a move signal's "none of these" likelihood: move_log_likelihood ->
+    move_none_log_likelihood."""
+    return signal.replace("_log_likelihood", "_none_log_likelihood")
+
+
+class _MoveNovelty(_BPRFamily):
+    """The move-based novelty test (`detection.novelty`): a CUSUM per type of the seen moves'
+    log-likelihood under "none of these" (`detection.planning.none_of_these`) against the
+    type's, over episodes here and over steps in the step forms (`_StepForm`); the flag when
+    every type's exceeds NOVELTY_NATS."""
+
+    novelty_signal: ClassVar[str]
+    novelty_nats: ClassVar[float] = NOVELTY_NATS
+
+    def reset(self) -> None:
+        super().reset()
+        self._cusum = np.zeros(self.n_types)
+
+    def _observe_novelty(self, log_types: np.ndarray, log_none: float | None) -> None:
+        if log_none is None or math.isnan(log_none):  # no alternative given: no test
+            return
+        self._cusum = cusum_update(self._cusum, log_none, log_types, self.novelty_nats)
+
+    def update(self, signals: EpisodeSignals) -> None:
+        super().update(signals)
+        self._observe_novelty(getattr(signals, self.novelty_signal),
+                              getattr(signals, _none_of(self.novelty_signal)))
+
+    def novel(self) -> bool:
+        return novelty_flag(self._cusum, self.novelty_nats)
+
+
+class DeepBPRPlus(_RewardNovelty):
     """Deep BPR+ (Zheng et al., 2018): the rectified belief
     beta_t(tau) ∝ L_t(tau) P(u_t | tau, pi_t) beta_{t-1}(tau), L_t = softmax_tau(l_t), with l_t
     the (tempered) log-likelihood of the predator moves seen inside the vision radius under the
-    learned opponent models rho_tau. An episode with no sighting has l_t = 0: plain BPR+."""
+    learned opponent models rho_tau. An episode with no sighting has l_t = 0: plain BPR+. A new
+    opponent is flagged by BPR+'s test (`_RewardNovelty`), as in its paper."""
 
     name = "deep-bpr-plus"
     needs = frozenset({"sightings"})
@@ -270,7 +332,7 @@ class DeepBPRPlus(_BPRFamily):
         return [*super()._log_likelihoods(signals), log_softmax]
 
 
-class BayesLabSync(_BPRFamily):
+class BayesLabSync(_MoveNovelty):
     """Bayes-Lab with a planning world that keeps up (this project's method, not the paper's):
     beta(tau) ∝ P(u | tau, pi) prod_m p(y_m | tau) beta(tau), with the BPR family's belief
     floor and BPR-EI.
@@ -293,6 +355,7 @@ class BayesLabSync(_BPRFamily):
 
     name = "bayes-lab-sync"
     needs = frozenset({"moves"})
+    novelty_signal = "move_log_likelihood"
 
     def __init__(self, models: OfflineModels, *,
                  reward_likelihood: RewardLikelihood = "split") -> None:
@@ -333,6 +396,9 @@ class _StepForm(StepDetector, _BPRFamily):
         if np.any(log_likelihood != 0.0):  # a step with no move seen carries no evidence
             self._log_belief = update_log_belief(self._log_belief, log_likelihood,
                                                  self.step_floor)
+            if isinstance(self, _MoveNovelty):
+                self._observe_novelty(log_likelihood,
+                                      getattr(signals, _none_of(self.novelty_signal)))
 
     def update(self, signals: EpisodeSignals) -> None:
         pass
@@ -515,11 +581,22 @@ class Reference(Detector):
 
     @abstractmethod
     def reveal(self, true_type: int) -> None:
-        """Tell the reference the type of the coming episode."""
+        """Tell the reference the type of the coming episode (UNKNOWN: none of the library's)."""
+
+    def _told(self, true_type: int | None) -> tuple[int, np.ndarray]:
+        """The response and belief of a reference told `true_type`: its own response and a
+        sure belief; for UNKNOWN or nothing yet, BPR-EI's choice under a uniform belief."""
+        if true_type is None or true_type == UNKNOWN:
+            uniform = np.full(self.n_types, 1.0 / self.n_types)
+            p = self.models.performance
+            return bpr_pi(uniform, p.mean, p.std, self.models.u_max)[0], uniform
+        return true_type, np.eye(self.n_types)[true_type]
 
 
 class Oracle(Reference):
-    """Reference: always plays the response to the true type (told through `reveal`)."""
+    """Reference: always plays the response to the true type (told through `reveal`); told that
+    the type is none of the library's, it flags novelty at once and plays BPR-EI's choice
+    under a uniform belief."""
 
     name = "oracle"
 
@@ -530,16 +607,19 @@ class Oracle(Reference):
         self._true = true_type
 
     def choose(self) -> int:
-        return self._true
+        return self._told(self._true)[0]
 
     def update(self, signals: EpisodeSignals) -> None:
         pass
 
     def belief(self) -> np.ndarray:
-        return np.eye(self.n_types)[self._true]
+        return self._told(self._true)[1]
+
+    def novel(self) -> bool:
+        return self._true == UNKNOWN
 
 
-class IdealObserver(_BPRFamily):
+class IdealObserver(_MoveNovelty):
     """Reference: the Bayes-optimal reading of the prey's senses. Its belief is updated with the
     exact likelihood of the predator moves the prey saw under each type's true scripted policy
     and noise (`detection.ideal`, scored in the synced planning world), untempered, with the
@@ -548,6 +628,7 @@ class IdealObserver(_BPRFamily):
 
     name = "ideal-observer"
     needs = frozenset({"ideal"})
+    novelty_signal = "ideal_log_likelihood"
 
     def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
         if signals.ideal_log_likelihood is None:
@@ -577,15 +658,13 @@ class Lag1Oracle(Oracle):
         self._previous, self._true = self._true, true_type
 
     def choose(self) -> int:
-        if self._previous is None:
-            p = self.models.performance
-            return bpr_pi(self.belief(), p.mean, p.std, self.models.u_max)[0]
-        return self._previous
+        return self._told(self._previous)[0]
 
     def belief(self) -> np.ndarray:
-        if self._previous is None:
-            return np.full(self.n_types, 1.0 / self.n_types)
-        return np.eye(self.n_types)[self._previous]
+        return self._told(self._previous)[1]
+
+    def novel(self) -> bool:
+        return self._previous == UNKNOWN
 
 
 REFERENCES: frozenset[type[Detector]] = frozenset({Oracle, Lag1Oracle})

@@ -28,6 +28,7 @@ from detection.detectors import (
     DETECTORS,
     REFERENCES,
     SIGNALS,
+    UNKNOWN,
     Detector,
     EpisodeSignals,
     StepDetector,
@@ -49,7 +50,7 @@ from detection.rollouts import (
 )
 from detection.schedule import default_order, order_indices, schedule, step_schedule
 from detection.sighting_models import SightingModels
-from detection.step_metrics import run_step_measures, step_summary
+from detection.step_metrics import novelty_summary, run_step_measures, step_summary
 from detection.step_play import play_step_episode
 from learning.agent import Agent
 from learning.library import Library
@@ -93,6 +94,11 @@ class ExperimentConfig:
     """If set, the predators switch every this many steps, across episode boundaries, instead
     of every `interval` episodes at episode starts; each interval is then one more block of
     runs with seeds of its own."""
+    novel: tuple[str, ...] = ()
+    """Opponents the library holds no pair for, mixed into the schedules beside its types (a
+    seeded draw over all of them, or `order`); a segment of one counts as UNKNOWN: detected
+    when the detector flags "none of these" (`Detector.novel`). Adds the novelty measures
+    (`detection.novelty_metrics`) to the results."""
     segments: int | None = None
     """If set, a run at interval i holds this many switching segments, segments x i episodes
     (instead of `episodes` at every interval): the reading of the paper's Table 1 under which
@@ -186,7 +192,10 @@ def run_interval(
     names = library.names
     n_types, runs, episodes = len(names), config.runs, config.episodes_at(interval)
     steps = library.world.episode_steps
-    types = _true_types(config, interval, names, steps)  # (runs, episodes, steps)
+    played_names = [*names, *config.novel]  # the types, then the opponents they do not hold
+    types = _true_types(config, interval, played_names, steps)  # (runs, episodes, steps)
+    # The accounting's types: a novel opponent's segments are UNKNOWN.
+    truth = np.where(types < n_types, types, UNKNOWN)
     layout_seeds = np.stack([
         _seed_tree(config.seed, _WORLDS, interval, r).generate_state(episodes, np.uint32)
         for r in range(runs)]).astype(np.int64)
@@ -211,19 +220,22 @@ def run_interval(
     detected = np.zeros((n, episodes), dtype=bool)
     right_policy = np.zeros((n, episodes))
     detected_steps = np.zeros((n, episodes, steps), dtype=np.int8)  # belief argmax at each step
+    flagged = np.zeros((n, episodes), dtype=bool)  # "none of these" after the episode
+    flagged_steps = np.zeros((n, episodes, steps), dtype=bool)  # ... at each step
 
     label = (f"interval {interval}" if config.switch_steps is None
              else f"switching every {interval} steps")
     bar = tqdm(range(episodes), desc=label, disable=not progress,
                position=bar_position, leave=bar_position == 0)
     for e in bar:
-        true = types[run_of, e, -1]  # the type that ends the episode (its only one, by default)
+        true = truth[run_of, e, -1]  # the type that ends the episode (its only one, by default)
         if len(ep):
             ep_true = true[ep]
             for det, tau in zip(ep_detectors, ep_true, strict=True):
                 if type(det) in REFERENCES:  # told the truth: the library's references only
                     det.reveal(int(tau))
             detected_steps[ep, e] = np.array([d.belief().argmax() for d in ep_detectors])[:, None]
+            flagged_steps[ep, e] = np.array([d.novel() for d in ep_detectors])[:, None]
             policies = np.array([checked_policy(det, det.choose()) for det in ep_detectors])
             # An episode is a function of (run, episode, policy) alone: the layout, the schedule
             # and the predators' noise come from the run's seeds and the agents are
@@ -237,10 +249,10 @@ def run_interval(
             key_fork = np.flatnonzero(key_wants["similarity"])
             played = play_episodes(VectorPredatorPrey(len(keys), config=library.world), agents,
                                    key_policy, layout_seeds[key_run, e].tolist(),
-                                   [names[t] for t in types[key_run, e, 0]],
+                                   [played_names[t] for t in types[key_run, e, 0]],
                                    fork_worlds=key_fork,
                                    step_opponents=(None if config.switch_steps is None else
-                                                   [[names[t] for t in types[r, e]]
+                                                   [[played_names[t] for t in types[r, e]]
                                                     for r in key_run]))
             signals = _signals(played, agents, key_policy, key_wants, key_fork, models, rho,
                                library)
@@ -254,10 +266,14 @@ def run_interval(
                     library_accuracy=signals["library_accuracy"][w],
                     sighting_log_likelihood=signals["sightings"][w],
                     move_log_likelihood=signals["moves"][w],
-                    ideal_log_likelihood=signals["ideal"][w]))
+                    ideal_log_likelihood=signals["ideal"][w],
+                    move_none_log_likelihood=float(signals["moves_none"][w]),
+                    ideal_none_log_likelihood=float(signals["ideal_none"][w])))
                 beliefs[w] = det.belief()
             rewards[ep, e] = signals["reward"]
-            detected[ep, e] = beliefs.argmax(axis=1) == ep_true
+            flagged[ep, e] = [det.novel() for det in ep_detectors]
+            detected[ep, e] = np.where(ep_true == UNKNOWN, flagged[ep, e],
+                                       beliefs.argmax(axis=1) == ep_true)
             right_policy[ep, e] = (policies[:, None] == types[ep_run_of, e]).mean(axis=1)
             if observers:
                 record = EpisodeRecord(interval, e, ep_detector_of, ep_run_of, ep_true, policies,
@@ -270,12 +286,16 @@ def run_interval(
         if len(st):
             episode = play_step_episode([detectors[w] for w in st], agents, library, models,
                                         rho, layout_seeds[run_of[st], e].tolist(),
-                                        types[run_of[st], e], keep_synced=bool(observers))
+                                        types[run_of[st], e], keep_synced=bool(observers),
+                                        names=played_names)
             rewards[st, e] = episode.rewards
             beliefs = np.array([detectors[w].belief() for w in st])
-            detected[st, e] = beliefs.argmax(axis=1) == true[st]
+            flagged[st, e] = episode.novel[:, -1]
+            detected[st, e] = np.where(true[st] == UNKNOWN, flagged[st, e],
+                                       beliefs.argmax(axis=1) == true[st])
             right_policy[st, e] = (episode.policies == types[run_of[st], e]).mean(axis=1)
             detected_steps[st, e] = episode.detected
+            flagged_steps[st, e] = episode.novel
             if observers:
                 record = EpisodeRecord(interval, e, [detector_of[w] for w in st], run_of[st],
                                        true[st], episode.policies[:, -1], beliefs,
@@ -293,8 +313,11 @@ def run_interval(
         rows = np.array(detector_of) == d
         accumulated = rewards[rows].sum(axis=1)
         accuracy = detected[rows].mean(axis=1)
-        detected_by_step = detected_steps[rows].reshape(runs, -1)
-        true_by_step = types[run_of[rows]].reshape(runs, -1)
+        true_by_step = truth[run_of[rows]].reshape(runs, -1)
+        # In a novel opponent's segments, the detected type is UNKNOWN where flagged.
+        detected_by_step = np.where((true_by_step == UNKNOWN)
+                                    & flagged_steps[rows].reshape(runs, -1), UNKNOWN,
+                                    detected_steps[rows].reshape(runs, -1))
         results[d] = {
             "accumulated_reward": {"mean": float(accumulated.mean()),
                                    "std": float(accumulated.std())},
@@ -304,6 +327,11 @@ def run_interval(
             "episodic_reward": rewards[rows].mean(axis=0).tolist(),
             "episodic_detection": detected[rows].mean(axis=0).tolist(),
         }
+        if config.novel:
+            results[d]["novelty"] = novelty_summary(
+                flagged[rows], types[run_of[rows], :, -1], flagged_steps[rows].reshape(runs, -1),
+                types[run_of[rows]].reshape(runs, -1), n_types,
+                step_level=issubclass(DETECTORS[d], StepDetector))
         step_results[d] = step_summary(detected_by_step, true_by_step, horizon)
         per_run[d] = {"accumulated_reward": accumulated.tolist(),
                       "detection_accuracy": accuracy.tolist(),
@@ -348,6 +376,7 @@ def _signals(
     signals: dict[str, np.ndarray] = {
         "reward": played.episodic_rewards, "caught": played.caught,
         "accuracy": np.full(n, math.nan), "similarity": np.full(n, math.nan),
+        "moves_none": np.full(n, math.nan), "ideal_none": np.full(n, math.nan),
         **{s: np.empty(n, dtype=object)
            for s in ("sightings", "library_accuracy", "moves", "ideal")}}
     own = wants["accuracy"] | wants["similarity"]  # read with x of the policy played
@@ -373,7 +402,7 @@ def _signals(
             signals["sightings"][w] = l_t[w]
     for signal, values in _move_signals(played, wants, models, library).items():
         for w, v in values.items():
-            signals[signal][w] = v
+            signals[signal][w] = v[0] if signal.endswith("_none") else v
     return signals
 
 
@@ -385,8 +414,8 @@ def _move_signals(
 ) -> dict[str, dict[int, np.ndarray]]:
     """The move log-likelihoods in the synced planning world, {signal: {world: (n,)}}: under
     every type's move model ("moves", `OfflineModels.move_models`) and every type's scripted
-    policy ("ideal"),
-    each for the worlds that want it. Both score the same planned moves."""
+    policy ("ideal"), each for the worlds that want it, with their "none of these" ("moves_none",
+    "ideal_none": floats). All score the same planned moves."""
     rows = np.flatnonzero(wants["moves"] | wants["ideal"])
     if not len(rows):
         return {}
@@ -399,7 +428,7 @@ def _move_signals(
     scored = scored_moves(candidate_moves(obs, actions, world), obs, models.move_noise, world,
                           learned=learned, exact=exact)
     return {signal: {int(w): _over_steps(per_step[:, :, m])
-                     for m, w in enumerate(rows) if wants[signal][w]}
+                     for m, w in enumerate(rows) if wants[signal.removesuffix("_none")][w]}
             for signal, per_step in scored.items()}
 
 
@@ -418,6 +447,8 @@ def _per_world(
            "accuracy": np.where(wants["accuracy"], signals["accuracy"][key_of], math.nan),
            "similarity": np.where(wants["similarity"], signals["similarity"][key_of], math.nan),
            "sightings": np.where(wants["sightings"], signals["sightings"][key_of], None),
+           **{f"{s}_none": np.where(wants[s], signals[f"{s}_none"][key_of], math.nan)
+              for s in ("moves", "ideal")},
            **{s: np.where(wants[s], signals[s][key_of], None)
               for s in ("library_accuracy", "moves", "ideal")}}
     if "planning_prey_positions" in signals:
@@ -451,12 +482,16 @@ def check_opponents(library: Library, config: ExperimentConfig) -> None:
     if len(names) < 2:
         raise ValueError(f"the library holds {len(names)} type(s) ({', '.join(names)}); "
                          "detection needs two or more")
-    unknown = [name for name in names if name not in OPPONENTS]
+    unknown = [name for name in (*names, *config.novel) if name not in OPPONENTS]
     if unknown:
-        raise ValueError(f"the library's type {unknown[0]!r} is not a registered opponent "
-                         "policy; load the module that registers it with --opponent-plugin")
+        raise ValueError(f"opponent {unknown[0]!r} is not a registered opponent policy; load "
+                         "the module that registers it with --opponent-plugin")
+    held = [name for name in config.novel if name in names]
+    if held:
+        raise ValueError(f"--novel {held[0]!r}: the library holds a pair for it (a novel "
+                         "opponent is one it has never met)")
     if config.order is not None:
-        order_indices(config.order, names)
+        order_indices(config.order, [*names, *config.novel])
 
 
 def _interval_worker(library: Library, config: ExperimentConfig, interval: int, progress: bool,

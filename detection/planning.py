@@ -245,10 +245,27 @@ def scored_moves(candidates: np.ndarray, obs: np.ndarray, noise: MoveNoise, conf
                  exact: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The seen moves' (..., T, N) log-likelihoods (`move_log_likelihoods`) under the opponent
     models' move probabilities `learned` ("moves", floored by PROBABILITY_FLOOR) and under the
-    scripted policies' `exact` ones ("ideal", unfloored), whichever is given."""
+    scripted policies' `exact` ones ("ideal", unfloored), whichever is given; with each, also
+    (1, T, N) under "none of these" (`none_of_these`: "moves_none", "ideal_none"), the
+    alternative that the novelty test (`detection.novelty`) weighs the types against."""
     out = {}
     if learned is not None:
         out["moves"] = move_log_likelihoods(candidates, obs, learned, noise, config)
+        out["moves_none"] = move_log_likelihoods(candidates, obs, none_of_these(learned),
+                                                 noise, config)
     if exact is not None:
         out["ideal"] = move_log_likelihoods(candidates, obs, exact, noise, config, floor=0.0)
+        out["ideal_none"] = move_log_likelihoods(candidates, obs, none_of_these(exact), noise,
+                                                 config, floor=0.0)
     return out
+
+
+def none_of_these(probs: np.ndarray) -> np.ndarray:
+    """(1, ...) the move model of "none of these" from the types' (n_tau, ..., 5):
+        P_none(a | o) = 1/2 * 1/5 + 1/2 * mean_tau P_tau(a | o),
+    a team whose every move is, by halves, any move at all or any library type's move
+    afresh: it explains a team that mixes the library's moves (one type's here, another's
+    there) and one that makes moves no type makes (standing by, say) better than any one type,
+    and each type's own moves worse than that type."""
+    return 0.5 / N_ACTIONS + 0.5 * np.asarray(probs, dtype=np.float64).mean(axis=0,
+                                                                          keepdims=True)

@@ -63,7 +63,43 @@ def table1(results: dict) -> str:
               _order_rule(results["config"], results.get("opponents", PAPER_ORDER)), ""]
     if "steps" in results:
         lines += _step_table(results["steps"], intervals)
+    if results["config"].get("novel"):
+        lines += _novelty_table(per_interval, intervals, results["config"]["novel"])
     return "\n".join(lines)
+
+
+def _novelty_table(per_interval: dict, intervals: list[str], novel: Sequence[str]) -> list[str]:
+    """Markdown: every detector's false alarms and novelty detection delays."""
+    def delay(d: dict) -> str:
+        show = [("never" if d[q] is None else f"{d[q]:g}") for q in ("median", "p90")]
+        return f"{' / '.join(show)} ({d['never']:.2f} never)" if d["segments"] else "—"
+
+    lines = ["## Opponents the library has never met",
+             "",
+             f"The schedules mix in {', '.join(novel)}; a segment of one is detected when the "
+             "detector flags \"none of these\" (`Detector.novel`). False alarms: the fraction "
+             "of the library's types' episodes flagged at their end (and of their steps, for "
+             "step-level detectors); delay: episodes (steps) from a novel segment's start to "
+             "the first flag, counting the flagged one, median / 90th percentile, and the "
+             "fraction of segments never flagged. Detectors that never flag show no alarms "
+             "and never detect.",
+             "",
+             "| detector | " + " | ".join(f"{_label(i)}: false alarms | delay, episodes | "
+                                          "delay, steps" for i in intervals) + " |",
+             "|---|" + "---|---|---|" * len(intervals)]
+    for d in per_interval[intervals[0]]:
+        cells = []
+        for i in intervals:
+            n = per_interval[i][d]["novelty"]
+            alarms = n["false_alarm_rate"]
+            if "false_alarm_steps" in n:
+                alarms = f"{alarms:.3f} ({n['false_alarm_steps']:.3f} of steps)"
+            else:
+                alarms = f"{alarms:.3f}"
+            cells += [alarms, delay(n["delay_episodes"]),
+                      delay(n["delay_steps"]) if "delay_steps" in n else "—"]
+        lines.append(f"| {d} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def _ci(measure: dict, runs: int, form: str) -> str:

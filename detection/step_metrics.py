@@ -95,3 +95,64 @@ def run_step_measures(detected: np.ndarray, true: np.ndarray) -> dict[str, list]
         median.append(float(np.median(found)) if len(found) else None)
     return {"step_detection_accuracy": accuracy.tolist(), "switches": switches,
             "switches_never_detected": never, "switch_latency_median": median}
+
+
+def _segments(types: np.ndarray) -> list[tuple[int, int, int]]:
+    """(run, start, end) of every segment of one type, a run's first included."""
+    out = []
+    for r, row in enumerate(types):
+        starts = [0, *(np.flatnonzero(row[1:] != row[:-1]) + 1).tolist()]
+        out += [(r, a, b) for a, b in zip(starts, [*starts[1:], len(row)], strict=True)]
+    return out
+
+
+def novelty_delays(flagged: np.ndarray, types: np.ndarray, n_types: int) -> np.ndarray:
+    """(n_segments,) for every segment of an opponent outside the library (type index >=
+    n_types), the units (episodes or steps) from its start until the first flagged one,
+    counting that one (1: flagged at the end of the segment's first episode, or at its first
+    step); inf when none of the segment is flagged.
+
+    Example: types [0 0 4 4 4], flagged [0 0 0 1 1] -> one segment, flagged at its second
+    unit: delay 2.
+    """
+    out = []
+    for r, start, end in _segments(types):
+        if types[r, start] < n_types:
+            continue
+        hit = np.flatnonzero(flagged[r, start:end])
+        out.append(float(hit[0] + 1) if len(hit) else np.inf)
+    return np.array(out)
+
+
+def novelty_summary(flagged: np.ndarray, types: np.ndarray, flagged_steps: np.ndarray,
+                    types_steps: np.ndarray, n_types: int, *, step_level: bool) -> dict:
+    """The JSON-ready novelty measures of one detector (`Detector.novel`) over its runs.
+
+    false_alarm_rate: the fraction of the episodes of library types flagged at their end;
+    delay_episodes: `novelty_delays` over episodes (median, 90th percentile, null when it falls
+    among the segments never flagged, and the fraction never flagged); for a step-level
+    detector also false_alarm_steps (the fraction of library-type steps flagged) and
+    delay_steps, the same over steps.
+
+    Args:
+        flagged: (runs, episodes) the flag after every episode's update.
+        types: (runs, episodes) the type ending every episode (index; >= n_types: novel).
+        flagged_steps: (runs, S) the flag held at every step.
+        types_steps: (runs, S) the type at every step.
+    """
+    def delays(values: np.ndarray) -> dict:
+        median, p90 = (np.quantile(values, q, method="inverted_cdf") if len(values)
+                       else np.nan for q in (0.5, 0.9))
+        return {"median": _finite_or_none(median), "p90": _finite_or_none(p90),
+                "never": float(np.isinf(values).mean()) if len(values) else None,
+                "segments": len(values)}
+
+    known = types < n_types
+    out = {"false_alarm_rate": float(flagged[known].mean()) if known.any() else None,
+           "delay_episodes": delays(novelty_delays(flagged, types, n_types))}
+    if step_level:
+        known_steps = types_steps < n_types
+        out["false_alarm_steps"] = (float(flagged_steps[known_steps].mean())
+                                    if known_steps.any() else None)
+        out["delay_steps"] = delays(novelty_delays(flagged_steps, types_steps, n_types))
+    return out

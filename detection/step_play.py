@@ -27,7 +27,9 @@ from learning.agent import Agent
 from learning.library import Library
 from sim.vector import VectorPredatorPrey
 
-_STEP_FIELDS = {"moves": "move_log_likelihood", "ideal": "ideal_log_likelihood"}
+_STEP_FIELDS = {"moves": "move_log_likelihood", "ideal": "ideal_log_likelihood",
+                "moves_none": "move_none_log_likelihood",
+                "ideal_none": "ideal_none_log_likelihood"}
 """The `StepSignals` field of each scored-move signal."""
 
 
@@ -51,6 +53,8 @@ class StepEpisode:
     """(N, T, 3, 5, 2) where the synced planning world put each seen predator after each of
     its moves (NaN where it did not plan: no move to score, or a detector that reads none);
     only if asked for (`keep_synced`)."""
+    novel: np.ndarray
+    """(N, T) each detector's "none of these" flag after every step's update."""
 
 
 def play_step_episode(
@@ -63,17 +67,20 @@ def play_step_episode(
     types: np.ndarray,
     *,
     keep_synced: bool = False,
+    names: Sequence[str] | None = None,
 ) -> StepEpisode:
     """Play one episode in one world per detector, and update each detector at every step and
     at the end (`StepDetector`).
 
     Args:
         seeds: (N,) the worlds' layout seeds.
-        types: (N, T) the predators' policy (index into `library.names`) at every step.
+        types: (N, T) the predators' policy (index into `names`) at every step.
+        names: the opponents `types` index: the library's types, then any it does not hold
+            (`library.names` by default).
         keep_synced: keep the synced planning world's predictions (for a recording).
     """
     world = library.world
-    names = library.names
+    names = library.names if names is None else names
     n, steps = types.shape
     vec = VectorPredatorPrey(n, config=world)
     obs, info = vec.reset(seed=list(seeds), options={"opponent": [names[k] for k in types[:, 0]]})
@@ -86,7 +93,8 @@ def play_step_episode(
     planner = SyncedPlanner(world, obs[planned]) if len(planned) else None
     rows = np.arange(n)
     policies = np.empty((n, steps), dtype=np.int64)
-    beliefs = np.empty((n, steps, len(names)))
+    beliefs = np.empty((n, steps, len(library.names)))
+    novel = np.zeros((n, steps), dtype=bool)
     log = EpisodeLog(vec, obs, vision)
     synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
     for d in detectors:
@@ -109,13 +117,15 @@ def play_step_episode(
             d.update_step(StepSignals(t, int(policies[w, t]), float(log.rewards[t, w]),
                                       **{k: v[w] for k, v in step.items()}))
             beliefs[w, t] = d.belief()
+            novel[w, t] = d.novel()
         obs, vision = next_obs, info["vision"]
     played = log.played()
     u, caught = played.episodic_rewards, played.caught
     for w, d in enumerate(detectors):
         d.update(EpisodeSignals(policy=int(policies[w, -1]), reward=float(u[w]),
                                 caught=bool(caught[w])))
-    return StepEpisode(u, beliefs.argmax(axis=2), policies, beliefs, caught, played, synced)
+    return StepEpisode(u, beliefs.argmax(axis=2), policies, beliefs, caught, played, synced,
+                       novel)
 
 
 def _step_signals(
@@ -148,10 +158,11 @@ def _step_signals(
         scored = scored_moves(candidates, pair, models.move_noise, world, learned=learned,
                               exact=exact)
         for signal, values in scored.items():
+            none = signal.endswith("_none")  # one float: "none of these"
             column = [None] * n
             for m, w in enumerate(planned.tolist()):
-                if wants[signal][w]:
-                    column[w] = values[:, 0, m]
+                if wants[signal.removesuffix("_none")][w]:
+                    column[w] = float(values[0, 0, m]) if none else values[:, 0, m]
             out[_STEP_FIELDS[signal]] = column
     if wants["sightings"].any():
         owner, features, moves = sightings_in(np.stack([obs, next_obs]),

@@ -180,6 +180,36 @@ def register_opponent(cls: type[Opponent]) -> type[Opponent]:
     return cls
 
 
+Team = Callable[..., np.ndarray]
+"""A predator team: (N, 3, 14) float32 observations -> (N, 3) actions (see `register_team`)."""
+
+
+def register_team(name: str, team: Team, *, uses_noise: bool = False) -> type[Opponent]:
+    """Register a predator team of your own, e.g. one trained on the PettingZoo env of this world
+    (`sim.multiagent`), as an opponent named `name`, to train responses against and detect.
+
+    `team(observations)` maps the (N, 3, 14) float32 observations of the three predators of N
+    worlds, exactly as the ParallelEnv hands them to `adversary_0..2`, to (N, 3) integer
+    actions; with `uses_noise`, `team(observations, noise)` also gets this step's (N, 3,
+    NOISE_PER_PREDATOR) uniforms (the world's seeded noise) for a stochastic policy. The team
+    must be stateless (see the module docstring). Call it at a plugin module's import, so that
+    `--opponent-plugin` registers it in every process.
+
+    Returns:
+        The registered `Opponent` subclass.
+    """
+
+    def act(self: Opponent, view: PredatorView, noise: np.ndarray,
+            config: WorldConfig) -> np.ndarray:
+        observations = view.observations()
+        return team(observations, noise) if uses_noise else team(observations)
+
+    where = getattr(team, "__module__", None) or __name__
+    cls = type(f"Team[{name}]", (Opponent,), {"name": name, "act": act, "__module__": where,
+                                             "__doc__": f"The predator team {team!r}."})
+    return register_opponent(cls)
+
+
 def opponent_names() -> tuple[str, ...]:
     """Every registered policy's name, in registration order."""
     return tuple(OPPONENTS)

@@ -91,10 +91,11 @@ def test_a_plugin_opponent_plays_in_the_env_the_vector_and_forks_alike():
     for _ in range(30):
         a = int(rng.integers(5))
         obs, _, _, _, info = env.step(a)
-        fobs, _, _, _, finfo = fork.step(a)
+        fobs, _, _, _, fork_info = fork.step(a)
         vobs, _, _, _, vinfo = vec.step(np.array([a, 4]))
         assert obs.tobytes() == fobs.tobytes() == vobs[0].tobytes()
-        assert info["predator_actions"].tolist() == vinfo["predator_actions"][0].tolist()
+        assert info["predator_actions"].tolist() == vinfo["predator_actions"][0].tolist() == \
+            fork_info["predator_actions"].tolist()
 
 
 def _write_plugin(folder: Path, name: str, body: str) -> str:

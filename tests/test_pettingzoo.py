@@ -277,3 +277,32 @@ def test_rgb_frames_are_the_gymnasium_envs() -> None:
     frame = env.render()
     assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8
     assert np.array_equal(frame, gym_env.render())
+
+
+def test_a_team_on_the_predators_observations_is_an_opponent_that_plays_as_in_the_parallel_env(
+        forget_plugins) -> None:
+    """`register_team`: the predators of the Gymnasium env, played by a team of the predators'
+    observations, move as that team's agents do in the ParallelEnv: the same prey trajectory
+    bit for bit."""
+    from sim.opponents import register_team
+
+    def team(observations: np.ndarray) -> np.ndarray:  # (N, 3, 14) -> (N, 3), as `chase`
+        d = observations[..., 4:6] - observations[..., 0:2]
+        return np.where(np.abs(d[..., 0]) > np.abs(d[..., 1]),
+                        np.where(d[..., 0] > 0, RIGHT, LEFT), np.where(d[..., 1] > 0, UP, DOWN))
+
+    register_team("chasers", team)
+    gym_env = sim.PredatorPreyEnv(opponent="chasers")
+    gym_env.reset(seed=11)
+    env = parallel_env()
+    observations, _ = env.reset(seed=11)
+    rng = np.random.default_rng(3)
+    contacts = 0
+    for _ in range(STEPS):
+        actions = chase(observations, rng)
+        observations, rewards, _, _, _ = env.step(actions)
+        obs, reward, _, _, info = gym_env.step(actions[PREY])
+        assert obs.tobytes() == observations[PREY].tobytes() and reward == rewards[PREY]
+        assert info["predator_actions"].tolist() == [actions[a] for a in PREDATORS]
+        contacts += int(info["collisions"].any())
+    assert contacts > 0

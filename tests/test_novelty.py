@@ -1,0 +1,129 @@
+"""Opponents the library has never met: the novelty test by hand, the detectors' flags, and the
+experiment's accounting of novel segments."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from detection.detectors import (
+    UNKNOWN,
+    BayesLabSync,
+    BPRPlus,
+    EpisodeSignals,
+    Oracle,
+    make_detector,
+)
+from detection.experiment import ExperimentConfig, run_experiment
+from detection.novelty import cusum_update, novelty_flag
+from detection.planning import none_of_these
+from detection.step_metrics import novelty_delays, novelty_summary
+from sim.plugins import load_plugins
+
+AMBUSH = str(Path(__file__).resolve().parents[1] / "examples" / "ambush.py")
+
+
+def test_the_cusum_by_hand():
+    s = cusum_update(np.array([0.0, 5.0]), -1.0, np.array([-3.0, -0.5]), threshold=2.0)
+    # 0 - 1 + 3 = 2; 5 - 1 + 0.5 = 4.5, capped at 2h = 4.
+    assert s.tolist() == [2.0, 4.0]
+    assert novelty_flag(s, 1.9) and not novelty_flag(s, 2.0)
+    assert cusum_update(s, 0.0, np.array([10.0, 1.0]), threshold=2.0).tolist() == [0.0, 3.0]
+
+
+def test_none_of_these_is_half_uniform_half_the_types_mixed():
+    probs = np.zeros((2, 1, 5))
+    probs[0, 0, 0] = probs[1, 0, 1] = 1.0
+    assert np.allclose(none_of_these(probs), [[[0.35, 0.35, 0.1, 0.1, 0.1]]])
+
+
+def test_novelty_delays_and_false_alarms_by_hand():
+    types = np.array([[0, 0, 4, 4, 4], [4, 4, 1, 1, 5]])
+    flagged = np.array([[0, 1, 0, 1, 1], [0, 0, 0, 0, 0]], dtype=bool)
+    # Run 0: the novel segment is flagged at its second unit; run 1: one segment (type 4)
+    # never flagged, and type 5 (another novel opponent) neither.
+    assert novelty_delays(flagged, types, n_types=4).tolist() == [2.0, np.inf, np.inf]
+    summary = novelty_summary(flagged, types, flagged, types, 4, step_level=True)
+    assert summary["false_alarm_rate"] == 1 / 4  # 1 of the 4 library-type units
+    assert summary["delay_episodes"] == {"median": None, "p90": None, "never": 2 / 3,
+                                         "segments": 3}
+    assert summary["false_alarm_steps"] == 1 / 4
+
+
+def _signals(log_types, log_none) -> EpisodeSignals:
+    return EpisodeSignals(policy=0, reward=9.5, caught=False,
+                          move_log_likelihood=np.array(log_types, dtype=float),
+                          move_none_log_likelihood=log_none)
+
+
+def test_the_sync_detector_flags_when_every_type_explains_the_moves_worse(untrained_library):
+    lib, _ = untrained_library
+    detector = make_detector("bayes-lab-sync", _models(lib))
+    assert isinstance(detector, BayesLabSync) and not detector.novel()
+    detector.update(_signals([-20.0, -30.0, -30.0, -30.0], -25.0))  # type 0 explains best
+    assert not detector.novel()
+    h = detector.novelty_nats
+    detector.update(_signals([-40.0, -40.0, -40.0, -40.0], -40.0 + h / 2))
+    assert not detector.novel()  # beaten by h/2 only
+    detector.update(_signals([-40.0, -40.0, -40.0, -40.0], -40.0 + h / 2 + 1.0))
+    assert detector.novel()  # by h + 1 over the last two episodes
+    detector.update(_signals([-20.0, -60.0, -60.0, -60.0], -20.0 - 2 * h))
+    assert not detector.novel()  # type 0 is back
+
+
+def _models(lib):
+    from detection.offline import load_offline
+
+    return load_offline(lib)[0]
+
+
+def test_bpr_plus_flags_three_poorly_explained_rewards_in_a_row(untrained_library):
+    lib, _ = untrained_library
+    detector = BPRPlus(_models(lib))
+    for _ in range(3):
+        assert not detector.novel()
+        detector.update(EpisodeSignals(policy=0, reward=200.0, caught=False))
+    assert detector.novel() and detector.novelty_events == 1
+    detector.update(EpisodeSignals(policy=0, reward=200.0, caught=False))
+    assert detector.novel() and detector.novelty_events == 1
+    p = detector.models.performance
+    detector.update(EpisodeSignals(policy=0, reward=float(p.mean[0, 0]), caught=True))
+    assert not detector.novel()
+
+
+def test_the_oracle_told_unknown_flags_at_once(untrained_library):
+    lib, _ = untrained_library
+    oracle = Oracle(_models(lib))
+    oracle.reveal(UNKNOWN)
+    assert oracle.novel() and 0 <= oracle.choose() < 4
+    oracle.reveal(2)
+    assert not oracle.novel() and oracle.choose() == 2
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_novel_segments_count_as_unknown_in_the_experiment(untrained_library):
+    lib, _ = untrained_library
+    load_plugins([AMBUSH])
+    config = ExperimentConfig(runs=2, intervals=(2,), episodes=8, seed=3, novel=("ambush",),
+                              order=("vertical", "ambush"),
+                              detectors=("oracle", "bayes-lab-a", "bpr-plus"))
+    results = run_experiment(lib, config, progress=False)["results"]["2"]
+    # The oracle is told: it flags every novel episode at once and never a library type's.
+    assert results["oracle"]["novelty"]["false_alarm_rate"] == 0.0
+    assert results["oracle"]["novelty"]["delay_episodes"] == {
+        "median": 1.0, "p90": 1.0, "never": 0.0, "segments": 4}
+    assert results["oracle"]["detection_accuracy"]["mean"] == 1.0
+    # A detector that never flags detects no novel episode: at most the library's half.
+    assert results["bayes-lab-a"]["detection_accuracy"]["mean"] <= 0.5
+    assert results["bayes-lab-a"]["novelty"]["delay_episodes"]["never"] == 1.0
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_novel_opponents_must_be_registered_and_new_to_the_library(untrained_library):
+    lib, _ = untrained_library
+    with pytest.raises(ValueError, match="'ambush' is not a registered opponent"):
+        run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=2,
+                                             novel=("ambush",)), progress=False)
+    with pytest.raises(ValueError, match="holds a pair for it"):
+        run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=2,
+                                             novel=("vertical",)), progress=False)
