@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch.nn import functional as F
 
-from learning.models import ActorCritic, OpponentModel
+from learning.models import FEATURE_DIM, ActorCritic, OpponentModel
+from sim.actions import N_ACTIONS
 from sim.scenario import OBS_DIM
 
 
@@ -29,11 +31,54 @@ class Reconstruction:
     `sim.scenario.predator_observations`)."""
 
 
+class _RecentInputs(threading.local):
+    """The networks' inputs for the last observations and previous actions an agent of this
+    thread acted on. In the step-level player every agent of the library reads the same
+    observations and previous actions at every step, so only the first computes them; a hit
+    needs the same bits and world constants, so it returns exactly what recomputing would."""
+
+    def __init__(self) -> None:
+        self.obs: np.ndarray | None = None
+        self.constants: tuple[float, ...] = ()
+        self.prev = np.empty(0, dtype=np.int64)
+        self.features = np.empty((0, FEATURE_DIM), dtype=np.float32)
+        self.policy_features = self.embed = torch.empty(0)
+
+    def inputs(self, model: OpponentModel, policy: ActorCritic, obs: np.ndarray,
+               prev: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, 14) float32 observations and (N,) previous actions -> (the encoder's
+        (1, N, FEATURE_DIM + 5) `embed_inputs`, the policy's (N, 52) `PolicyFeatures`)."""
+        half, reach = policy.features.half_size, policy.features.reach
+        constants = (model.features.half_size, half, reach)
+        bits = obs.view(np.uint32)  # bits, not values: -0.0 and NaN are themselves
+        if (self.obs is None or constants != self.constants or self.obs.shape != bits.shape
+                or not np.array_equal(self.obs, bits)):
+            self.features = model.features.numpy(obs)
+            self.policy_features = torch.from_numpy(
+                policy.features.extend_numpy(self.features) if half == constants[0]
+                else policy.features.numpy(obs))
+            self.obs, self.constants, self.prev = bits.copy(), constants, self.prev[:0]
+        if self.prev.shape != prev.shape or not np.array_equal(self.prev, prev):
+            # a torch allocation, as the modules' own inputs are: a BLAS may round by alignment
+            self.embed = torch.zeros((1, len(obs), FEATURE_DIM + N_ACTIONS))
+            embed = self.embed.numpy()[0]
+            embed[:, :FEATURE_DIM] = self.features
+            acted = np.flatnonzero(prev >= 0)
+            embed[acted, FEATURE_DIM + prev[acted]] = 1.0  # one-hot; none before the first
+            self.prev = prev.copy()
+        return self.embed, self.policy_features
+
+
+_RECENT = _RecentInputs()
+
+
 class Agent:
     """The prey playing response policy pi_i with opponent model x_i in N worlds at once.
 
     At every step the encoder of x_i takes the observation and the agent's own previous action,
-    updates its GRU state, and gives q(z | phi); the policy acts on (o, z).
+    updates its GRU state, and gives q(z | phi); the policy acts on (o, z). The networks'
+    inputs are computed once per step and thread for every agent that reads the same
+    observations (`_RecentInputs`), in numpy (`ObservationFeatures.numpy`), with the same bits.
 
     Two modes, fixed at construction:
 
@@ -91,13 +136,15 @@ class Agent:
         """
         if self._state is None or self._prev is None:
             raise RuntimeError("call reset(n_worlds) before act()")
-        o = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+        o = np.asarray(obs, dtype=np.float32)
         if o.shape != (self.n_worlds, OBS_DIM):
             raise ValueError(f"expected observations of shape ({self.n_worlds}, {OBS_DIM}), "
                              f"got {tuple(o.shape)}")
-        mean, logvar, self._state = self.model.encode_step(o, self._prev, self._state)
+        inputs, features = _RECENT.inputs(self.model, self.policy, o, self._prev.numpy())
+        mean, logvar, self._state = self.model.encode_step_from(inputs, self._state,
+                                                                logvar=not self.greedy)
         z = mean if self.greedy else self.model.sample(mean, logvar, self.generator)
-        logits = self.policy.logits(o, z)
+        logits = self.policy.logits_from(features, z)
         if self.greedy:
             actions = logits.argmax(-1)
         else:

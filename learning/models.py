@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
@@ -91,6 +92,22 @@ class ObservationFeatures(nn.Module):
         return torch.cat([scaled, predator_offsets.flatten(-2), seen,
                           obstacle_offsets.flatten(-2)], dim=-1)
 
+    def numpy(self, obs: np.ndarray) -> np.ndarray:
+        """`forward` of (N, 14) float32 observations, in numpy and bit for bit: the same float32
+        operations (each correctly rounded in both libraries) without torch's per-call cost,
+        which is most of an agent's step on a few rows (`learning.agent.Agent.act`)."""
+        n = len(obs)
+        scaled = obs / np.float32(self.half_size)
+        prey = scaled[:, np.newaxis, PREY_POSITION]
+        predators = predator_positions(scaled)
+        seen = (np.abs(predators) <= 1.0).all(-1).astype(np.float32)
+        out = np.empty((n, FEATURE_DIM), dtype=np.float32)
+        out[:, :OBS_DIM] = scaled
+        out[:, 14:20] = ((predators - prey) * seen[:, :, np.newaxis]).reshape(n, -1)
+        out[:, 20:23] = seen
+        out[:, 23:27] = (obstacle_positions(scaled) - prey).reshape(n, -1)
+        return out
+
 
 class PolicyFeatures(ObservationFeatures):
     """`ObservationFeatures` followed by how close the bodies around the prey are (the policy's
@@ -141,6 +158,59 @@ class PolicyFeatures(ObservationFeatures):
         return torch.cat([base, predators, walls, obstacle_close, obstacle_dirs.flatten(-2)],
                          dim=-1)
 
+    def numpy(self, obs: np.ndarray) -> np.ndarray:
+        """`forward` of (N, 14) float32 observations, in numpy and bit for bit (see
+        `ObservationFeatures.numpy`)."""
+        return self.extend_numpy(super().numpy(obs))
+
+    def extend_numpy(self, base: np.ndarray) -> np.ndarray:
+        """(N, FEATURE_DIM) `ObservationFeatures.numpy` -> `forward`'s (N, POLICY_FEATURE_DIM)
+        features, bit for bit. The distances stay torch's own `vector_norm` (it may fuse the
+        multiply-add); every other operation is an elementwise float32 one, a stable sort or a
+        copy, which numpy computes exactly as torch does."""
+        n = len(base)
+        offsets = base[:, 14:20].reshape(n, N_PREDATORS, 2)
+        obstacles = base[:, 23:27].reshape(n, N_OBSTACLES, 2)
+        bodies = torch.from_numpy(np.concatenate([offsets, obstacles], axis=1))
+        distance = np.maximum(torch.linalg.vector_norm(bodies, 2, [-1]).numpy(),
+                              np.float32(1e-6))
+        prey = base[:, PREY_POSITION]
+        one = np.float32(1.0)
+        close_all = np.maximum(one - np.concatenate([distance, one - prey, one + prey], axis=1)
+                               / np.float32(self.reach), np.float32(0.0))
+        close = close_all[:, :N_PREDATORS] * base[:, 20:23]
+        unit = offsets / distance[:, :N_PREDATORS, np.newaxis]
+        order = np.argsort(-close, axis=-1, kind="stable")  # descending, ties in index order
+        rows = np.arange(n)[:, np.newaxis]
+        close, unit = close[rows, order][:, :, np.newaxis], unit[rows, order]
+        out = np.empty((n, POLICY_FEATURE_DIM), dtype=np.float32)
+        out[:, :FEATURE_DIM] = base
+        predators = out[:, 27:42].reshape(n, N_PREDATORS, 5)
+        predators[:, :, :1], predators[:, :, 1:3], predators[:, :, 3:] = close, unit, close * unit
+        obstacle_close = close_all[:, N_PREDATORS:N_PREDATORS + N_OBSTACLES]
+        out[:, 42:46] = close_all[:, N_PREDATORS + N_OBSTACLES:]
+        out[:, 46:48] = obstacle_close
+        out[:, 48:52] = (obstacles / distance[:, N_PREDATORS:, np.newaxis]
+                         * obstacle_close[:, :, np.newaxis]).reshape(n, -1)
+        return out
+
+
+def run_layers(layers: nn.Sequential, x: Tensor) -> Tensor:
+    """`layers(x)` for a Sequential of Linear, Tanh and ReLU modules, bit for bit: the same
+    kernels those modules' forwards call, without nn.Module's per-call dispatch, which costs
+    more than the kernels on a few rows. Hooks of those modules are not run; any other module
+    is called as usual."""
+    for layer in layers:
+        if type(layer) is nn.Linear:
+            x = F.linear(x, layer.weight, layer.bias)
+        elif type(layer) is nn.Tanh:
+            x = torch.tanh(x)
+        elif type(layer) is nn.ReLU and not layer.inplace:
+            x = torch.relu(x)
+        else:
+            x = layer(x)
+    return x
+
 
 def _layer(n_in: int, n_out: int, std: float = math.sqrt(2.0)) -> nn.Linear:
     """A linear layer with orthogonal weights of gain `std` and zero bias (CleanRL's init)."""
@@ -189,6 +259,10 @@ class ActorCritic(nn.Module):
         """Policy logits alone (acting needs no value): `forward(obs, z)[0]`, bit for bit."""
         return self.actor(self._inputs(obs, z))
 
+    def logits_from(self, features: Tensor, z: Tensor) -> Tensor:
+        """`logits(obs, z)` from the `PolicyFeatures` of obs, bit for bit (`run_layers`)."""
+        return run_layers(self.actor, torch.cat([features, z.detach()], dim=-1))
+
     def _inputs(self, obs: Tensor, z: Tensor) -> Tensor:
         return torch.cat([self.features(obs), z.detach()], dim=-1)
 
@@ -230,10 +304,16 @@ class OpponentModel(nn.Module):
         """Predator observations in metres -> the decoder's units (divided by half_size)."""
         return predator_obs / self.half_size
 
+    def embed_inputs(self, features: Tensor, prev_actions: Tensor) -> Tensor:
+        """(..., FEATURE_DIM) `ObservationFeatures` and (...) previous actions -> the
+        embedding's (..., FEATURE_DIM + 5) input: the features and the one-hot previous action
+        (all zeros where it is -1)."""
+        one_hot = F.one_hot(prev_actions.clamp(min=0), N_ACTIONS).to(features.dtype)
+        one_hot = one_hot * (prev_actions >= 0).unsqueeze(-1).to(features.dtype)
+        return torch.cat([features, one_hot], dim=-1)
+
     def _inputs(self, obs: Tensor, prev_actions: Tensor) -> Tensor:
-        one_hot = F.one_hot(prev_actions.clamp(min=0), N_ACTIONS).to(obs.dtype)
-        one_hot = one_hot * (prev_actions >= 0).unsqueeze(-1).to(obs.dtype)
-        return self.embed(torch.cat([self.features(obs), one_hot], dim=-1))
+        return self.embed(self.embed_inputs(self.features(obs), prev_actions))
 
     def encode(
         self, obs: Tensor, prev_actions: Tensor, state: Tensor
@@ -258,6 +338,26 @@ class OpponentModel(nn.Module):
         """One encoder step: (N, 14), (N,), (1, N, H) -> mean (N, L), log-var (N, L), state."""
         mean, logvar, state = self.encode(obs.unsqueeze(0), prev_actions.unsqueeze(0), state)
         return mean[0], logvar[0], state
+
+    def encode_step_from(
+        self, inputs: Tensor, state: Tensor, *, logvar: bool = True
+    ) -> tuple[Tensor, Tensor | None, Tensor]:
+        """`encode_step` from the step's (1, N, FEATURE_DIM + 5) `embed_inputs`, bit for bit,
+        calling the kernels of the modules directly (`run_layers`; the GRU's own `torch.gru`).
+
+        Returns:
+            mean (N, L), log-variance (N, L) (None when `logvar` is false: greedy acting does
+            not read it) and the GRU state after the step.
+        """
+        gru = self.gru
+        out, state = torch.gru(run_layers(self.embed, inputs), state, gru._flat_weights,
+                               gru.bias, gru.num_layers, float(gru.dropout), gru.training,
+                               gru.bidirectional, gru.batch_first)
+        mean = F.linear(out, self.mean.weight, self.mean.bias)[0]
+        if not logvar:
+            return mean, None, state
+        log_var = F.linear(out, self.logvar.weight, self.logvar.bias).clamp(*LOGVAR_RANGE)
+        return mean, log_var[0], state
 
     @staticmethod
     def sample(mean: Tensor, logvar: Tensor, generator: torch.Generator) -> Tensor:

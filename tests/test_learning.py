@@ -207,6 +207,41 @@ def test_policy_features_say_how_close_bodies_are_nearest_predator_first():
     assert torch.allclose(f[FEATURE_DIM:], torch.tensor(expected), atol=1e-6)
 
 
+def _awkward_observations(rng: np.random.Generator, n: int, world=DEFAULT_CONFIG) -> np.ndarray:
+    """(n, 14) float32 observations with the cases the features treat apart: unseen predators,
+    a predator on the prey (distance clamped), two at the same distance (a tie in the sort), a
+    prey on a wall, an obstacle on the prey, signed zeros."""
+    h = world.half_size
+    obs = rng.uniform(-1.05 * h, 1.05 * h, (n, 14)).astype(np.float32)
+    for k in range(3):
+        obs[rng.random(n) < 0.4, 4 + 2 * k:6 + 2 * k] = world.mask_value
+    near = rng.random(n) < 0.3
+    obs[near, 4:6] = obs[near, 0:2] + rng.normal(0, 0.01, (near.sum(), 2)).astype(np.float32)
+    on = rng.random(n) < 0.1
+    obs[on, 6:8] = obs[on, 0:2]
+    tie = rng.random(n) < 0.2  # predator 2 mirrored from predator 0 through the prey
+    obs[tie, 8:10] = 2 * obs[tie, 0:2] - obs[tie, 4:6]
+    obs[rng.random(n) < 0.1, 0] = h
+    obs[rng.random(n) < 0.1, 10:12] = obs[0, 0:2]
+    obs[rng.random((n, 14)) < 0.02] = -0.0
+    return obs
+
+
+@pytest.mark.parametrize("half_size", [DEFAULT_CONFIG.half_size, 3.0])
+def test_numpy_features_are_the_modules_features_bit_for_bit(half_size):
+    world = replace(DEFAULT_CONFIG, half_size=half_size, mask_value=-half_size - 1)
+    rng = np.random.default_rng(4)
+    base, policy = ObservationFeatures(world), PolicyFeatures(world)
+    for n in (1, 2, 3, 5, 6, 17, 64, 300):
+        for _ in range(20 if n < 100 else 2):
+            obs = _awkward_observations(rng, n, world)
+            with torch.no_grad():
+                expected = policy(torch.from_numpy(obs)).numpy()
+            assert base.numpy(obs).tobytes() == expected[:, :FEATURE_DIM].tobytes()
+            assert policy.numpy(obs).tobytes() == expected.tobytes()
+            assert policy.extend_numpy(base.numpy(obs)).tobytes() == expected.tobytes()
+
+
 def test_build_models_is_seeded_and_leaves_global_rng_alone():
     torch.manual_seed(123)
     before = torch.random.get_rng_state()
@@ -385,6 +420,77 @@ def test_agent_act_and_reconstruct_shapes_and_determinism():
     assert np.allclose(prefix.action_probs, rec.action_probs[:5], atol=1e-6)
     with pytest.raises(ValueError):
         agent.reconstruct(obs, actions[:3])
+
+
+@torch.no_grad()
+def reference_act(agent: Agent, obs: np.ndarray) -> np.ndarray:
+    """`Agent.act` as it was written first: through the modules, each network computing the
+    observation features itself (the reference the fast path must equal bit for bit)."""
+    o = torch.as_tensor(np.asarray(obs, dtype=np.float32))
+    mean, logvar, agent._state = agent.model.encode_step(o, agent._prev, agent._state)
+    z = mean if agent.greedy else agent.model.sample(mean, logvar, agent.generator)
+    logits = agent.policy.logits(o, z)
+    if agent.greedy:
+        actions = logits.argmax(-1)
+    else:
+        actions = torch.multinomial(torch.softmax(logits, -1), 1, generator=agent.generator)[:, 0]
+    agent._prev = actions
+    return actions.numpy().astype(np.int64)
+
+
+def _play_both_ways(agents: list[Agent], obs: np.ndarray, act, step_level: bool):
+    """Actions, GRU states and logits' inputs of `agents` on (T, N, 14) observations, as the
+    step-level player uses them (every agent on every world, then told the actions taken) or as
+    `play_episodes` does (agent j on the worlds j, j + len(agents), ...)."""
+    n = obs.shape[1]
+    if not step_level:
+        agents = agents[:n]
+    rows = [np.arange(n)] * len(agents) if step_level else [
+        np.arange(j, n, len(agents)) for j in range(len(agents))]
+    for agent, r in zip(agents, rows, strict=True):
+        agent.reset(len(r), seed=3)
+    taken = np.zeros(obs.shape[:2], dtype=np.int64)
+    states = []
+    for o in obs:
+        every = [act(agent, o[r]) for agent, r in zip(agents, rows, strict=True)]
+        if step_level:
+            taken_now = np.stack(every)[np.arange(n) % len(agents), np.arange(n)]
+            for agent in agents:
+                agent.took(taken_now)
+        else:
+            taken_now = np.empty(n, dtype=np.int64)
+            for a, r in zip(every, rows, strict=True):
+                taken_now[r] = a
+        taken[len(states)] = taken_now
+        states.append(torch.cat([agent._state for agent in agents], dim=1).clone())
+    return taken, torch.stack(states)
+
+
+@pytest.mark.parametrize("greedy", [True, False])
+@pytest.mark.parametrize("step_level", [True, False])
+@pytest.mark.parametrize("config", [TINY_MODEL, ModelConfig()], ids=["tiny", "shipped-size"])
+def test_agent_act_is_the_plain_module_step_bit_for_bit(greedy, step_level, config):
+    agents = [Agent(*build_models(config, seed=s), greedy=greedy, seed=s) for s in range(3)]
+    rng = np.random.default_rng(8)
+    for n in (1, 4, 7):
+        obs = np.stack([_awkward_observations(rng, n) for _ in range(12)])
+        new = _play_both_ways(agents, obs, Agent.act, step_level)
+        old = _play_both_ways(agents, obs, reference_act, step_level)
+        assert np.array_equal(new[0], old[0])
+        assert new[1].numpy().tobytes() == old[1].numpy().tobytes()
+
+
+def test_agent_act_reads_the_observations_anew_when_an_array_is_rewritten():
+    agents = [Agent(*build_models(TINY_MODEL, seed=s)) for s in range(2)]
+    twins = [Agent(*build_models(TINY_MODEL, seed=s)) for s in range(2)]
+    for a in agents + twins:
+        a.reset(5)
+    obs = _awkward_observations(np.random.default_rng(1), 5)
+    buffer = obs.copy()
+    for t in range(6):  # one array, rewritten in place between the steps
+        buffer[:] = np.roll(obs, t, axis=0)
+        for agent, twin in zip(agents, twins, strict=True):
+            assert np.array_equal(agent.act(buffer), reference_act(twin, buffer.copy()))
 
 
 def test_random_prey_baseline_is_seeded():

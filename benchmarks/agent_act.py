@@ -1,0 +1,112 @@
+"""What `learning.agent.Agent.act` costs, against the plain module calls it replaced, same run.
+
+The reference is the straightforward step (`tests.test_learning.reference_act`, the code as it
+was): the encoder's `encode_step` and the policy's `logits` through nn.Module calls, each
+computing the observation features itself.
+Both are timed on the shipped library in the two patterns the experiment uses:
+
+* step-level (`detection.step_play`): every agent of the library acts on the same N worlds at
+  every step and is then told the actions taken;
+* grouped (`detection.rollouts.play_episodes`): each agent acts on its own worlds.
+
+The actions of the two are checked to be equal before anything is timed.
+
+Usage:
+    .venv/bin/python benchmarks/agent_act.py [--worlds 3 30] [--steps 100] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
+
+from learning.agent import Agent
+from learning.library import DEFAULT_LIBRARY, load_library
+from sim.vector import VectorPredatorPrey
+from tests.test_learning import reference_act
+
+
+def observations(n: int, steps: int, seed: int = 0) -> np.ndarray:
+    """(steps, n, 14) observations of n worlds stepped by a random prey."""
+    vec = VectorPredatorPrey(n)
+    rng = np.random.default_rng(seed)
+    obs, _ = vec.reset(seed=list(range(seed, seed + n)))
+    out = [obs]
+    for _ in range(steps - 1):
+        obs = vec.step(rng.integers(5, size=n))[0]
+        out.append(obs)
+    return np.stack(out).astype(np.float32)
+
+
+def step_level(agents: list[Agent], obs: np.ndarray, act) -> np.ndarray:
+    """Every agent on every world; world w takes agent w % len(agents)'s action."""
+    n = obs.shape[1]
+    for agent in agents:
+        agent.reset(n)
+    taken = []
+    for o in obs:
+        actions = np.stack([act(agent, o) for agent in agents])[np.arange(n) % len(agents),
+                                                                 np.arange(n)]
+        for agent in agents:
+            agent.took(actions)
+        taken.append(actions)
+    return np.array(taken)
+
+
+def grouped(agents: list[Agent], obs: np.ndarray, act) -> np.ndarray:
+    """World w played by agent w % len(agents) alone."""
+    n = obs.shape[1]
+    groups = [np.flatnonzero(np.arange(n) % len(agents) == j) for j in range(len(agents))]
+    groups = [(j, rows) for j, rows in enumerate(groups) if len(rows)]
+    for j, rows in groups:
+        agents[j].reset(len(rows))
+    taken = np.empty(obs.shape[:2], dtype=np.int64)
+    for t, o in enumerate(obs):
+        for j, rows in groups:
+            taken[t, rows] = act(agents[j], o[rows])
+    return taken
+
+
+def timed(pattern, agents, obs, act, repeat: int) -> tuple[float, np.ndarray]:
+    """(best seconds per step of `repeat` passes, the actions)."""
+    best, actions = np.inf, None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        actions = pattern(agents, obs, act)
+        best = min(best, (time.perf_counter() - start) / len(obs))
+    return best, actions
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--worlds", type=int, nargs="+", default=[3, 30])
+    parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    library = load_library(args.library)
+    agents = [library[name].agent() for name in library.names]
+    new = Agent.act
+    for pattern in (step_level, grouped):
+        for n in args.worlds:
+            obs = observations(n, args.steps)
+            old_s, old_a = timed(pattern, agents, obs, reference_act, args.repeat)
+            new_s, new_a = timed(pattern, agents, obs, new, args.repeat)
+            if not np.array_equal(old_a, new_a):
+                raise SystemExit(f"{pattern.__name__}, {n} worlds: the actions differ")
+            acting = min(n, len(agents)) if pattern is grouped else len(agents)
+            print(f"{pattern.__name__:10s} {n:4d} worlds, {acting} agents: reference "
+                  f"{old_s * 1e3:6.3f} ms a step, Agent.act {new_s * 1e3:6.3f} ms; "
+                  f"speedup {old_s / new_s:4.2f}x (same actions)")
+
+
+if __name__ == "__main__":
+    main()
