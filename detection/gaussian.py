@@ -29,7 +29,11 @@ _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 # (erfc(z / sqrt 2) only underflows near z = 37.5), and the series' error is under 2e-12 here.
 _Z_ASYMPTOTIC = 30.0
 
-_erfc = np.vectorize(math.erfc, otypes=[np.float64])
+
+def _erfc(x: np.ndarray) -> np.ndarray:
+    """math.erfc (C's erfc) of every element: the floats of np.vectorize(math.erfc), which
+    costs twice as much on the few numbers a selection asks about."""
+    return np.fromiter(map(math.erfc, x.ravel().tolist()), np.float64, x.size).reshape(x.shape)
 
 
 @dataclass(frozen=True)

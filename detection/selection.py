@@ -33,11 +33,11 @@ def _check(
         raise ValueError(f"stds must have the shape of means {mu.shape}, got {sigma.shape}")
     if beta.shape != (mu.shape[0],):
         raise ValueError(f"belief must have shape ({mu.shape[0]},), got {beta.shape}")
-    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(sigma))):
+    if not (np.isfinite(mu).all() and np.isfinite(sigma).all()):
         raise ValueError("means and stds must be finite")
-    if not np.all(np.isfinite(beta)) or np.any(beta < 0) or np.sum(beta) <= 0:
+    if not np.isfinite(beta).all() or (beta < 0).any() or (total := np.sum(beta)) <= 0:
         raise ValueError("belief must be finite, >= 0 and not all zero")
-    return beta / np.sum(beta), mu, np.maximum(sigma, MIN_STD)
+    return beta / total, mu, np.maximum(sigma, MIN_STD)
 
 
 def optimal_estimated_utility(belief: ArrayLike, means: ArrayLike) -> float:
@@ -54,12 +54,34 @@ def optimal_estimated_utility(belief: ArrayLike, means: ArrayLike) -> float:
     return float(np.max(beta @ mu))
 
 
+_TAILS: dict[tuple[tuple[int, ...], bytes], tuple[np.ndarray, ...]] = {}
+"""`_upper_end`'s answers by hi's shape and bits (hi is fixed by the performance models and
+U_max, so a run asks about a few hi only)."""
+
+
+def _upper_end(hi: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(sf(hi), 1 - sf(hi), sf(-hi), hi <= 0) of the standardised upper end, remembered."""
+    key = (hi.shape, hi.tobytes())
+    if (tails := _TAILS.get(key)) is None:
+        if len(_TAILS) >= 64:  # a bound, not an LRU: more than a few distinct hi is unusual
+            _TAILS.clear()
+        sf_hi = normal_sf(hi)
+        tails = _TAILS[key] = (sf_hi, 1.0 - sf_hi, normal_sf(-hi), hi <= 0)
+    return tails
+
+
 def _normal_mass(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Phi(hi) - Phi(lo) for lo <= hi, from whichever tail keeps its precision."""
-    upper = normal_sf(lo) - normal_sf(hi)  # both in the upper tail
-    lower = normal_sf(-hi) - normal_sf(-lo)  # both in the lower tail
-    middle = 1.0 - normal_sf(hi) - normal_sf(-lo)
-    mass = np.where(lo >= 0, upper, np.where(hi <= 0, lower, middle))
+    """Phi(hi) - Phi(lo) for lo <= hi, from whichever tail keeps its precision:
+        sf(lo) - sf(hi)        if lo >= 0 (both in the upper tail),
+        sf(-hi) - sf(-lo)      if hi <= 0 (both in the lower tail),
+        1 - sf(hi) - sf(-lo)   otherwise,
+    clipped to [0, 1]. Each pair needs one erfc of lo (sf(lo) or sf(-lo)); those of hi are
+    remembered (`_upper_end`)."""
+    sf_hi, below_sf_hi, sf_minus_hi, hi_negative = _upper_end(hi)
+    upper = lo >= 0
+    tail = normal_sf(np.where(upper, lo, -lo))  # sf(lo) where lo >= 0, else sf(-lo)
+    mass = np.where(upper, tail - sf_hi,
+                    np.where(hi_negative, sf_minus_hi - tail, below_sf_hi - tail))
     return np.clip(mass, 0.0, 1.0)
 
 
@@ -158,7 +180,7 @@ def select(scores: ArrayLike) -> int:
         The chosen policy's index.
     """
     s = np.asarray(scores, dtype=np.float64)
-    if s.ndim != 1 or s.size == 0 or np.any(np.isnan(s)):
+    if s.ndim != 1 or s.size == 0 or np.isnan(s).any():
         raise ValueError("scores must be a non-empty 1-D array without NaN")
     return int(np.argmax(s))  # np.argmax returns the first maximum
 

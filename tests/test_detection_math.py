@@ -394,3 +394,113 @@ def test_scores_are_finite_for_degenerate_models(mu, sigma, weights):
         index, scores = rule(weights, mu, sigma)
         assert np.all(np.isfinite(scores)) and np.all(scores >= 0)
         assert 0 <= index < 4
+
+
+# --- the fast paths against the code they replaced, float for float ---------------------------
+
+_REFERENCE_ERFC = np.vectorize(math.erfc, otypes=[np.float64])
+
+
+def reference_normal_sf(z):
+    """`normal_sf` as it was first written (np.vectorize over math.erfc)."""
+    return 0.5 * _REFERENCE_ERFC(np.asarray(z, dtype=np.float64) / math.sqrt(2.0))
+
+
+def reference_normal_mass(lo, hi):
+    """`selection._normal_mass` as it was: every tail of every pair, then the one that fits."""
+    upper = reference_normal_sf(lo) - reference_normal_sf(hi)
+    lower = reference_normal_sf(-hi) - reference_normal_sf(-lo)
+    middle = 1.0 - reference_normal_sf(hi) - reference_normal_sf(-lo)
+    mass = np.where(lo >= 0, upper, np.where(hi <= 0, lower, middle))
+    return np.clip(mass, 0.0, 1.0)
+
+
+def reference_scores(belief, means, stds, u_max=math.inf):
+    """(`bpr_pi_scores`, `bpr_ei_scores`) as they were, checks included."""
+    beta = np.asarray(belief, dtype=np.float64)
+    mu = np.asarray(means, dtype=np.float64)
+    sigma = np.asarray(stds, dtype=np.float64)
+    if mu.ndim != 2 or mu.size == 0 or sigma.shape != mu.shape or beta.shape != mu.shape[:1]:
+        raise ValueError("bad shapes")
+    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(sigma))):
+        raise ValueError("means and stds must be finite")
+    if not np.all(np.isfinite(beta)) or np.any(beta < 0) or np.sum(beta) <= 0:
+        raise ValueError("belief must be finite, >= 0 and not all zero")
+    beta, sigma = beta / np.sum(beta), np.maximum(sigma, MIN_STD)
+    if math.isnan(u_max):
+        raise ValueError("u_max must not be NaN")
+    u_bar = float(np.max(beta @ mu))
+    if u_max < u_bar:
+        raise ValueError("u_max below U_bar")
+    with np.errstate(over="ignore"):
+        lo, hi = (u_bar - mu) / sigma, (u_max - mu) / sigma
+        mass = reference_normal_mass(lo, hi)
+        pdf_lo = (1.0 / math.sqrt(2.0 * math.pi)) * np.exp(-0.5 * lo * lo)
+        pdf_hi = (1.0 / math.sqrt(2.0 * math.pi)) * np.exp(-0.5 * hi * hi)
+    per_pair = (mu - u_bar) * mass + sigma * (pdf_lo - pdf_hi)
+    return beta @ mass, beta @ np.maximum(per_pair, 0.0)
+
+
+def reference_bpr_pi(belief, means, stds, u_max=math.inf):
+    """`bpr_pi` as it was: (index, scores)."""
+    scores = reference_scores(belief, means, stds, u_max)[0]
+    if scores.ndim != 1 or scores.size == 0 or np.any(np.isnan(scores)):
+        raise ValueError("scores must be a non-empty 1-D array without NaN")
+    return int(np.argmax(scores)), scores
+
+
+def _awkward_z(rng, n):
+    """Standardised values on every branch: both tails, zeros of both signs, the asymptotic
+    threshold of log_sf (30), erfc's underflow (37.5), huge, infinite and NaN."""
+    special = np.array([0.0, -0.0, 30.0, np.nextafter(30.0, 31.0), 37.5, 38.0, -38.0, 1e10,
+                        -1e10, 1e300, -1e300, np.inf, -np.inf, np.nan, 5e-324, -5e-324])
+    return np.concatenate([special, rng.normal(0, 3, n), rng.uniform(-60, 60, n),
+                           rng.standard_cauchy(n)])
+
+
+def test_normal_tails_are_the_vectorized_erfc_float_for_float():
+    z = _awkward_z(np.random.default_rng(2), 400)
+    for shaped in (z, z.reshape(4, -1), z.reshape(4, -1).T, z[5], np.float64(z[7]), 1.5):
+        expected = reference_normal_sf(shaped)
+        assert np.asarray(normal_sf(shaped)).tobytes() == np.asarray(expected).tobytes()
+        assert type(normal_sf(shaped)) is type(expected)
+    assert normal_sf(np.zeros((0, 3))).shape == (0, 3)
+    assert normal_cdf(z).tobytes() == reference_normal_sf(-z).tobytes()
+    with np.errstate(divide="ignore"):
+        low, mid = z < 0, (z >= 0) & (z <= 30.0)
+        assert log_sf(z)[low].tobytes() == np.log1p(-reference_normal_sf(-z[low])).tobytes()
+        assert log_sf(z)[mid].tobytes() == np.log(reference_normal_sf(z[mid])).tobytes()
+    assert np.isnan(log_sf(z)[np.isnan(z)]).all()
+
+
+@pytest.mark.parametrize("u_max", [math.inf, "headroom", "tight"])
+def test_selection_scores_are_the_first_versions_float_for_float(u_max):
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        n_tau, n_pi = rng.integers(1, 6, 2)
+        scale = 10.0 ** rng.integers(-3, 7)
+        mu = rng.normal(0, scale, (n_tau, n_pi))
+        sigma = rng.choice([0.0, 1e-300, 1e-9, 0.1, 1.0, scale, 1e6], (n_tau, n_pi))
+        beta = rng.dirichlet(np.ones(n_tau)) * rng.choice([1.0, 3.0])
+        beta[rng.random(n_tau) < 0.2] = 0.0
+        if beta.sum() == 0:
+            beta[0] = 1.0
+        if trial % 7 == 0:  # ties and zeros in the models
+            mu[:, -1], sigma[:, 0] = mu[:, 0], 0.0
+        u_bar = optimal_estimated_utility(beta, mu)
+        cap = {"headroom": u_bar + abs(rng.normal(0, scale)), "tight": u_bar}.get(u_max, u_max)
+        old_pi, old_ei = reference_scores(beta, mu, sigma, cap)
+        assert bpr_pi_scores(beta, mu, sigma, cap).tobytes() == old_pi.tobytes()
+        assert bpr_ei_scores(beta, mu, sigma, cap).tobytes() == old_ei.tobytes()
+        assert bpr_pi(beta, mu, sigma, cap)[0] == reference_bpr_pi(beta, mu, sigma, cap)[0]
+
+
+def test_selection_remembers_upper_ends_by_their_bits():
+    mu, sigma = MU3.copy(), SIGMA3.copy()
+    first = bpr_pi_scores(BETA3, mu, sigma, 12.0)
+    mu[0, 0] = 11.0  # the same arrays, changed in place: another upper end
+    assert bpr_pi_scores(BETA3, mu, sigma, 12.0).tobytes() == reference_scores(
+        BETA3, mu, sigma, 12.0)[0].tobytes()
+    mu[0, 0] = MU3[0, 0]
+    assert bpr_pi_scores(BETA3, mu, sigma, 12.0).tobytes() == first.tobytes()
+
