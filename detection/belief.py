@@ -29,7 +29,7 @@ def uniform_log_belief(n: int) -> np.ndarray:
 
 def _log_normalize(log_weights: np.ndarray) -> np.ndarray | None:
     """log_weights - logsumexp(log_weights), or None when every weight is 0 (all -inf)."""
-    top = np.max(log_weights)
+    top = log_weights.max()
     if top == -np.inf:
         return None
     shifted = log_weights - top  # largest entry 0, so exp cannot overflow and the sum is >= 1
@@ -38,7 +38,7 @@ def _log_normalize(log_weights: np.ndarray) -> np.ndarray | None:
 
 def _as_log_vector(values: ArrayLike, what: str) -> np.ndarray:
     out = np.asarray(values, dtype=np.float64)
-    if np.any(np.isnan(out)) or np.any(np.isposinf(out)):
+    if not (out < np.inf).all():  # false exactly for NaN and +inf (np.isposinf is slow)
         raise ValueError(f"{what} must not contain NaN or +inf")
     return out
 

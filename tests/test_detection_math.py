@@ -504,3 +504,12 @@ def test_selection_remembers_upper_ends_by_their_bits():
     mu[0, 0] = MU3[0, 0]
     assert bpr_pi_scores(BETA3, mu, sigma, 12.0).tobytes() == first.tobytes()
 
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_log_vectors_refuse_exactly_nan_and_plus_inf(bad):
+    prior = np.log([0.5, 0.25, 0.25])
+    assert np.isfinite(update_log_belief(prior, [-np.inf, 0.0, -1.0], 0.1)).all()  # -inf: fine
+    with pytest.raises(ValueError, match="NaN or \\+inf"):
+        update_log_belief(prior, [0.0, bad, -1.0], 0.0)
+    with pytest.raises(ValueError, match="NaN or \\+inf"):
+        belief_probs([0.0, bad, -1.0])
