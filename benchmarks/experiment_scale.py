@@ -49,11 +49,11 @@ def main() -> None:
     played = {"worlds": 0, "forked": 0, "episodes": 0}
     play = experiment.play_episodes
 
-    def counting_play(vec, agents, policies, seeds, opponents, *, fork_worlds=None):
+    def counting_play(vec, agents, policies, seeds, opponents, *, fork_worlds=None, **more):
         played["worlds"] += vec.num_envs
         played["forked"] += 0 if fork_worlds is None else len(fork_worlds)
         played["episodes"] += 1
-        return play(vec, agents, policies, seeds, opponents, fork_worlds=fork_worlds)
+        return play(vec, agents, policies, seeds, opponents, fork_worlds=fork_worlds, **more)
 
     experiment.play_episodes = counting_play
     config = experiment.ExperimentConfig(runs=args.runs, intervals=(10,), seed=args.seed)
