@@ -159,6 +159,11 @@ class EpisodeRecord:
     synced: np.ndarray | None = None
     """(N, T, 3, 5, 2) the synced planning world's predictions, NaN where it made none
     (`detection.step_play.StepEpisode.synced`)."""
+    novel: np.ndarray | None = None
+    """(N,) each detector's "none of these" flag after the episode (`Detector.novel`); the
+    true type of a novel opponent's episode is UNKNOWN."""
+    step_novel: np.ndarray | None = None
+    """(N, T) the flag after every step (step-level worlds)."""
 
 
 Observer = Callable[[EpisodeRecord], None]
@@ -279,7 +284,7 @@ def run_interval(
                 record = EpisodeRecord(interval, e, ep_detector_of, ep_run_of, ep_true, policies,
                                        beliefs, _select_worlds(played, key_of,
                                                                wants["similarity"]),
-                                       signals)
+                                       signals, novel=flagged[ep, e])
                 for observer in observers:
                     observer(record)
             del played, signals  # this episode's worlds, freed by the next line
@@ -302,7 +307,8 @@ def run_interval(
                                        episode.played,
                                        {"reward": episode.rewards, "caught": episode.caught},
                                        step_beliefs=episode.beliefs,
-                                       step_policies=episode.policies, synced=episode.synced)
+                                       step_policies=episode.policies, synced=episode.synced,
+                                       novel=flagged[st, e], step_novel=episode.novel)
                 for observer in observers:
                     observer(record)
         gc.collect()

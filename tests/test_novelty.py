@@ -127,3 +127,25 @@ def test_novel_opponents_must_be_registered_and_new_to_the_library(untrained_lib
     with pytest.raises(ValueError, match="holds a pair for it"):
         run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=2,
                                              novel=("vertical",)), progress=False)
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_the_recording_shows_the_flag_beside_the_belief(untrained_library, tmp_path):
+    from detection.experiment import run_interval
+    from viz.experiment_recording import ExperimentRecorder
+    from viz.replay import read_component, read_detection
+
+    lib, _ = untrained_library
+    load_plugins([AMBUSH])
+    config = ExperimentConfig(runs=1, intervals=(2,), episodes=4, seed=3, novel=("ambush",),
+                              order=("ambush", "vertical"), detectors=("oracle",))
+    records = []
+    with ExperimentRecorder(tmp_path / "novel.rrd", names=lib.names) as recorder:
+        run_interval(lib, config, 2, observers=[records.append, recorder], progress=False)
+    prefix = "evaluate/interval_2/oracle/run_0"
+    outcomes = read_detection(recorder.path, prefix)
+    assert outcomes["true"].tolist() == [UNKNOWN, UNKNOWN, 0, 0]
+    assert outcomes["novel"].tolist() == [True, True, False, False]
+    assert outcomes["correct"].all()
+    _, series = read_component(recorder.path, prefix + "/novel", "Scalars:scalars")
+    assert series[:, 0].tolist() == [1.0, 1.0, 0.0, 0.0]

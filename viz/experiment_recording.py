@@ -17,8 +17,11 @@ them. The experiment adds, once per episode:
 | P/signals/u            | Scalars: the episodic reward u                                     |
 | P/signals/w, P/signals/q | Scalars: reconstruction accuracy w and planning similarity q,    |
 |                        | only in episodes where the detector needed them (never NaN)        |
-| P/detection            | AnyValues, exact: `belief` (4 float64), `true`, `played`,          |
-|                        | `detected` (int64), `correct` (bool), `reward`, `accuracy`,        |
+| P/novel                | Scalars: the detector's "none of these" flag after the episode's   |
+|                        | update (1 flagged, 0 not), beside the belief                        |
+| P/detection            | AnyValues, exact: `belief` (4 float64), `true` (-1: an opponent    |
+|                        | the library never met), `played`, `detected` (int64), `correct`,   |
+|                        | `novel` (bool), `reward`, `accuracy`,                              |
 |                        | `similarity` (float64, NaN where not computed), `caught` (bool),   |
 |                        | `start` (12 float64: the bodies' positions before the first step)  |
 | P/log                  | TextLog: a line per episode with the outcome (beside the rollout's)|
@@ -28,6 +31,7 @@ them. The experiment adds, once per episode:
 |                        | planning world after each step)                                    |
 | P/belief_step          | Scalars, step-level detectors only: the belief after every step    |
 | P/policy_step          | Scalars, step-level detectors only: the response at every step     |
+| P/novel_step           | Scalars, step-level detectors only: the flag after every step      |
 | P/planning/synced      | Points2D, at each step of a detector that plans in the synced      |
 |                        | world (step-level): where each seen predator would be after each   |
 |                        | of its five moves, beside the real bodies                          |
@@ -57,6 +61,7 @@ from typing import TYPE_CHECKING, Any, Self
 import numpy as np
 import rerun as rr
 
+from detection.detectors import UNKNOWN
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAMES
 from sim.physics import N_BODIES
@@ -108,6 +113,10 @@ class _Outcome:
     """(T,) the response at every step, with `step_beliefs`."""
     synced: np.ndarray | None = None
     """(T, 3, 5, 2) the synced planning world's predictions (NaN: none), or None."""
+    novel: bool = False
+    """The detector's "none of these" flag after the episode."""
+    step_novel: np.ndarray | None = None
+    """(T,) the flag after every step, with `step_beliefs`."""
 
 
 def _scalars(values: np.ndarray, rows: int, per_row: int = 1) -> list[rr.ComponentColumn]:
@@ -165,6 +174,10 @@ class ExperimentRecorder:
     def path(self) -> Path:
         """The `.rrd` file (it exists once the recorder is closed)."""
         return self._recorder.path
+
+    def _name(self, true: int) -> str:
+        """A type's name; UNKNOWN: an opponent the library never met."""
+        return "unknown" if true == UNKNOWN else self.names[true]
 
     def world_prefix(self, interval: int, detector: str, run: int) -> str:
         """The entity-path prefix of one recorded world."""
@@ -238,7 +251,7 @@ class ExperimentRecorder:
                 prey_actions=played.actions[:, w].astype(np.int64),
                 predator_actions=played.predator_actions[:, w].astype(np.int64),
                 rewards=played.rewards[:, w].astype(np.float64),
-                collisions=played.collisions[:, w].copy(), opponent=self.names[true])
+                collisions=played.collisions[:, w].copy(), opponent=self._name(true))
             _, first = self._recorder.written(prefix)
             index = self._recorder.write_episode(episode, prefix=prefix, run=int(runs[w]))
             m = planned_row.get(w)
@@ -258,7 +271,10 @@ class ExperimentRecorder:
                 step_policies=(None if record.step_policies is None
                                else np.asarray(record.step_policies[w], np.int64).copy()),
                 synced=(None if record.synced is None or np.isnan(record.synced[w]).all()
-                        else np.asarray(record.synced[w], np.float64).copy())))
+                        else np.asarray(record.synced[w], np.float64).copy()),
+                novel=bool(record.novel is not None and record.novel[w]),
+                step_novel=(None if record.step_novel is None
+                            else np.asarray(record.step_novel[w], bool).copy())))
             self.episodes_recorded += 1
             if len(outcomes) >= self.batch_episodes:
                 self._send(prefix, outcomes)
@@ -291,6 +307,8 @@ class ExperimentRecorder:
                                                 labels=["planning world"])
         elif leaf == "belief_step":
             style = rr.SeriesLines(names=list(self.names))
+        elif leaf in ("novel", "novel_step"):
+            style = rr.SeriesLines(names=["none of these"])
         elif leaf == "policy_step":
             style = rr.SeriesPoints(names=["played"], markers=["cross"])
         elif leaf == "planning/synced":
@@ -320,6 +338,8 @@ class ExperimentRecorder:
         accuracy = np.array([o.accuracy for o in outcomes])
         similarity = np.array([o.similarity for o in outcomes])
         send("belief", end, _scalars(beliefs, n, beliefs.shape[1]))
+        novel = np.array([o.novel for o in outcomes])
+        send("novel", end, _scalars(novel, n))
         send("policy", end, _scalars(policies, n, len(POLICY_SERIES)))
         send("signals/u", end, _scalars(rewards, n))
         for leaf, values in (("w", accuracy), ("q", similarity)):
@@ -330,13 +350,17 @@ class ExperimentRecorder:
         send("detection", end, [
             _any("belief", beliefs.reshape(-1), beliefs.shape[1]),
             _any("true", policies[:, 0]), _any("played", policies[:, 1]),
-            _any("detected", policies[:, 2]), _any("correct", policies[:, 2] == policies[:, 0]),
+            _any("detected", policies[:, 2]),
+            _any("correct", np.where(policies[:, 0] == UNKNOWN, novel,
+                                     policies[:, 2] == policies[:, 0])),
+            _any("novel", novel),
             _any("reward", rewards), _any("caught", np.array([o.caught for o in outcomes])),
             _any("accuracy", accuracy), _any("similarity", similarity),
             _any("start", starts.reshape(-1), 2 * N_BODIES)])
         names = self.names
-        lines = [f"episode {o.index}: true {names[o.true]}, played {names[o.played]}, detected "
-                 f"{names[o.detected]} (belief {o.belief[o.detected]:.2f}), u {o.reward:.2f}"
+        lines = [f"episode {o.index}: true {self._name(o.true)}, played {names[o.played]}, "
+                 f"detected {names[o.detected]} (belief {o.belief[o.detected]:.2f})"
+                 + (", none of these" if o.novel else "") + f", u {o.reward:.2f}"
                  + ("" if math.isnan(o.accuracy) else f", w {o.accuracy:.3f}")
                  + ("" if math.isnan(o.similarity) else f", q {o.similarity:.4f}")
                  for o in outcomes]
@@ -370,6 +394,9 @@ class ExperimentRecorder:
         send("belief_step", at, _scalars(beliefs, len(steps), beliefs.shape[1]))
         policies = np.concatenate([o.step_policies for o in outcomes]).astype(np.float64)
         send("policy_step", at, _scalars(policies, len(steps)))
+        novel = np.concatenate([np.zeros(len(o.step_beliefs), bool) if o.step_novel is None
+                                else o.step_novel for o in outcomes])
+        send("novel_step", at, _scalars(novel, len(steps)))
         if any(o.synced is not None for o in outcomes):
             points = np.concatenate([  # (steps, 15, 2), NaN where nothing was planned
                 np.full((len(o.step_beliefs), 15, 2), np.nan) if o.synced is None

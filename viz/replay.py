@@ -279,8 +279,9 @@ def read_detection(path: str | os.PathLike[str], prefix: str) -> dict[str, np.nd
 
     Returns:
         Arrays with one row per episode, in episode order, exactly as recorded: `episode`
-        (int64), `belief` (E, n_types) float64, `true`, `played`, `detected` (int64), `correct`
-        and `caught` (bool), `reward`, `accuracy`, `similarity` (float64, NaN where not
+        (int64), `belief` (E, n_types) float64, `true` (-1: an opponent the library never
+        met), `played`, `detected` (int64), `correct`, `novel` and `caught` (bool),
+        `reward`, `accuracy`, `similarity` (float64, NaN where not
         computed), `start` (E, 6, 2) float64; and, for worlds that ran the planning method,
         `predicted_prey` (E, T, 2) float64, the prey's positions in the planning world.
 
@@ -309,6 +310,8 @@ def read_detection(path: str | os.PathLike[str], prefix: str) -> dict[str, np.nd
     for name in ("true", "played", "detected", "correct", "caught", "reward", "accuracy",
                  "similarity"):
         out[name] = _flatten(outcomes.column(name))[:, 0]
+    if "novel" in outcomes.column_names:  # recorded since detectors flag "none of these"
+        out["novel"] = _flatten(outcomes.column("novel"))[:, 0]
     out["belief"] = _flatten(outcomes.column("belief"))
     out["start"] = _flatten(outcomes.column("start")).reshape(-1, N_BODIES, 2)
     if batches["planning"]:
