@@ -16,7 +16,8 @@ Bayes-Lab: a prey that tells which policy the predators play from its own senses
 plays the response policy to it. `demo` rolls the world out; `train` trains the library of
 response policies and opponent models; `offline` fits the detectors' models to a library
 (Algorithm 1); `evaluate` runs the paper's experiment (Algorithm 2: every detector, switching
-predators) on the shipped library or yours; `record` and `replay` write and show rerun
+predators) on the shipped library or yours; `extend` adds a pair for an opponent the library
+never met; `record` and `replay` write and show rerun
 recordings. `bayeslab COMMAND --help` says what each takes."""
 
 EVALUATE_OUTPUTS = ("results.json", "table1.md", "runs.csv", "provenance.json", "figure*.png")
@@ -184,6 +185,66 @@ def _train(args: argparse.Namespace) -> int:
         print(f"  {name:>16}: final mean return {t['final_mean_return']:.2f}, "
               f"{t['wall_s']:.0f} s")
     print(f"wrote the library to {out} ({library.extras['training']['wall_s']:.0f} s)")
+    return 0
+
+
+EXTEND_OUTPUTS = ("extend.json", "provenance.json", "learning_curves.png")
+
+
+def _extend(args: argparse.Namespace) -> int:
+    """A new pair for an opponent the library never met, warm-started from the best old one."""
+    import time
+
+    from detection.extend import ExtendConfig, extend_library, speedup
+    from detection.offline import OfflineConfig
+    from learning.files import atomic_write, check_output_folder, publish_outputs
+    from learning.library import check_library_target
+    from learning.provenance import provenance
+    from viz import figures
+    from viz.cli import load_opponent_plugins
+
+    where, library = _load_library(args.library)
+    plugins = load_opponent_plugins(args, args.opponent)
+    if args.opponent in library.pairs:
+        raise ValueError(f"the library at {where} already holds a pair for {args.opponent!r}")
+    target = check_library_target(args.out)
+    report_dir = check_output_folder(args.report, EXTEND_OUTPUTS, overwrite=args.overwrite)
+    checkpoints = target.with_name(target.name + ".checkpoints")
+    checkpoints.mkdir(parents=True, exist_ok=True)
+    args.kept = f"the checkpoints are kept in {checkpoints}: rerun the same command to resume"
+    config = ExtendConfig(opponent=args.opponent, total_timesteps=args.steps,
+                          warm_episodes=args.warm_episodes, seed=args.seed, cold=args.cold,
+                          offline=OfflineConfig(episodes=args.episodes, seed=args.seed))
+    print(f"extend {where} with a pair for {args.opponent}"
+          + (" (and a cold start beside it, for the comparison)" if args.cold else ""))
+    start = time.perf_counter()
+    bigger, report = extend_library(library, config, checkpoint_dir=checkpoints,
+                                    workers=args.workers, plugins=plugins,
+                                    progress=_progress(args))
+    wall = time.perf_counter() - start
+    bigger.save(target)
+    import shutil
+
+    shutil.rmtree(checkpoints, ignore_errors=True)
+    made = provenance(library=where, wall_s=wall, processes=args.workers, argv=args.argv)
+
+    def write(folder: Path) -> list[Path]:
+        return [atomic_write(folder / "extend.json", json.dumps(report, indent=1)),
+                atomic_write(folder / "provenance.json", json.dumps(made, indent=2)),
+                figures.learning_curves(report, folder / "learning_curves.png")]
+
+    publish_outputs(report_dir, EXTEND_OUTPUTS, write)
+    scores = ", ".join(f"{k} {v:.2f}" for k, v in report["warm_start_scores"].items())
+    print(f"mean reward of the library's policies against {args.opponent}: {scores}; "
+          f"warm start from {report['warm_start']}")
+    for run, data in report["runs"].items():
+        print(f"  {run}: {data['steps_to_9']} steps to a mean reward of 9, final mean "
+              f"{data['final_mean_return']:.2f}")
+    ratio = speedup(report)
+    if ratio is not None:
+        print(f"  the warm start reached 9 in 1/{ratio:.2f} of the cold start's steps")
+    print(f"wrote the library to {target} ({wall:.0f} s) and {report_dir / 'extend.json'}, "
+          f"provenance.json, learning_curves.png")
     return 0
 
 
@@ -432,6 +493,41 @@ def build_parser() -> argparse.ArgumentParser:
                         help="no progress bars (they are off anyway when stderr is not a "
                              "terminal)")
     evaluate.set_defaults(run=_evaluate)
+
+    extend = commands.add_parser(
+        "extend", help="a new response for an opponent the library never met",
+        formatter_class=_Help,
+        description="Train a pair (pi, x) against an opponent the library holds none for, "
+                    "warm-started from the library pair that does best against it (its "
+                    "weights as the start), fit the bigger library's offline models and write "
+                    "it to --out; --cold also trains a cold start beside it and reports both "
+                    "(steps to a mean reward of 9, learning curves) in --report.")
+    extend.add_argument("--library", help="the policy library to extend (default: the shipped "
+                                          "one)")
+    extend.add_argument("--opponent", required=True, help="the new opponent's name")
+    add_opponent_plugin_argument(extend)
+    extend.add_argument("--out", required=True, help="library folder to write")
+    extend.add_argument("--steps", type=positive_int,
+                        help="world steps of training (default: the library pairs' own)")
+    extend.add_argument("--warm-episodes", type=positive_int, default=256, metavar="N",
+                        help="episodes each library pair plays against the opponent to choose "
+                             "the warm start")
+    extend.add_argument("--episodes", type=positive_int, default=100,
+                        help="offline episodes per (tau, pi) of the bigger library")
+    extend.add_argument("--seed", type=seed_int, default=0,
+                        help="seed of the warm-start and offline episodes")
+    extend.add_argument("--cold", action="store_true",
+                        help="also train a cold start, for the comparison")
+    extend.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
+                        help="processes (the warm and cold starts side by side)")
+    extend.add_argument("--report", default="runs/extend",
+                        help="folder for extend.json and learning_curves.png")
+    extend.add_argument("--overwrite", action="store_true",
+                        help="replace the outputs of an earlier run in --report")
+    extend.add_argument("--quiet", action="store_true",
+                        help="no progress bars (they are off anyway when stderr is not a "
+                             "terminal)")
+    extend.set_defaults(run=_extend)
 
     from viz.cli import add_record_parser
 

@@ -27,7 +27,12 @@ UNKNOWN = -1
 `Reference.reveal` is told then, and what the experiment's accounting calls it."""
 
 NOVELTY_NATS = 10.0
-"""h of the move-based novelty test (`detection.novelty`), in nats: tuned on seed 42."""
+"""h of the move-based novelty test (`detection.novelty`), in nats. On 5 runs of interval 10,
+seed 42 (tuned on), novel `chaser` and `ambush` (examples/), h = 3, 5, 7 and 10 gave
+`bayes-lab-sync` the same delay (median 2, 90th percentile 4 episodes) and false alarms of
+0.003-0.011 of the episodes; `bayes-lab-sync-step` false alarms on 0.018, 0.011, 0.010 and
+0.014 of the steps and a median delay of 61-65 steps. The sweep does not separate them (5
+runs); h = 10, the value set before it, is kept."""
 
 BELIEF_FLOOR = 0.01
 """beta <- max(beta, floor) / sum after every update, as in the BPR literature ([J] uses 0.01):

@@ -152,6 +152,9 @@ class Trainer:
         observers: receive per-step and per-batch data.
         progress: show a tqdm progress bar.
         bar_position: line of the progress bar (for several trainers side by side).
+        start: a warm start: the policy and the opponent model begin as this pair's weights
+            (trained with the same `ModelConfig`), the optimisers afresh; default the seeded
+            initialisation.
     """
 
     def __init__(
@@ -163,6 +166,7 @@ class Trainer:
         observers: Sequence[Observer] = (),
         progress: bool = True,
         bar_position: int = 0,
+        start: TrainedPair | None = None,
     ) -> None:
         if world.episode_steps % config.rollout_steps:
             raise ValueError(f"rollout_steps {config.rollout_steps} must divide the episode "
@@ -177,6 +181,13 @@ class Trainer:
         self.bar_position = bar_position
         self.policy, self.model = build_models(config.model, world,
                                                seed=derive_seed(config.seed, key, _INIT))
+        self.start = None if start is None else start.opponent
+        if start is not None:
+            if start.config.model != config.model:
+                raise ValueError(f"the warm start {start.opponent!r} has other networks "
+                                 "(ModelConfig) than this run")
+            self.policy.load_state_dict(start.policy.state_dict())
+            self.model.load_state_dict(start.model.state_dict())
         self.policy_opt = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr,
                                            eps=config.adam_eps)
         self.vae_opt = torch.optim.Adam(self.model.parameters(), lr=config.vae_lr,
@@ -419,12 +430,25 @@ class Trainer:
                       "vae": derive_seed(self.config.seed, key, _VAE),
                       "worlds": "learning.train.world_seeds(run, opponent, batch, num_envs)"},
             "curve": curve,
+            "warm_start": self.start,
+            "steps_to_9": steps_to_reach(self.history, 9.0),
         }
 
     def pair(self) -> TrainedPair:
         """The trained pair with this run's config and summary."""
         return TrainedPair(self.config.opponent, self.policy.eval(), self.model.eval(),
                            self.config, self.summary())
+
+
+def steps_to_reach(history: Sequence[BatchRecord], target: float,
+                   window: int = 10) -> int | None:
+    """World steps of experience until the mean episodic reward over the last `window` batches
+    (64 episodes each by default) first reaches `target`; None if it never does."""
+    returns = np.array([r.mean_return for r in history])
+    for k in range(min(window, len(returns)) - 1, len(returns)):
+        if returns[max(0, k + 1 - window):k + 1].mean() >= target:
+            return int(history[k].timesteps)
+    return None
 
 
 def train(
@@ -435,10 +459,11 @@ def train(
     observers: Sequence[Observer] = (),
     progress: bool = True,
     bar_position: int = 0,
+    start: TrainedPair | None = None,
 ) -> TrainedPair:
     """Train one pair (pi_i, x_i) against `config.opponent` (see `Trainer` for the arguments)."""
     return Trainer(config, world=world, checkpoint=checkpoint, observers=observers,
-                   progress=progress, bar_position=bar_position).run().pair()
+                   progress=progress, bar_position=bar_position, start=start).run().pair()
 
 
 def _train_worker(config: TrainConfig, world: WorldConfig, checkpoint: str | None,

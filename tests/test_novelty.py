@@ -18,6 +18,7 @@ from detection.experiment import ExperimentConfig, run_experiment
 from detection.novelty import cusum_update, novelty_flag
 from detection.planning import none_of_these
 from detection.step_metrics import novelty_delays, novelty_summary
+from learning.library import Library
 from sim.plugins import load_plugins
 
 AMBUSH = str(Path(__file__).resolve().parents[1] / "examples" / "ambush.py")
@@ -149,3 +150,57 @@ def test_the_recording_shows_the_flag_beside_the_belief(untrained_library, tmp_p
     assert outcomes["correct"].all()
     _, series = read_component(recorder.path, prefix + "/novel", "Scalars:scalars")
     assert series[:, 0].tolist() == [1.0, 1.0, 0.0, 0.0]
+
+
+def test_a_warm_start_begins_as_the_chosen_pair(untrained_library):
+    from dataclasses import replace as _replace
+
+    import torch
+
+    from learning.train import Trainer
+
+    lib, _ = untrained_library
+    start = lib["clockwise"]
+    trainer = Trainer(_replace(start.config, opponent="vertical", total_timesteps=1),
+                      progress=False, start=start)
+    for a, b in ((trainer.policy, start.policy), (trainer.model, start.model)):
+        sa, sb = a.state_dict(), b.state_dict()
+        assert sa.keys() == sb.keys() and all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_steps_to_reach_a_reward_over_a_window_by_hand():
+    from learning.train import BatchRecord, steps_to_reach
+
+    def record(k: int, r: float) -> BatchRecord:
+        return BatchRecord(k, 100 * (k + 1), r, *([0.0] * 8))
+
+    history = [record(k, r) for k, r in enumerate([0.0, 10.0, 9.0, 9.5, 8.0])]
+    # Windows of 2 end at batches 1, 2, ...: 5.0, 9.5 (reached at batch 2: 300 steps).
+    assert steps_to_reach(history, 9.0, window=2) == 300
+    assert steps_to_reach(history, 9.0, window=3) == 400  # (10 + 9 + 9.5) / 3
+    assert steps_to_reach(history, 9.9, window=2) is None
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_extend_adds_a_warm_started_pair_and_fits_the_bigger_library(untrained_library):
+    from dataclasses import replace as _replace
+
+    from detection.extend import ExtendConfig, extend_library
+    from detection.offline import OfflineConfig, load_offline
+
+    lib, _ = untrained_library
+    load_plugins([AMBUSH])
+    small = Library({n: _replace(p, config=_replace(p.config, num_envs=4, rollout_steps=50))
+                     for n, p in lib.pairs.items()}, lib.world, lib.extras)
+    config = ExtendConfig("ambush", total_timesteps=400, warm_episodes=8, seed=1, cold=True,
+                          offline=OfflineConfig(episodes=2, seed=1))
+    bigger, report = extend_library(small, config, plugins=[AMBUSH], progress=False)
+    assert bigger.names == [*lib.names, "ambush"]
+    assert report["warm_start"] == max(report["warm_start_scores"],
+                                       key=report["warm_start_scores"].get)
+    assert set(report["runs"]) == {"warm", "cold"}
+    assert bigger["ambush"].training["warm_start"] == report["warm_start"]
+    models, _ = load_offline(bigger)
+    assert models.performance.mean.shape == (5, 5)
+    with pytest.raises(ValueError, match="already holds a pair"):
+        extend_library(bigger, config, progress=False)

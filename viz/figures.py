@@ -96,6 +96,25 @@ def reward_matrix(mean: np.ndarray, std: np.ndarray, path: Path, names: Sequence
     return _save(fig, path)
 
 
+def learning_curves(report: dict, path: Path) -> Path:
+    """`bayeslab extend`'s warm and cold starts: mean episodic reward against world steps, with
+    the target of 9 and where each first reached it."""
+    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    for run, data in report["runs"].items():
+        curve = data["curve"]
+        label = (f"warm start from {report['warm_start']}" if run == "warm" else "cold start")
+        line, = ax.plot([c["timesteps"] for c in curve], [c["mean_return"] for c in curve],
+                        label=label)
+        if data["steps_to_9"] is not None:
+            ax.axvline(data["steps_to_9"], color=line.get_color(), ls=":", lw=1)
+    ax.axhline(9.0, color="0.5", ls="--", lw=1, label="target 9")
+    ax.set_xlabel("world steps of training")
+    ax.set_ylabel("mean episodic reward")
+    ax.set_title(f"A new response to {report['opponent']}")
+    ax.legend(loc="lower right", fontsize=8)
+    return _save(fig, path)
+
+
 # Every detector keeps one colour and line style in every figure: by its place in DETECTORS, on
 # nine colours (tab10 without its grey, which means "the other detectors" here), then the same
 # colours dashed, dotted and dash-dotted.
