@@ -362,6 +362,12 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+def _add_quiet(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quiet", action="store_true",
+                        help="no progress bars (they are off anyway when stderr is not a "
+                             "terminal)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from sim.opponents import OPPONENT_NAMES
     from viz.cli import add_opponent_plugin_argument, positive_int, seed_int
@@ -409,9 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--record", metavar="FILE.rrd", help="record a sample of training episodes")
     train.add_argument("--record-every", type=positive_int, default=50, metavar="K",
                        help="with --record: one episode per K batches of each pair")
-    train.add_argument("--quiet", action="store_true",
-                        help="no progress bars (they are off anyway when stderr is not a "
-                             "terminal)")
+    _add_quiet(train)
     train.set_defaults(run=_train)
 
     offline = commands.add_parser(
@@ -430,9 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_opponent_plugin_argument(offline)
     offline.add_argument("--overwrite", action="store_true",
                          help="replace the outputs of an earlier run in --out")
-    offline.add_argument("--quiet", action="store_true",
-                        help="no progress bars (they are off anyway when stderr is not a "
-                             "terminal)")
+    _add_quiet(offline)
     offline.set_defaults(run=_offline)
 
     from detection.detectors import DETECTORS
@@ -489,9 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
     from viz.cli import add_evaluate_record_arguments
 
     add_evaluate_record_arguments(evaluate)
-    evaluate.add_argument("--quiet", action="store_true",
-                        help="no progress bars (they are off anyway when stderr is not a "
-                             "terminal)")
+    _add_quiet(evaluate)
     evaluate.set_defaults(run=_evaluate)
 
     extend = commands.add_parser(
@@ -524,9 +524,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="folder for extend.json and learning_curves.png")
     extend.add_argument("--overwrite", action="store_true",
                         help="replace the outputs of an earlier run in --report")
-    extend.add_argument("--quiet", action="store_true",
-                        help="no progress bars (they are off anyway when stderr is not a "
-                             "terminal)")
+    _add_quiet(extend)
     extend.set_defaults(run=_extend)
 
     from viz.cli import add_record_parser

@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.actions import DOWN, LEFT, RIGHT, STANDBY, UP
+from sim.actions import STANDBY
 from sim.config import WorldConfig
-from sim.opponents import PredatorView, ScriptedTeam, register_opponent
+from sim.opponents import PredatorView, ScriptedTeam, longer_axis_move, register_opponent
 
 CHARGE_RADIUS = 1.5
 """A predator charges a prey closer than this (m); it waits at its post otherwise."""
@@ -32,13 +32,6 @@ POST_TOLERANCE = 0.15
 """A predator this close to its post (m) stands by."""
 RANDOM_MOVE = 0.05
 """Probability of a uniformly random move instead (as the paper's greedy types)."""
-
-
-def axis_move(d: np.ndarray) -> np.ndarray:
-    """(..., 2) displacements -> the move along the longer axis towards them."""
-    dx, dy = d[..., 0], d[..., 1]
-    return np.where(np.abs(dx) > np.abs(dy), np.where(dx > 0, RIGHT, LEFT),
-                    np.where(dy > 0, UP, DOWN)).astype(np.int64)
 
 
 def posts(obstacles: np.ndarray, config: WorldConfig) -> np.ndarray:
@@ -63,6 +56,6 @@ class Ambush(ScriptedTeam):
         to_prey = view.offsets
         to_post = posts(view.obstacles, config) - view.positions[..., 1:, :]
         waiting = np.where(np.linalg.norm(to_post, axis=-1) < POST_TOLERANCE, STANDBY,
-                           axis_move(to_post))
+                           longer_axis_move(to_post))
         near = np.linalg.norm(to_prey, axis=-1) < CHARGE_RADIUS
-        return np.where(near, axis_move(to_prey), waiting)
+        return np.where(near, longer_axis_move(to_prey), waiting)

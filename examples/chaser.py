@@ -14,9 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from sim.actions import DOWN, LEFT, RIGHT, UP
 from sim.config import WorldConfig
-from sim.opponents import PredatorView, ScriptedTeam, register_opponent
+from sim.opponents import PredatorView, ScriptedTeam, longer_axis_move, register_opponent
 
 RANDOM_MOVE = 0.05
 """Probability of a uniformly random move instead (as the paper's greedy types)."""
@@ -32,7 +31,4 @@ class Chaser(ScriptedTeam):
         return RANDOM_MOVE
 
     def choose(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
-        d = view.offsets
-        dx, dy = d[..., 0], d[..., 1]
-        return np.where(np.abs(dx) > np.abs(dy), np.where(dx > 0, RIGHT, LEFT),
-                        np.where(dy > 0, UP, DOWN)).astype(np.int64)
+        return longer_axis_move(view.offsets)

@@ -295,6 +295,13 @@ def _axis_action(dx: np.ndarray, dy: np.ndarray, horizontal: np.ndarray) -> np.n
     return _AXIS_MOVES[horizontal * 2 + (np.where(horizontal, dx, dy) > 0)]
 
 
+def longer_axis_move(d: np.ndarray) -> np.ndarray:
+    """(..., 2) displacements -> (...,) int64 the move along their longer axis, towards them
+    (a helper for policies of your own)."""
+    dx, dy = d[..., 0], d[..., 1]
+    return _axis_action(dx, dy, np.abs(dx) > np.abs(dy))
+
+
 class _Greedy(ScriptedTeam):
     def random_move_probability(self, config: WorldConfig) -> float:
         return config.greedy_noise
