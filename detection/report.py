@@ -68,11 +68,18 @@ def table1(results: dict) -> str:
     return "\n".join(lines)
 
 
+SOON_EPISODES, SOON_STEPS = 3, 50
+"""The novelty delays table1.md counts as soon (issue 16's: within 3 episodes, 50 steps)."""
+
+
 def _novelty_table(per_interval: dict, intervals: list[str], novel: Sequence[str]) -> list[str]:
     """Markdown: every detector's false alarms and novelty detection delays."""
-    def delay(d: dict) -> str:
+    def delay(d: dict, within: int) -> str:
+        if not d["segments"]:
+            return "—"
         show = [("never" if d[q] is None else f"{d[q]:g}") for q in ("median", "p90")]
-        return f"{' / '.join(show)} ({d['never']:.2f} never)" if d["segments"] else "—"
+        soon = sum(v is not None and v <= within for v in d["delays"]) / d["segments"]
+        return f"{' / '.join(show)} ({soon:.2f} within {within}, {d['never']:.2f} never)"
 
     lines = ["## Opponents the library has never met",
              "",
@@ -80,9 +87,10 @@ def _novelty_table(per_interval: dict, intervals: list[str], novel: Sequence[str
              "detector flags \"none of these\" (`Detector.novel`). False alarms: the fraction "
              "of the library's types' episodes flagged at their end (and of their steps, for "
              "step-level detectors); delay: episodes (steps) from a novel segment's start to "
-             "the first flag, counting the flagged one, median / 90th percentile, and the "
-             "fraction of segments never flagged. Detectors that never flag show no alarms "
-             "and never detect.",
+             "the first flag, counting the flagged one, median / 90th percentile, the fraction "
+             f"of segments flagged within {SOON_EPISODES} episodes ({SOON_STEPS} steps) and "
+             "the fraction never flagged. Detectors that never flag show no alarms and never "
+             "detect.",
              "",
              "| detector | " + " | ".join(f"{_label(i)}: false alarms | delay, episodes | "
                                           "delay, steps" for i in intervals) + " |",
@@ -96,8 +104,8 @@ def _novelty_table(per_interval: dict, intervals: list[str], novel: Sequence[str
                 alarms = f"{alarms:.3f} ({n['false_alarm_steps']:.3f} of steps)"
             else:
                 alarms = f"{alarms:.3f}"
-            cells += [alarms, delay(n["delay_episodes"]),
-                      delay(n["delay_steps"]) if "delay_steps" in n else "—"]
+            cells += [alarms, delay(n["delay_episodes"], SOON_EPISODES),
+                      delay(n["delay_steps"], SOON_STEPS) if "delay_steps" in n else "—"]
         lines.append(f"| {d} | " + " | ".join(cells) + " |")
     return [*lines, ""]
 

@@ -130,9 +130,9 @@ def novelty_summary(flagged: np.ndarray, types: np.ndarray, flagged_steps: np.nd
 
     false_alarm_rate: the fraction of the episodes of library types flagged at their end;
     delay_episodes: `novelty_delays` over episodes (median, 90th percentile, null when it falls
-    among the segments never flagged, and the fraction never flagged); for a step-level
-    detector also false_alarm_steps (the fraction of library-type steps flagged) and
-    delay_steps, the same over steps.
+    among the segments never flagged, the fraction never flagged, and every segment's delay
+    in increasing order, null for never); for a step-level detector also false_alarm_steps
+    (the fraction of library-type steps flagged) and delay_steps, the same over steps.
 
     Args:
         flagged: (runs, episodes) the flag after every episode's update.
@@ -145,7 +145,8 @@ def novelty_summary(flagged: np.ndarray, types: np.ndarray, flagged_steps: np.nd
                        else np.nan for q in (0.5, 0.9))
         return {"median": _finite_or_none(median), "p90": _finite_or_none(p90),
                 "never": float(np.isinf(values).mean()) if len(values) else None,
-                "segments": len(values)}
+                "segments": len(values),
+                "delays": [_finite_or_none(v) for v in np.sort(values)]}
 
     known = types < n_types
     out = {"false_alarm_rate": float(flagged[known].mean()) if known.any() else None,

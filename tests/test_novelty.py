@@ -47,7 +47,7 @@ def test_novelty_delays_and_false_alarms_by_hand():
     summary = novelty_summary(flagged, types, flagged, types, 4, step_level=True)
     assert summary["false_alarm_rate"] == 1 / 4  # 1 of the 4 library-type units
     assert summary["delay_episodes"] == {"median": None, "p90": None, "never": 2 / 3,
-                                         "segments": 3}
+                                         "segments": 3, "delays": [2.0, None, None]}
     assert summary["false_alarm_steps"] == 1 / 4
 
 
@@ -112,7 +112,7 @@ def test_novel_segments_count_as_unknown_in_the_experiment(untrained_library):
     # The oracle is told: it flags every novel episode at once and never a library type's.
     assert results["oracle"]["novelty"]["false_alarm_rate"] == 0.0
     assert results["oracle"]["novelty"]["delay_episodes"] == {
-        "median": 1.0, "p90": 1.0, "never": 0.0, "segments": 4}
+        "median": 1.0, "p90": 1.0, "never": 0.0, "segments": 4, "delays": [1.0] * 4}
     assert results["oracle"]["detection_accuracy"]["mean"] == 1.0
     # A detector that never flags detects no novel episode: at most the library's half.
     assert results["bayes-lab-a"]["detection_accuracy"]["mean"] <= 0.5
