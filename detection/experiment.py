@@ -98,7 +98,7 @@ class ExperimentConfig:
     """Opponents the library holds no pair for, mixed into the schedules beside its types (a
     seeded draw over all of them, or `order`); a segment of one counts as UNKNOWN: detected
     when the detector flags "none of these" (`Detector.novel`). Adds the novelty measures
-    (`detection.novelty_metrics`) to the results."""
+    (`detection.step_metrics.novelty_summary`) to the results."""
     segments: int | None = None
     """If set, a run at interval i holds this many switching segments, segments x i episodes
     (instead of `episodes` at every interval): the reading of the paper's Table 1 under which
