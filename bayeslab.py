@@ -193,6 +193,7 @@ EXTEND_OUTPUTS = ("extend.json", "provenance.json", "learning_curves.png")
 
 def _extend(args: argparse.Namespace) -> int:
     """A new pair for an opponent the library never met, warm-started from the best old one."""
+    import shutil
     import time
 
     from detection.extend import ExtendConfig, extend_library, speedup
@@ -223,8 +224,6 @@ def _extend(args: argparse.Namespace) -> int:
                                     progress=_progress(args))
     wall = time.perf_counter() - start
     bigger.save(target)
-    import shutil
-
     shutil.rmtree(checkpoints, ignore_errors=True)
     made = provenance(library=where, wall_s=wall, processes=args.workers, argv=args.argv)
 
