@@ -204,3 +204,16 @@ def test_extend_adds_a_warm_started_pair_and_fits_the_bigger_library(untrained_l
     assert models.performance.mean.shape == (5, 5)
     with pytest.raises(ValueError, match="already holds a pair"):
         extend_library(bigger, config, progress=False)
+
+
+def test_extend_refuses_bad_input_in_one_line_before_writing(tmp_path, capsys):
+    import bayeslab
+
+    out = tmp_path / "lib2"
+    for opponent, message in (("diagonal", "unknown opponent policy 'diagonal'"),
+                              ("vertical", "already holds a pair for 'vertical'")):
+        assert bayeslab.main(["extend", "--opponent", opponent, "--out", str(out),
+                              "--report", str(tmp_path / "report")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and message in err[0], err
+    assert not any(tmp_path.iterdir())
