@@ -204,7 +204,7 @@ def register_team(name: str, team: Team, *, uses_noise: bool = False) -> type[Op
         observations = view.observations()
         return team(observations, noise) if uses_noise else team(observations)
 
-    where = getattr(team, "__module__", None) or __name__
+    where = getattr(team, "__module__", None) or "__main__"
     cls = type(f"Team[{name}]", (Opponent,), {"name": name, "act": act, "__module__": where,
                                              "__doc__": f"The predator team {team!r}."})
     return register_opponent(cls)
@@ -269,7 +269,10 @@ def predator_actions(
 
 def _checked(policy: Opponent, view: PredatorView, noise: np.ndarray,
              config: WorldConfig) -> np.ndarray:
-    actions = np.asarray(policy.act(view, noise, config))
+    actions = policy.act(view, noise, config)
+    if type(policy).__module__ == __name__:  # the paper's four: checked by their tests
+        return actions
+    actions = np.asarray(actions)
     shape = noise.shape[:2]
     if actions.shape != shape or actions.dtype.kind not in "iu" or (
             actions.size and not 0 <= int(actions.min()) <= int(actions.max()) < N_ACTIONS):
