@@ -75,23 +75,14 @@ class PredatorView:
         return scenario.predator_observations(self.positions, self.velocities(), self.obstacles)
 
     def __getitem__(self, rows: np.ndarray | slice) -> PredatorView:
-        """The view of some worlds (rows of the first axis)."""
+        """The view of some worlds (rows of the first axis); velocities still read only if a
+        policy asks."""
         velocities = self._velocities
         if callable(velocities):
-            velocities = self.velocities()
+            return PredatorView(self.positions[rows], self.obstacles[rows],
+                                lambda: self.velocities()[rows])
         return PredatorView(self.positions[rows], self.obstacles[rows],
                             None if velocities is None else velocities[rows])
-
-    @classmethod
-    def from_offsets(cls, offsets: np.ndarray, obstacles: np.ndarray | None = None
-                     ) -> PredatorView:
-        """A view with the prey at the origin and the predators at -offsets (the paper's four
-        read the offsets only); the obstacles far away unless given."""
-        offsets = np.asarray(offsets, dtype=np.float64)
-        prey = np.zeros((*offsets.shape[:-2], 1, 2))
-        if obstacles is None:
-            obstacles = np.full((*offsets.shape[:-2], 2, 2), 1e3)
-        return cls(np.concatenate([prey, -offsets], axis=-2), obstacles)
 
 
 class Opponent:

@@ -11,10 +11,19 @@ CONFIG = sim.DEFAULT_CONFIG
 QUIET = np.full((1, 3, 2), 0.999)  # noise that never triggers a random action
 
 
+def from_offsets(offsets) -> PredatorView:
+    """A view with the prey at the origin and the predators at -offsets (the paper's four read
+    the offsets only), the obstacles far away."""
+    offsets = np.asarray(offsets, dtype=np.float64)
+    prey = np.zeros((*offsets.shape[:-2], 1, 2))
+    return PredatorView(np.concatenate([prey, -offsets], axis=-2),
+                        np.full((*offsets.shape[:-2], 2, 2), 1e3))
+
+
 def policy(name: str):
     """The paper's policy `name` as a function of offsets (all it reads) and noise."""
     return lambda offsets, noise, config: OPPONENTS[name].act(
-        PredatorView.from_offsets(offsets), noise, config)
+        from_offsets(offsets), noise, config)
 
 
 def act(name: str, offsets) -> list[int]:
@@ -101,7 +110,7 @@ def test_mixed_opponents_in_one_batch_match_separate_batches(rng):
     offsets = rng.normal(size=(8, 3, 2))
     noise = rng.random((8, 3, 2))
     opponent = np.array([0, 1, 2, 3, 3, 2, 1, 0])
-    view = PredatorView.from_offsets(offsets)
+    view = from_offsets(offsets)
     mixed = predator_actions(opponent, view, noise, CONFIG)
     for i in range(8):
         alone = predator_actions(opponent[i : i + 1], view[i : i + 1], noise[i : i + 1], CONFIG)
