@@ -204,6 +204,9 @@ class _BPRFamily(Detector):
         return [self.models.reward_log_likelihood(signals.reward, signals.caught, signals.policy,
                                                   self.reward_likelihood)]
 
+    def _observe_novelty(self, log_types: np.ndarray, log_none: float | None) -> None:
+        """Evidence for the novelty test; a detector without one ignores it (`_MoveNovelty`)."""
+
     def update(self, signals: EpisodeSignals) -> None:
         self._log_belief = update_log_belief(self._log_belief, self._log_likelihoods(signals),
                                              BELIEF_FLOOR)
@@ -401,9 +404,7 @@ class _StepForm(StepDetector, _BPRFamily):
         if np.any(log_likelihood != 0.0):  # a step with no move seen carries no evidence
             self._log_belief = update_log_belief(self._log_belief, log_likelihood,
                                                  self.step_floor)
-            if isinstance(self, _MoveNovelty):
-                self._observe_novelty(log_likelihood,
-                                      getattr(signals, _none_of(self.novelty_signal)))
+            self._observe_novelty(log_likelihood, getattr(signals, _none_of(self.step_signal)))
 
     def update(self, signals: EpisodeSignals) -> None:
         pass
