@@ -10,15 +10,20 @@ from __future__ import annotations
 import numpy as np
 
 
-def switched_segments(true: np.ndarray) -> list[tuple[int, int, int]]:
-    """(run, start, end) of every segment that begins with a switch: the true type changes at
-    step `start` and stays until `end` (exclusive); a run's first segment is none."""
+def segments(types: np.ndarray) -> list[tuple[int, int, int]]:
+    """(run, start, end) of every segment of one type: it plays from step `start` until `end`
+    (exclusive), a run's first segment included."""
     out = []
-    for r, row in enumerate(true):
-        starts = (np.flatnonzero(row[1:] != row[:-1]) + 1).tolist()
-        ends = [*starts[1:], len(row)] if starts else []
-        out += [(r, a, b) for a, b in zip(starts, ends, strict=True)]
+    for r, row in enumerate(types):
+        starts = [0, *(np.flatnonzero(row[1:] != row[:-1]) + 1).tolist()]
+        out += [(r, a, b) for a, b in zip(starts, [*starts[1:], len(row)], strict=True)]
     return out
+
+
+def switched_segments(true: np.ndarray) -> list[tuple[int, int, int]]:
+    """(run, start, end) of every segment that begins with a switch (`segments` without each
+    run's first)."""
+    return [(r, a, b) for r, a, b in segments(true) if a > 0]
 
 
 def switch_latencies(detected: np.ndarray, true: np.ndarray) -> np.ndarray:
@@ -97,15 +102,6 @@ def run_step_measures(detected: np.ndarray, true: np.ndarray) -> dict[str, list]
             "switches_never_detected": never, "switch_latency_median": median}
 
 
-def _segments(types: np.ndarray) -> list[tuple[int, int, int]]:
-    """(run, start, end) of every segment of one type, a run's first included."""
-    out = []
-    for r, row in enumerate(types):
-        starts = [0, *(np.flatnonzero(row[1:] != row[:-1]) + 1).tolist()]
-        out += [(r, a, b) for a, b in zip(starts, [*starts[1:], len(row)], strict=True)]
-    return out
-
-
 def novelty_delays(flagged: np.ndarray, types: np.ndarray, n_types: int) -> np.ndarray:
     """(n_segments,) for every segment of an opponent outside the library (type index >=
     n_types), the units (episodes or steps) from its start until the first flagged one,
@@ -116,7 +112,7 @@ def novelty_delays(flagged: np.ndarray, types: np.ndarray, n_types: int) -> np.n
     unit: delay 2.
     """
     out = []
-    for r, start, end in _segments(types):
+    for r, start, end in segments(types):
         if types[r, start] < n_types:
             continue
         hit = np.flatnonzero(flagged[r, start:end])
