@@ -68,11 +68,12 @@ def gaussian_grid(model: dict, title: str, xlabel: str, path: Path,
     lo = (mean - 4 * std).min()
     hi = (mean + 4 * std).max()
     grid = np.linspace(lo, hi, 600)
+    labels = type_labels(names)
     for j, ax in enumerate(np.atleast_1d(axes)):
         for i in range(n):
             density = np.exp(-0.5 * ((grid - mean[i, j]) / std[i, j]) ** 2) / (
                 std[i, j] * np.sqrt(2 * np.pi))
-            ax.plot(grid, density, label=type_labels(names)[i] if j == 0 else None)
+            ax.plot(grid, density, label=labels[i] if j == 0 else None)
         ax.set_title(f"pi_{j + 1}")
         ax.set_xlabel(xlabel)
     fig.suptitle(title, y=1.03)
