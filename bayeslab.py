@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import sys
 from pathlib import Path
 from typing import NoReturn
@@ -116,6 +117,7 @@ def _train(args: argparse.Namespace) -> int:
     """Train one pair (pi_i, x_i) per opponent and write a library; resumable."""
     import shutil
 
+    from learning.cluster import check_ray
     from learning.config import TrainConfig
     from learning.library import check_library_target
     from learning.train import reusable, train_library
@@ -124,6 +126,8 @@ def _train(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     opponents = list(args.opponents)
+    if args.ray is not None:
+        check_ray()
     plugins = load_opponent_plugins(args, *opponents)
     check_library_target(out)  # before hours of training, not after
     reuse = None
@@ -145,6 +149,8 @@ def _train(args: argparse.Namespace) -> int:
     import time
 
     observers, workers = [], args.workers
+    if args.ray is not None and args.record:
+        raise ValueError("--record needs one process: not with --ray")
     if args.record:
         from viz.training_recording import TrainingRecorder
 
@@ -155,7 +161,7 @@ def _train(args: argparse.Namespace) -> int:
     try:
         library = train_library(config, opponents=opponents, checkpoint_dir=checkpoints,
                                 workers=workers, observers=observers, progress=_progress(args),
-                                plugins=plugins, reuse=reuse)
+                                plugins=plugins, reuse=reuse, ray=args.ray)
     except BaseException:
         for observer in observers:
             observer.abort()
@@ -261,6 +267,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     from detection.experiment import ExperimentConfig, check_opponents, run_experiment
     from detection.offline import load_offline
     from detection.report import run_rows, table1
+    from detection.shards import ShardStore, digest
+    from learning.cluster import check_ray
     from learning.files import atomic_write, check_output_folder, publish_outputs
     from learning.provenance import provenance
     from sim.plugins import load_plugins
@@ -285,12 +293,20 @@ def _evaluate(args: argparse.Namespace) -> int:
     except ValueError as error:
         raise ValueError(f"{error} (`bayeslab offline --library {where} --out DIR`)") from None
     out = check_output_folder(args.out, EVALUATE_OUTPUTS, overwrite=args.overwrite)
+    if args.ray is not None:
+        if args.record:
+            raise ValueError("--record needs one process: not with --ray")
+        check_ray()
     workers = 1 if args.record else args.workers  # the recorder lives in this process
     observers = experiment_observers(args, names=library.names, config=library.world)
+    store = None if args.record else ShardStore(
+        out / "shards", digest(library, config), fresh=args.fresh,
+        say=lambda line: print(line, file=sys.stderr))
     start = time.perf_counter()
     try:
         results = run_experiment(library, config, workers=workers, observers=observers,
-                                 progress=_progress(args))
+                                 progress=_progress(args), shard_runs=args.shard_runs,
+                                 store=store, ray=args.ray)
     except BaseException:
         for observer in observers:
             observer.abort()
@@ -312,6 +328,10 @@ def _evaluate(args: argparse.Namespace) -> int:
                 *figures.online_figures(results, folder, runs=runs)]
 
     written = publish_outputs(out, EVALUATE_OUTPUTS, write)
+    if store is not None:  # the run is whole: nothing left to resume
+        shutil.rmtree(store.folder, ignore_errors=True)
+        if store.reused:
+            print(f"resumed: {store.reused} finished shard(s) reused from {store.folder}")
     print(table)
     print(f"wrote {out / 'results.json'}, {out / 'table1.md'}, {out / 'runs.csv'} (one row per "
           f"run), {out / 'provenance.json'} (how it was made) and "
@@ -368,6 +388,7 @@ def _add_quiet(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from learning.cluster import INSTALL as RAY_INSTALL
     from sim.opponents import OPPONENT_NAMES
     from viz.cli import add_opponent_plugin_argument, positive_int, seed_int
 
@@ -410,7 +431,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"world steps per pair (default: {TrainConfig().total_timesteps}, "
                             "as the shipped library was trained)")
     train.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
-                       help="processes (pairs in parallel; same library as one)")
+                       help="processes (pairs in parallel; same library as one); with --ray "
+                            "and no address, the local Ray instance's CPUs")
+    train.add_argument("--ray", nargs="?", const="", metavar="ADDRESS",
+                       help="train the pairs as Ray tasks on the cluster at ADDRESS, or on a "
+                            "local Ray instance when no ADDRESS is given (the same weights); "
+                            "needs the extra: " + RAY_INSTALL)
     train.add_argument("--record", metavar="FILE.rrd", help="record a sample of training episodes")
     train.add_argument("--record-every", type=positive_int, default=50, metavar="K",
                        help="with --record: one episode per K batches of each pair")
@@ -438,6 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from detection.detectors import DETECTORS
     from detection.models import REWARD_LIKELIHOODS
+    from detection.shards import DEFAULT_SHARD_RUNS
 
     evaluate = commands.add_parser(
         "evaluate", help="Algorithm 2: the paper's experiment", formatter_class=_Help,
@@ -483,10 +510,21 @@ def build_parser() -> argparse.ArgumentParser:
                                "paper's P)")
     evaluate.add_argument("--library", help="policy library folder (default: the shipped one)")
     evaluate.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
-                          help="processes (intervals in parallel; same results as one)")
+                          help="processes playing shards side by side (same results as one); "
+                               "with --ray and no address, the local Ray instance's CPUs")
+    evaluate.add_argument("--shard-runs", type=positive_int, default=DEFAULT_SHARD_RUNS,
+                          metavar="N", help="runs of an interval per shard, the unit of work "
+                                            "(same results whatever N)")
+    evaluate.add_argument("--ray", nargs="?", const="", metavar="ADDRESS",
+                          help="play the shards as Ray tasks on the cluster at ADDRESS (`ray "
+                               "start --head` prints it), or on a local Ray instance when no "
+                               "ADDRESS is given; needs the extra: " + RAY_INSTALL)
     evaluate.add_argument("--out", default="runs/evaluate", help="output folder")
     evaluate.add_argument("--overwrite", action="store_true",
                           help="replace the outputs of an earlier run in --out")
+    evaluate.add_argument("--fresh", action="store_true",
+                          help="ignore the finished shards a killed run left in --out/shards "
+                               "(by default they are reused, and only the rest is played)")
     from viz.cli import add_evaluate_record_arguments
 
     add_evaluate_record_arguments(evaluate)

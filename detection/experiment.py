@@ -19,6 +19,7 @@ from __future__ import annotations
 import gc
 import math
 from collections.abc import Callable, Sequence
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -49,10 +50,12 @@ from detection.rollouts import (
     sightings,
 )
 from detection.schedule import default_order, order_indices, schedule, step_schedule
+from detection.shards import DEFAULT_SHARD_RUNS, Shard, ShardStore, plan
 from detection.sighting_models import SightingModels
 from detection.step_metrics import novelty_summary, run_step_measures, step_summary
 from detection.step_play import play_step_episode
 from learning.agent import Agent
+from learning.cluster import ray_tasks
 from learning.library import Library
 from learning.processes import torch_threads, worker_pool
 from sim.garbage import collect_when_told
@@ -182,32 +185,62 @@ def run_interval(
     *,
     observers: Sequence[Observer] = (),
     progress: bool = True,
-    bar_position: int = 0,
 ) -> tuple[dict[str, dict], dict[str, dict], dict[str, dict]]:
     """Every detector's runs at one switching interval (or, with `config.switch_steps`, one
-    block of runs whose predators switch every so many steps, seeded by `interval`).
+    block of runs whose predators switch every so many steps, seeded by `interval`):
+    `summarise(play_runs(...))` of all its runs.
 
     Returns:
         results[detector] (the episode measures), steps[detector] (`step_summary`) and
         runs[detector] (every measure of every run, in run order: the columns of
         `detection.report.RUN_COLUMNS`, and every episode's reward).
     """
+    played = play_runs(library, config, interval, range(config.runs), observers=observers,
+                       progress=progress)
+    return summarise(library, config, interval, played)
+
+
+MEASURES = ("rewards", "detected", "right_policy", "detected_steps", "flagged", "flagged_steps")
+"""What `play_runs` measures of every (detector, run): arrays (detectors, runs, episodes) and,
+for the `_steps` ones, (detectors, runs, episodes, steps)."""
+
+
+@collect_when_told()  # the worlds are cyclic garbage: see sim.garbage
+@torch_threads(1)  # however it is called: see learning.processes.torch_threads
+def play_runs(
+    library: Library,
+    config: ExperimentConfig,
+    interval: int,
+    runs: range,
+    *,
+    observers: Sequence[Observer] = (),
+    progress: bool = True,
+) -> dict[str, np.ndarray]:
+    """Play the runs `runs` of every detector at one interval (block); their `MEASURES`.
+
+    Every number of a (detector, run) is a function of the seed, the interval and the run
+    alone, whichever other runs are played beside it, in this process or another: the seeds
+    of a run's layouts and schedule come from its own index, and every network call pads its
+    batch to the rows at which PyTorch's kernels round each row alike
+    (`learning.models.MIN_ROWS`). So blocks of runs played apart and concatenated in run
+    order (`merge_runs`) give the arrays of all the runs played at once, bit for bit.
+    """
     check_opponents(library, config)
     models, rho = load_offline(library)
     names = library.names
-    n_types, runs, episodes = len(names), config.runs, config.episodes_at(interval)
+    n_types, episodes = len(names), config.episodes_at(interval)
     steps = library.world.episode_steps
     played_names = [*names, *config.novel]  # the types, then the opponents they do not hold
-    types = _true_types(config, interval, played_names, steps)  # (runs, episodes, steps)
+    types = _true_types(config, interval, played_names, steps, runs)  # (runs, episodes, steps)
     # The accounting's types: a novel opponent's segments are UNKNOWN.
     truth = np.where(types < n_types, types, UNKNOWN)
     layout_seeds = np.stack([
         _seed_tree(config.seed, _WORLDS, interval, r).generate_state(episodes, np.uint32)
-        for r in range(runs)]).astype(np.int64)
+        for r in runs]).astype(np.int64)
 
-    worlds = [(d, r) for d in config.detectors for r in range(runs)]
+    worlds = [(d, r) for d in config.detectors for r in range(len(runs))]
     detector_of = [d for d, _ in worlds]
-    run_of = np.array([r for _, r in worlds])
+    run_of = np.array([r for _, r in worlds])  # index into `runs`
     detectors: list[Detector] = [make_detector(d, models,
                                                reward_likelihood=config.reward_likelihood)
                                  for d in detector_of]
@@ -230,8 +263,10 @@ def run_interval(
 
     label = (f"interval {interval}" if config.switch_steps is None
              else f"switching every {interval} steps")
-    bar = tqdm(range(episodes), desc=label, disable=not progress,
-               position=bar_position, leave=bar_position == 0)
+    part = len(runs) < config.runs
+    if part:
+        label += f", runs {runs.start}-{runs.stop - 1}"
+    bar = tqdm(range(episodes), desc=label, disable=not progress, leave=not part)
     for e in bar:
         true = truth[run_of, e, -1]  # the type that ends the episode (its only one, by default)
         if len(ep):
@@ -281,7 +316,8 @@ def run_interval(
                                        beliefs.argmax(axis=1) == ep_true)
             right_policy[ep, e] = (policies[:, None] == types[ep_run_of, e]).mean(axis=1)
             if observers:
-                record = EpisodeRecord(interval, e, ep_detector_of, ep_run_of, ep_true, policies,
+                record = EpisodeRecord(interval, e, ep_detector_of, runs.start + ep_run_of,
+                                       ep_true, policies,
                                        beliefs, _select_worlds(played, key_of,
                                                                wants["similarity"]),
                                        signals, novel=flagged[ep, e])
@@ -302,7 +338,8 @@ def run_interval(
             detected_steps[st, e] = episode.detected
             flagged_steps[st, e] = episode.novel
             if observers:
-                record = EpisodeRecord(interval, e, [detector_of[w] for w in st], run_of[st],
+                record = EpisodeRecord(interval, e, [detector_of[w] for w in st],
+                                       runs.start + run_of[st],
                                        true[st], episode.policies[:, -1], beliefs,
                                        episode.played,
                                        {"reward": episode.rewards, "caught": episode.caught},
@@ -313,49 +350,72 @@ def run_interval(
                     observer(record)
         gc.collect()
 
+    shape = (len(config.detectors), len(runs))
+    return {"rewards": rewards.reshape(*shape, episodes),
+            "detected": detected.reshape(*shape, episodes),
+            "right_policy": right_policy.reshape(*shape, episodes),
+            "detected_steps": detected_steps.reshape(*shape, episodes, steps),
+            "flagged": flagged.reshape(*shape, episodes),
+            "flagged_steps": flagged_steps.reshape(*shape, episodes, steps)}
+
+
+def merge_runs(parts: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The `play_runs` measures of consecutive blocks of runs, as one (in the parts' order)."""
+    return {m: np.concatenate([p[m] for p in parts], axis=1) for m in MEASURES}
+
+
+def summarise(
+    library: Library, config: ExperimentConfig, interval: int, played: dict[str, np.ndarray]
+) -> tuple[dict[str, dict], dict[str, dict], dict[str, dict]]:
+    """`run_interval`'s (results, steps, runs) from the `play_runs` measures of all the runs."""
+    names = library.names
+    n_types, runs = len(names), config.runs
+    steps = library.world.episode_steps
+    types = _true_types(config, interval, [*names, *config.novel], steps, range(runs))
+    truth = np.where(types < n_types, types, UNKNOWN)
     results, step_results, per_run = {}, {}, {}
     horizon = steps * interval if config.switch_steps is None else config.switch_steps
-    for d in config.detectors:
-        rows = np.array(detector_of) == d
-        accumulated = rewards[rows].sum(axis=1)
-        accuracy = detected[rows].mean(axis=1)
-        true_by_step = truth[run_of[rows]].reshape(runs, -1)
+    true_by_step = truth.reshape(runs, -1)
+    for i, d in enumerate(config.detectors):
+        rewards, detected = played["rewards"][i], played["detected"][i]
+        right_policy, flagged = played["right_policy"][i], played["flagged"][i]
+        flagged_steps = played["flagged_steps"][i].reshape(runs, -1)
+        accumulated = rewards.sum(axis=1)
+        accuracy = detected.mean(axis=1)
         # In a novel opponent's segments, the detected type is UNKNOWN where flagged.
-        detected_by_step = np.where((true_by_step == UNKNOWN)
-                                    & flagged_steps[rows].reshape(runs, -1), UNKNOWN,
-                                    detected_steps[rows].reshape(runs, -1))
+        detected_by_step = np.where((true_by_step == UNKNOWN) & flagged_steps, UNKNOWN,
+                                    played["detected_steps"][i].reshape(runs, -1))
         results[d] = {
             "accumulated_reward": {"mean": float(accumulated.mean()),
                                    "std": float(accumulated.std())},
             "detection_accuracy": {"mean": float(accuracy.mean()), "std": float(accuracy.std())},
-            "response_accuracy": {"mean": float(right_policy[rows].mean(axis=1).mean()),
-                                  "std": float(right_policy[rows].mean(axis=1).std())},
-            "episodic_reward": rewards[rows].mean(axis=0).tolist(),
-            "episodic_detection": detected[rows].mean(axis=0).tolist(),
+            "response_accuracy": {"mean": float(right_policy.mean(axis=1).mean()),
+                                  "std": float(right_policy.mean(axis=1).std())},
+            "episodic_reward": rewards.mean(axis=0).tolist(),
+            "episodic_detection": detected.mean(axis=0).tolist(),
         }
         if config.novel:
             results[d]["novelty"] = novelty_summary(
-                flagged[rows], types[run_of[rows], :, -1], flagged_steps[rows].reshape(runs, -1),
-                types[run_of[rows]].reshape(runs, -1), n_types,
+                flagged, types[:, :, -1], flagged_steps, types.reshape(runs, -1), n_types,
                 step_level=issubclass(DETECTORS[d], StepDetector))
         step_results[d] = step_summary(detected_by_step, true_by_step, horizon)
         per_run[d] = {"accumulated_reward": accumulated.tolist(),
                       "detection_accuracy": accuracy.tolist(),
-                      "response_accuracy": right_policy[rows].mean(axis=1).tolist(),
+                      "response_accuracy": right_policy.mean(axis=1).tolist(),
                       **run_step_measures(detected_by_step, true_by_step),
-                      "episodic_reward": rewards[rows].tolist()}  # (runs, episodes)
+                      "episodic_reward": rewards.tolist()}  # (runs, episodes)
     return results, step_results, per_run
 
 
 def _true_types(config: ExperimentConfig, interval: int, names: Sequence[str],
-                steps: int) -> np.ndarray:
+                steps: int, runs: range) -> np.ndarray:
     """(runs, episodes, steps) the predators' policy (index into `names`) at every step of
-    every run."""
+    the runs `runs`."""
     out = []
     n_types = len(names)
     order = (order_indices(config.order, names) if config.order is not None
              else None if config.switch_steps is not None else default_order(interval, names))
-    for r in range(config.runs):
+    for r in runs:
         rng = np.random.default_rng(_seed_tree(config.seed, _SCHEDULE, interval, r))
         if config.switch_steps is None:
             by_episode = schedule(config.episodes_at(interval), interval, n_types, rng, order)
@@ -500,11 +560,11 @@ def check_opponents(library: Library, config: ExperimentConfig) -> None:
         order_indices(config.order, [*names, *config.novel])
 
 
-def _interval_worker(library: Library, config: ExperimentConfig, interval: int, progress: bool,
-                     bar_position: int) -> tuple[dict, dict, dict]:
-    # A spawned process starts with the built-in detectors and opponents only.
+def _shard_worker(library: Library, config: ExperimentConfig, shard: Shard
+                  ) -> dict[str, np.ndarray]:
+    # A spawned process, or a Ray worker, starts with the built-in detectors and opponents only.
     load_plugins((*config.opponent_plugins, *config.plugins))
-    return run_interval(library, config, interval, progress=progress, bar_position=bar_position)
+    return play_runs(library, config, shard.interval, shard.runs, progress=False)
 
 
 def blocks(config: ExperimentConfig) -> list[tuple[str, int]]:
@@ -522,28 +582,65 @@ def run_experiment(
     observers: Sequence[Observer] = (),
     progress: bool = True,
     workers: int = 1,
+    shard_runs: int = DEFAULT_SHARD_RUNS,
+    store: ShardStore | None = None,
+    ray: str | None = None,
 ) -> dict:
-    """All intervals, JSON-ready: the config, the episode measures ("results") and the step
+    """All blocks, JSON-ready: the config, the episode measures ("results") and the step
     measures ("steps"), which make results.json, and every run's measures ("runs", for
     `detection.report.run_rows`), each by block (`blocks`) and detector.
 
-    Intervals are independent given the seed, so `workers` processes (one interval each at a
-    time) give exactly the results of one process; observers need `workers=1`.
+    The work is cut into shards of `shard_runs` runs of a block (`detection.shards`), played
+    in this process (`workers=1`), in `workers` local processes, or as Ray tasks (`ray`: a
+    cluster's address, or "" for a local Ray instance of `workers` CPUs); every way gives the
+    same results, bit for bit (`play_runs`). With a `store`, the shards it holds for this
+    config and library are reused and every shard played is saved into it as it finishes, so
+    that a killed run resumes. Observers (recording) need this process: each block is then
+    played as one shard, and the store is not read.
     """
-    if workers > 1 and observers:
-        raise ValueError("observers (recording) need workers=1")
+    if (workers > 1 or ray is not None) and observers:
+        raise ValueError("observers (recording) need workers=1 and no Ray")
     check_opponents(library, config)
     keys = blocks(config)
-    if workers <= 1:
-        results = [run_interval(library, config, interval, observers=observers,
-                                progress=progress) for _, interval in keys]
-    else:
-        with worker_pool(workers) as pool:
-            futures = [pool.submit(_interval_worker, library, config, interval, progress,
-                                   1 + k % workers)
-                       for k, (_, interval) in enumerate(keys)]
-            results = [f.result() for f in tqdm(futures, desc="intervals", disable=not progress)]
+    shards = plan(keys, config.runs, config.runs if observers else shard_runs)
+    done = {} if store is None or observers else {
+        s: m for s in shards if (m := store.load(s)) is not None}
+    todo = [s for s in shards if s not in done]
+    summaries: dict[str, tuple[dict, dict, dict]] = {}
+    bar = tqdm(total=len(shards), initial=len(done), desc="shards", unit="shard",
+               disable=not progress or len(shards) == 1)
+
+    def finished(shard: Shard, measures: dict[str, np.ndarray]) -> None:
+        if store is not None and not observers:
+            store.save(shard, measures)
+        done[shard] = measures
+        bar.update()
+
+    def summarise_ready() -> None:  # a block whose shards are all in, its measures then freed
+        for key, interval in keys:
+            mine = [s for s in shards if s.key == key]
+            if key not in summaries and all(s in done for s in mine):
+                summaries[key] = summarise(library, config, interval,
+                                           merge_runs([done.pop(s) for s in mine]))
+
+    summarise_ready()
+    with bar:
+        if ray is not None:
+            for i, measures in ray_tasks(_shard_worker, library, [(config, s) for s in todo],
+                                         address=ray, cpus=workers):
+                finished(todo[i], measures)
+                summarise_ready()
+        elif workers <= 1:
+            for s in todo:
+                finished(s, play_runs(library, config, s.interval, s.runs, observers=observers,
+                                      progress=progress))
+                summarise_ready()
+        else:
+            with worker_pool(workers) as pool:
+                futures = {pool.submit(_shard_worker, library, config, s): s for s in todo}
+                for future in as_completed(futures):
+                    finished(futures[future], future.result())
+                    summarise_ready()
     return {"config": asdict(config), "opponents": library.names,
-            "results": {key: r[0] for (key, _), r in zip(keys, results, strict=True)},
-            "steps": {key: r[1] for (key, _), r in zip(keys, results, strict=True)},
-            "runs": {key: r[2] for (key, _), r in zip(keys, results, strict=True)}}
+            **{part: {key: summaries[key][k] for key, _ in keys}
+               for k, part in enumerate(("results", "steps", "runs"))}}

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from learning.agent import Agent
-from learning.models import OpponentModel
+from learning.models import OpponentModel, pad_rows
 from sim.actions import STANDBY
 from sim.scenario import PREY_POSITION, predator_positions
 from sim.vector import VectorPredatorPrey
@@ -154,11 +154,12 @@ def reconstruct_actions(model: OpponentModel, obs: np.ndarray, actions: np.ndarr
 def _action_logits(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> torch.Tensor:
     """(T, N, 3, 5) x's decoded action logits, the encoder run over each episode from its start
     (o_t with the previous action a_{t-1}) and decoded from the mean of q(z | phi)."""
-    o = torch.as_tensor(obs, dtype=torch.float32)
-    a = torch.as_tensor(actions, dtype=torch.int64)
+    n = obs.shape[1]  # the networks run on MIN_ROWS worlds at least (learning.models.MIN_ROWS)
+    o = pad_rows(torch.as_tensor(obs, dtype=torch.float32), 1)
+    a = pad_rows(torch.as_tensor(actions, dtype=torch.int64), 1)
     prev = torch.cat([torch.full_like(a[:1], -1), a[:-1]])
     mean, _, _ = model.encode(o, prev, model.initial_state(o.shape[1]))
-    return model.decode(mean)[1]
+    return model.decode(mean)[1][:, :n]
 
 
 def reconstructions(

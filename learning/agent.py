@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from learning.models import FEATURE_DIM, ActorCritic, OpponentModel
+from learning.models import FEATURE_DIM, ActorCritic, OpponentModel, pad_rows
 from sim.actions import N_ACTIONS
 from sim.scenario import OBS_DIM
 
@@ -141,10 +141,14 @@ class Agent:
             raise ValueError(f"expected observations of shape ({self.n_worlds}, {OBS_DIM}), "
                              f"got {tuple(o.shape)}")
         inputs, features = _RECENT.inputs(self.model, self.policy, o, self._prev.numpy())
-        mean, logvar, self._state = self.model.encode_step_from(inputs, self._state,
-                                                                logvar=not self.greedy)
-        z = mean if self.greedy else self.model.sample(mean, logvar, self.generator)
-        logits = self.policy.logits_from(features, z)
+        n = len(o)  # the networks run on MIN_ROWS rows at least: see learning.models.MIN_ROWS
+        mean, logvar, state = self.model.encode_step_from(pad_rows(inputs, 1),
+                                                          pad_rows(self._state, 1),
+                                                          logvar=not self.greedy)
+        self._state = state[:, :n] if len(mean) > n else state
+        z = pad_rows(mean[:n] if self.greedy
+                     else self.model.sample(mean[:n], logvar[:n], self.generator))
+        logits = self.policy.logits_from(pad_rows(features), z)[:n]
         if self.greedy:
             actions = logits.argmax(-1)
         else:

@@ -195,6 +195,25 @@ class PolicyFeatures(ObservationFeatures):
         return out
 
 
+MIN_ROWS = 8
+"""Every network call made while playing (acting, reconstructing, the move and sighting models)
+runs on at least this many rows, the missing ones zeros (`pad_rows`): PyTorch's CPU kernels
+round a row of a batch of 1 to 3 rows otherwise than the same row in a wider batch (measured
+here, torch 2.13 on one thread: batches of 4 to 700 rows agree bit for bit), so without it a
+world's numbers would depend on how many worlds share its batch."""
+
+
+def pad_rows(x: Tensor, dim: int = 0, rows: int = MIN_ROWS) -> Tensor:
+    """`x` with zero rows appended along `dim` up to `rows` of them (`x` itself if it has as
+    many): slice the call's output back to x's rows."""
+    n = x.shape[dim]
+    if n >= rows:
+        return x
+    shape = list(x.shape)
+    shape[dim] = rows - n
+    return torch.cat([x, x.new_zeros(shape)], dim=dim)
+
+
 def run_layers(layers: nn.Sequential, x: Tensor) -> Tensor:
     """`layers(x)` for a Sequential of Linear, Tanh and ReLU modules, bit for bit: the same
     kernels those modules' forwards call, without nn.Module's per-call dispatch, which costs

@@ -34,6 +34,7 @@ from torch.nn import functional as F
 from torch.nn.utils import clip_grad_norm_
 from tqdm.auto import tqdm
 
+from learning.cluster import ray_tasks
 from learning.config import TrainConfig
 from learning.files import atomic_path
 from learning.library import Library, TrainedPair
@@ -475,6 +476,12 @@ def _train_worker(config: TrainConfig, world: WorldConfig, checkpoint: str | Non
     return pair.policy.state_dict(), pair.model.state_dict(), pair.training
 
 
+def _train_task(world: WorldConfig, config: TrainConfig, checkpoint: str | None,
+                plugins: tuple[str, ...]) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """`_train_worker` as a Ray task (`learning.cluster.ray_tasks`), without progress bars."""
+    return _train_worker(config, world, checkpoint, False, 0, plugins)
+
+
 def reusable(library: Library, config: TrainConfig, opponents: Sequence[str],
              world: WorldConfig = DEFAULT_CONFIG) -> list[str]:
     """The opponents whose pair in `library` was trained with exactly `config` (its opponent
@@ -496,6 +503,7 @@ def train_library(
     observers: Sequence[Observer] = (),
     plugins: Sequence[str] = (),
     reuse: Library | None = None,
+    ray: str | None = None,
 ) -> Library:
     """Train one pair per opponent: `config` with its `opponent` replaced by each name.
 
@@ -517,6 +525,10 @@ def train_library(
         reuse: a library whose pairs trained with exactly this run's config (seed, steps and
             every hyper-parameter) and world are taken as they are instead of trained again:
             training is deterministic, so they are the pairs this run would train.
+        ray: train the pairs as Ray tasks (`learning.cluster.ray_tasks`) on the cluster at
+            this address, or on a local Ray instance of `workers` CPUs if "": the same weights.
+            Checkpoints are written by whichever node trains a pair, so a resume across nodes
+            needs `checkpoint_dir` on a filesystem they share.
 
     Returns:
         The library (not yet saved: call `.save(path)`).
@@ -526,12 +538,18 @@ def train_library(
     configs = [replace(config, opponent=name) for name in opponents]
     folder = None if checkpoint_dir is None else Path(checkpoint_dir)
     checkpoints = [None if folder is None else str(folder / f"{c.opponent}.pt") for c in configs]
-    if observers and workers > 1:
-        raise ValueError("training observers (recording) need workers=1")
+    if observers and (workers > 1 or ray is not None):
+        raise ValueError("training observers (recording) need workers=1 and no Ray")
     pairs = {} if reuse is None else {name: reuse.pairs[name] for name in
                                       reusable(reuse, config, opponents, world)}
     todo = [(c, p) for c, p in zip(configs, checkpoints, strict=True) if c.opponent not in pairs]
-    if workers <= 1:
+    if ray is not None:
+        results: list[Any] = [None] * len(todo)
+        tasks = [(c, p, tuple(plugins)) for c, p in todo]
+        for i, result in tqdm(ray_tasks(_train_task, world, tasks, address=ray, cpus=workers),
+                              total=len(todo), desc="pairs", disable=not progress):
+            results[i] = result
+    elif workers <= 1:
         for c, p in todo:
             pairs[c.opponent] = train(c, world=world, checkpoint=p, progress=progress,
                                       observers=observers)
@@ -541,6 +559,7 @@ def train_library(
                                    tuple(plugins))
                        for i, (c, p) in enumerate(todo)]
             results = [f.result() for f in futures]
+    if ray is not None or workers > 1:
         for (c, _), (policy_state, model_state, training) in zip(todo, results, strict=True):
             policy, model = build_models(c.model, world)
             policy.load_state_dict(policy_state)

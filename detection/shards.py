@@ -1,0 +1,126 @@
+"""Shards of the online experiment: the unit of work, kept on disk so that a killed run resumes.
+
+A shard is a block of `detection.experiment.blocks` (an interval, or the one block of
+`switch_steps`) and a range of its runs. Its measures (`detection.experiment.play_runs`) are
+a function of the config, the library and the runs alone, so shards played in any processes,
+on any machines and in any order, concatenated in run order, give the results of one process
+bit for bit. A finished shard is written atomically into a folder (`ShardStore`, the
+`shards/` of evaluate's `--out`) with the digest of the config and library it belongs to; a
+rerun of the same command reuses it and plays only the rest.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import math
+import zipfile
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from learning.files import atomic_write
+from learning.library import Library
+
+FORMAT = 1
+"""Version of the shard files; a change makes old shards stale."""
+
+DEFAULT_SHARD_RUNS = 25
+"""Runs per shard unless told otherwise: small enough that 500 runs keep every core busy, large
+enough that each shard's worlds are stepped in batches of hundreds."""
+
+
+@dataclass(frozen=True)
+class Shard:
+    """Runs `start` to `stop - 1` of one block of the experiment."""
+
+    key: str
+    """The block's key in results.json ("10", or "150 steps")."""
+    interval: int
+    """The block's `interval` argument of `detection.experiment.play_runs`."""
+    start: int
+    stop: int
+
+    @property
+    def runs(self) -> range:
+        return range(self.start, self.stop)
+
+    @property
+    def file_name(self) -> str:
+        return f"block-{self.key.replace(' ', '-')}-runs-{self.start:06d}-{self.stop:06d}.npz"
+
+
+def plan(blocks: list[tuple[str, int]], runs: int, shard_runs: int) -> list[Shard]:
+    """Every block's runs cut into shards of `shard_runs` runs (the last one of a block may be
+    shorter), block after block."""
+    if shard_runs < 1:
+        raise ValueError(f"shard_runs must be at least 1, got {shard_runs}")
+    per_block = math.ceil(runs / shard_runs)
+    return [Shard(key, interval, k * shard_runs, min(runs, (k + 1) * shard_runs))
+            for key, interval in blocks for k in range(per_block)]
+
+
+def digest(library: Library, config: object) -> str:
+    """sha256 of what a shard's measures are a function of: the shard format, the experiment's
+    config (a dataclass) and the library's content (`library_fingerprint`)."""
+    text = json.dumps({"format": FORMAT, "config": asdict(config)}, sort_keys=True)
+    return hashlib.sha256((text + library_fingerprint(library)).encode()).hexdigest()
+
+
+def library_fingerprint(library: Library) -> str:
+    """sha256 of a library's content in memory: its types in order, world, every weight's
+    bytes and its extras (the offline models among them)."""
+    h = hashlib.sha256(json.dumps({"names": library.names, "world": asdict(library.world),
+                                   "extras": library.extras}, sort_keys=True).encode())
+    for name in library.names:
+        for key, tensor in library[name].state_dict().items():
+            h.update(f"{name}/{key}/{tuple(tensor.shape)}/{tensor.dtype}".encode())
+            h.update(tensor.numpy().tobytes())
+    return h.hexdigest()
+
+
+class ShardStore:
+    """Finished shards in `folder`, each file tagged with the digest of its config and library.
+
+    Args:
+        folder: where the shards are written (made on the first save).
+        digest: the digest of this run's config and library (`digest`).
+        fresh: ignore the shards already there (they are replaced as this run finishes its
+            own).
+        say: receives one line for every shard that is there but not reused, and why.
+    """
+
+    def __init__(self, folder: Path, digest: str, *, fresh: bool = False,
+                 say: Callable[[str], None] = lambda line: None) -> None:
+        self.folder, self.digest, self.fresh, self.say = Path(folder), digest, fresh, say
+        self.reused = 0
+        """Shards `load` gave back."""
+
+    def load(self, shard: Shard) -> dict[str, np.ndarray] | None:
+        """The measures of `shard` if this run may reuse them, else None."""
+        path = self.folder / shard.file_name
+        if self.fresh or not path.is_file():
+            return None
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data["meta"]))
+                measures = {k: data[k] for k in data.files if k != "meta"}
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError):
+            self.say(f"{path} is not a readable shard: computed again")
+            return None
+        if meta.get("digest") != self.digest or meta.get("shard") != asdict(shard):
+            self.say(f"{path} belongs to another config or library: computed again")
+            return None
+        self.reused += 1
+        return measures
+
+    def save(self, shard: Shard, measures: dict[str, np.ndarray]) -> Path:
+        """Write `shard`'s measures atomically (a temporary file, then a rename)."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        meta = json.dumps({"digest": self.digest, "shard": asdict(shard)})
+        buffer = io.BytesIO()
+        np.savez_compressed(buffer, meta=np.array(meta), **measures)
+        return atomic_write(self.folder / shard.file_name, buffer.getvalue())
