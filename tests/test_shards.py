@@ -1,0 +1,193 @@
+"""Results that do not depend on how the experiment's work is cut, and a killed run that resumes."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from detection.experiment import (
+    MEASURES,
+    ExperimentConfig,
+    merge_runs,
+    play_runs,
+    run_experiment,
+)
+from detection.rollouts import _action_logits
+from detection.shards import Shard, ShardStore, digest, library_fingerprint, plan
+from learning.library import load_library
+from learning.models import MIN_ROWS, pad_rows
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = dict(runs=4, episodes=3, intervals=(2,), seed=77)
+"""Four runs of three episodes at interval 2: a switch inside every run."""
+CLI_DETECTORS = ("bayes-lab-sync", "deep-bpr-plus", "oracle")
+"""What `_evaluate` plays."""
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    return load_library(ROOT / "learning" / "default_library")
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(shipped) -> str:
+    """The results.json of `_evaluate`'s run, played in this process in one piece."""
+    config = ExperimentConfig(**QUICK, detectors=CLI_DETECTORS)
+    return _results_json(run_experiment(shipped, config, progress=False, shard_runs=4))
+
+
+def _episodes(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    obs = rng.uniform(-1.5, 1.5, (20, n, 14)).astype(np.float32)
+    return obs, rng.integers(0, 5, (20, n))
+
+
+def test_pad_rows_appends_zero_rows_up_to_the_minimum_and_leaves_wider_batches_alone():
+    x = torch.ones(2, 3)
+    padded = pad_rows(x)
+    assert padded.shape == (MIN_ROWS, 3)
+    assert torch.equal(padded[:2], x) and not padded[2:].any()
+    wide = torch.ones(MIN_ROWS + 1, 3)
+    assert pad_rows(wide) is wide
+    assert pad_rows(torch.ones(1, 2, 3), 1).shape == (1, MIN_ROWS, 3)
+
+
+@torch.no_grad()
+def test_a_world_alone_gets_the_same_bits_as_in_a_wide_batch(shipped, rng):
+    """Without the padding, PyTorch rounds the rows of a batch of 1 to 3 otherwise (this test
+    fails with MIN_ROWS = 1)."""
+    model = shipped["vertical"].model
+    obs, actions = _episodes(rng, 6)
+    wide = _action_logits(model, obs, actions)
+    for n in (1, 2, 3):
+        alone = _action_logits(model, obs[:, :n], actions[:, :n])
+        assert alone.numpy().tobytes() == wide[:, :n].contiguous().numpy().tobytes()
+    one, six = shipped["clockwise"].agent(), shipped["clockwise"].agent()
+    one.reset(1)
+    six.reset(6)
+    for t in range(len(obs)):
+        assert one.act(obs[t, :1]) == six.act(obs[t])[:1]
+        assert one._state.numpy().tobytes() == six._state[:, :1].contiguous().numpy().tobytes()
+
+
+def test_blocks_of_runs_played_apart_give_the_arrays_of_all_runs_at_once(shipped):
+    """Every detector and reference, the step-level ones included; a switch every episode."""
+    config = ExperimentConfig(**{**QUICK, "episodes": 2, "intervals": (1,)})
+    whole = play_runs(shipped, config, 1, range(config.runs), progress=False)
+    assert set(whole) == set(MEASURES)
+    assert whole["rewards"].shape == (len(config.detectors), config.runs, config.episodes)
+    for size in (1, 3):
+        parts = [play_runs(shipped, config, 1, range(a, min(a + size, config.runs)),
+                           progress=False) for a in range(0, config.runs, size)]
+        merged = merge_runs(parts)
+        for m in MEASURES:
+            assert merged[m].tobytes() == whole[m].tobytes(), (size, m)
+
+
+def _results_json(results: dict) -> str:
+    """What `bayeslab evaluate` writes as results.json."""
+    return json.dumps({k: v for k, v in results.items() if k != "runs"}, indent=1)
+
+
+def test_shards_of_one_run_in_two_processes_give_the_results_of_one_block(shipped):
+    config = ExperimentConfig(**QUICK, detectors=("bayes-lab-sync-step", "bpr-plus"))
+    one = run_experiment(shipped, config, progress=False, shard_runs=4)
+    assert run_experiment(shipped, config, progress=False, shard_runs=1, workers=2) == one
+
+
+def test_plan_cuts_every_block_into_shards_of_the_given_runs():
+    shards = plan([("4", 4), ("10", 10)], runs=5, shard_runs=2)
+    assert [(s.key, s.start, s.stop) for s in shards] == [
+        ("4", 0, 2), ("4", 2, 4), ("4", 4, 5), ("10", 0, 2), ("10", 2, 4), ("10", 4, 5)]
+    assert shards[2].runs == range(4, 5)
+    with pytest.raises(ValueError, match="at least 1"):
+        plan([("4", 4)], runs=5, shard_runs=0)
+
+
+def test_a_store_gives_back_its_own_shards_only(tmp_path, shipped):
+    config = ExperimentConfig(**QUICK)
+    lines: list[str] = []
+    mine = ShardStore(tmp_path, digest(shipped, config), say=lines.append)
+    shard = Shard("2", 2, 0, 2)
+    measures = {"rewards": np.arange(6.0).reshape(1, 2, 3),
+                "detected_steps": np.ones((1, 2, 3, 4), dtype=np.int8)}
+    assert mine.load(shard) is None and not lines  # nothing there yet: nothing to say
+    path = mine.save(shard, measures)
+    loaded = mine.load(shard)
+    assert loaded is not None and mine.reused == 1
+    for k, v in measures.items():
+        assert loaded[k].dtype == v.dtype and loaded[k].tobytes() == v.tobytes()
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary file left
+
+    other = ExperimentConfig(**{**QUICK, "seed": 78})
+    assert ShardStore(tmp_path, digest(shipped, other), say=lines.append).load(shard) is None
+    assert len(lines) == 1 and "belongs to another config or library" in lines[0]
+    assert ShardStore(tmp_path, mine.digest, fresh=True, say=lines.append).load(shard) is None
+    path.write_bytes(b"not a shard")
+    assert mine.load(shard) is None and "not a readable shard" in lines[-1]
+
+
+def test_the_digest_follows_the_config_and_the_librarys_content(shipped, untrained_library):
+    config = ExperimentConfig(**QUICK)
+    assert digest(shipped, config) == digest(shipped, ExperimentConfig(**QUICK))
+    assert digest(shipped, config) != digest(shipped, ExperimentConfig(**{**QUICK, "runs": 5}))
+    assert library_fingerprint(shipped) != library_fingerprint(untrained_library[0])
+
+
+def _evaluate(out: Path, *extra: str) -> subprocess.Popen:
+    command = [sys.executable, "-m", "bayeslab", "evaluate", "--runs", "4", "--episodes", "3",
+               "--intervals", "2", "--seed", "77", "--detectors", *CLI_DETECTORS,
+               "--shard-runs", "1", "--workers", "1", "--quiet",
+               "--out", str(out), *extra]
+    return subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def test_a_run_killed_with_sigkill_resumes_from_its_finished_shards(tmp_path, uninterrupted):
+    out = tmp_path / "out"
+    shards = out / "shards"
+    killed = _evaluate(out)
+    deadline = time.monotonic() + 120
+    while not (shards.is_dir() and len(list(shards.glob("*.npz"))) >= 2):
+        assert killed.poll() is None, killed.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    killed.send_signal(signal.SIGKILL)
+    killed.wait()
+    left = sorted(p.name for p in shards.glob("*.npz"))
+    assert 2 <= len(left) < 4 and not (out / "results.json").exists()
+
+    resumed = _evaluate(out)
+    stdout, stderr = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, stderr
+    assert f"resumed: {len(left)} finished shard(s) reused" in stdout
+    assert not shards.exists()  # a whole run leaves nothing to resume
+    assert (out / "results.json").read_text() == uninterrupted
+
+
+def test_a_shard_of_another_config_is_said_and_played_again_and_fresh_ignores_all(
+        tmp_path, shipped, uninterrupted):
+    other = ExperimentConfig(**{**QUICK, "seed": 78}, detectors=CLI_DETECTORS)
+    mine = ExperimentConfig(**QUICK, detectors=CLI_DETECTORS)
+    shard = Shard("2", 2, 0, 1)
+    measures = play_runs(shipped, other, 2, shard.runs, progress=False)
+    ShardStore(tmp_path / "stale" / "shards", digest(shipped, other)).save(shard, measures)
+    run = _evaluate(tmp_path / "stale")
+    stdout, stderr = run.communicate(timeout=300)
+    assert run.returncode == 0, stderr
+    assert stderr.count("belongs to another config or library: computed again") == 1
+    assert "resumed" not in stdout
+    assert (tmp_path / "stale" / "results.json").read_text() == uninterrupted
+    # Another run's numbers under this run's digest: reused without --fresh, ignored with it.
+    ShardStore(tmp_path / "fresh" / "shards", digest(shipped, mine)).save(shard, measures)
+    run = _evaluate(tmp_path / "fresh", "--fresh")
+    stdout, stderr = run.communicate(timeout=300)
+    assert run.returncode == 0, stderr
+    assert "resumed" not in stdout and "computed again" not in stderr
+    assert (tmp_path / "fresh" / "results.json").read_text() == uninterrupted
