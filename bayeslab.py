@@ -313,6 +313,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise
     wall = time.perf_counter() - start
     made = provenance(library=where, wall_s=wall, processes=workers, argv=args.argv)
+    made["ray"] = args.ray  # None: local processes; "": a local Ray instance
+    made["shards"] = {"runs": config.runs if args.record else args.shard_runs,
+                      "reused": 0 if store is None else store.reused}
     for observer in observers:
         observer.send_provenance(made)
         print(f"recorded the first {args.record_runs} run(s) of every detector to "
