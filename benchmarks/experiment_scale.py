@@ -1,11 +1,13 @@
 """What the online experiment (Algorithm 2) costs, against the bare physics of the worlds it plays.
 
-Runs one interval of `detection.experiment.run_interval` (every detector, `--runs` runs of 100
-episodes) in this process and counts the world-steps it actually plays (episodes shared by the
-detectors of a run that choose the same policy count once; the planning worlds of Bayes-Lab
-count too). The reference, measured in the same run, steps a bare `sim.vector` of the same mean
-size with a random prey for as many world-steps: the ratio experiment / reference is the cost of
-everything that is not physics (the agents' networks, the signals, the detectors).
+Runs one interval of `detection.experiment.run_interval` (`--detectors`, by default the eight
+of the paper's rows and references, `--runs` runs of 100 episodes) in this process and counts
+the world-steps it actually plays in `sim.vector` (episodes shared by the detectors of a run
+that choose the same policy count once; the planning worlds of Bayes-Lab and the step-level
+detectors' worlds count too). The reference, measured in the same run, steps a bare
+`sim.vector` of the same mean size with a random prey for as many world-steps: the ratio
+experiment / reference is the cost of everything that is not physics (the agents' networks, the
+signals, the detectors).
 
 The time does not scale linearly down from the paper's 500 runs: small runs pay the networks'
 per-call overhead on small batches (10 runs cost 3.8 s a run on the format 1 library; the
@@ -35,35 +37,43 @@ from detection.detectors import DETECTORS
 from learning.library import DEFAULT_LIBRARY, load_library
 from sim.vector import VectorPredatorPrey
 
+EIGHT = ("bayes-lab", "bayes-lab-a", "bayes-lab-a-all", "bpr-plus", "deep-bpr-plus",
+         "bayes-tomop", "oracle", "lag1-oracle")
+"""The paper's detectors and the references before the planning, step-level and ideal ones."""
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=25)
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--detectors", nargs="+", default=list(EIGHT), choices=list(DETECTORS),
+                        help="default: the eight of issue 14's targets")
     args = parser.parse_args()
     torch.set_num_threads(1)
     library = load_library(args.library)
     steps = library.world.episode_steps
 
-    played = {"worlds": 0, "forked": 0, "episodes": 0}
-    play = experiment.play_episodes
+    counted = {"world_steps": 0, "calls": 0}
 
-    def counting_play(vec, agents, policies, seeds, opponents, *, fork_worlds=None, **more):
-        played["worlds"] += vec.num_envs
-        played["forked"] += 0 if fork_worlds is None else len(fork_worlds)
-        played["episodes"] += 1
-        return play(vec, agents, policies, seeds, opponents, fork_worlds=fork_worlds, **more)
+    def counting(method):
+        def step(self, *args, **kwargs):
+            counted["world_steps"] += self.num_envs
+            counted["calls"] += 1
+            return method(self, *args, **kwargs)
+        return step
 
-    experiment.play_episodes = counting_play
-    config = experiment.ExperimentConfig(runs=args.runs, intervals=(10,), seed=args.seed)
+    plain = VectorPredatorPrey.step, VectorPredatorPrey.step_joint
+    VectorPredatorPrey.step, VectorPredatorPrey.step_joint = map(counting, plain)
+    config = experiment.ExperimentConfig(runs=args.runs, intervals=(10,), seed=args.seed,
+                                         detectors=tuple(args.detectors))
     start = time.perf_counter()
     experiment.run_interval(library, config, 10, progress=False)
     elapsed = time.perf_counter() - start
-    experiment.play_episodes = play
+    VectorPredatorPrey.step, VectorPredatorPrey.step_joint = plain
 
-    world_steps = (played["worlds"] + played["forked"]) * steps
-    mean_size = max(1, round(played["worlds"] / played["episodes"]))
+    world_steps = counted["world_steps"]
+    mean_size = max(1, round(world_steps / counted["calls"]))
     rng = np.random.default_rng(args.seed)
     vec = VectorPredatorPrey(mean_size, config=library.world)
     episodes = max(1, round(world_steps / (mean_size * steps)))
@@ -74,8 +84,8 @@ def main() -> None:
             vec.step(rng.integers(5, size=mean_size))
     reference = time.perf_counter() - start
 
-    every = len(DETECTORS) * args.runs * played["episodes"] * steps
-    print(f"experiment: {args.runs} runs x {len(DETECTORS)} detectors, interval 10: "
+    every = len(args.detectors) * args.runs * config.episodes * steps
+    print(f"experiment: {args.runs} runs x {len(args.detectors)} detectors, interval 10: "
           f"{elapsed:.1f} s, {world_steps:,} world-steps played "
           f"({world_steps / every:.2f} of one episode per detector and run, planning included)")
     print(f"reference: the same world-steps in a bare vector of {mean_size} worlds: "

@@ -8,8 +8,15 @@ deterministic function of its inputs, so a retried task gives the same bytes.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -64,3 +71,53 @@ def ray_tasks(
             yield pending.pop(done[0]), ray.get(done[0])
     finally:
         ray.shutdown()  # a local instance stops; a cluster's tasks of this driver end with it
+
+
+@contextlib.contextmanager
+def local_cluster(nodes: int = 2, cpus: int = 1, *, timeout: float = 120.0) -> Iterator[str]:
+    """A real Ray cluster of `nodes` nodes on this machine (a head and nodes - 1 others, each
+    its own `ray start --block` with `cpus` CPUs, bound to 127.0.0.1), for tests and
+    benchmarks of the cluster path; yields its address. Every node is stopped when the block
+    ends, pass or fail: each runs in a session of its own, whose process group is ended
+    (SIGTERM, then SIGKILL after 30 s)."""
+    check_ray()
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"127.0.0.1:{port}"
+    start = [sys.executable, "-m", "ray.scripts.scripts", "start", "--node-ip-address",
+             "127.0.0.1", "--num-cpus", str(cpus), "--block", "--disable-usage-stats"]
+    started: list[subprocess.Popen] = []
+    try:
+        for k in range(nodes):
+            where = (["--head", "--port", str(port), "--include-dashboard", "false"] if k == 0
+                     else ["--address", address])
+            started.append(subprocess.Popen([*start, *where], start_new_session=True,
+                                            stdout=subprocess.DEVNULL,
+                                            stderr=subprocess.DEVNULL))
+            _wait_for_cpus(address, (k + 1) * cpus, timeout)
+        yield address
+    finally:
+        for node in reversed(started):
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(node.pid, signal.SIGTERM)
+        for node in reversed(started):
+            try:
+                node.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(node.pid, signal.SIGKILL)
+                node.wait()
+
+
+def _wait_for_cpus(address: str, cpus: int, timeout: float) -> None:
+    probe = ("import ray, sys; ray.init(address=sys.argv[1], log_to_driver=False); "
+             "print(int(ray.cluster_resources().get('CPU', 0)))")
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        out = subprocess.run([sys.executable, "-c", probe, address], capture_output=True,
+                             text=True)
+        if out.returncode == 0 and out.stdout.strip() == str(cpus):
+            return
+        time.sleep(1)
+    raise RuntimeError(f"the Ray cluster at {address} never had {cpus} CPUs")

@@ -5,11 +5,7 @@ one starts a real two-node cluster on this machine with `ray start`, kills a wor
 plays a shard, and stops both nodes whatever happens.
 """
 
-import contextlib
 import json
-import os
-import signal
-import socket
 import subprocess
 import sys
 import time
@@ -69,59 +65,6 @@ def test_training_on_ray_gives_the_weights_of_local_training():
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@contextlib.contextmanager
-def _two_node_cluster():
-    """A head and a second node on this machine, bound to 127.0.0.1, one CPU each; both
-    stopped at the end, pass or fail (each `ray start --block` in a session of its own, whose
-    process group is ended)."""
-    port = _free_port()
-    common = ["--node-ip-address", "127.0.0.1", "--num-cpus", "1", "--block",
-              "--disable-usage-stats"]
-    ray = [sys.executable, "-m", "ray.scripts.scripts", "start"]
-    nodes = []
-    try:
-        nodes.append(subprocess.Popen([*ray, "--head", "--port", str(port),
-                                       "--include-dashboard", "false", *common],
-                                      start_new_session=True, stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.DEVNULL))
-        address = f"127.0.0.1:{port}"
-        _wait_for_cpus(address, 1)
-        nodes.append(subprocess.Popen([*ray, "--address", address, *common],
-                                      start_new_session=True, stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.DEVNULL))
-        _wait_for_cpus(address, 2)
-        yield address
-    finally:
-        for node in reversed(nodes):
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(node.pid, signal.SIGTERM)
-        for node in reversed(nodes):
-            try:
-                node.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(node.pid, signal.SIGKILL)
-                node.wait()
-
-
-def _wait_for_cpus(address: str, cpus: int) -> None:
-    probe = ("import ray, sys; ray.init(address=sys.argv[1], log_to_driver=False); "
-             "print(int(ray.cluster_resources().get('CPU', 0)))")
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        out = subprocess.run([sys.executable, "-c", probe, address], capture_output=True,
-                             text=True)
-        if out.returncode == 0 and out.stdout.strip() == str(cpus):
-            return
-        time.sleep(1)
-    raise AssertionError(f"the cluster at {address} never had {cpus} CPUs")
-
-
 def _kill_a_shard_worker(deadline: float) -> bool:
     """SIGKILL one Ray worker while it plays a shard (its process title names the task)."""
     import psutil
@@ -144,7 +87,7 @@ def test_a_two_node_cluster_with_a_worker_killed_gives_the_local_results_json(tm
                             "--out", str(tmp_path / "local")], cwd=ROOT, capture_output=True,
                            text=True)
     assert local.returncode == 0, local.stderr
-    with _two_node_cluster() as address:
+    with cluster.local_cluster(nodes=2, cpus=1) as address:
         run = subprocess.Popen([sys.executable, "-m", "bayeslab", *argv, "--ray", address,
                                 "--out", str(tmp_path / "cluster")], cwd=ROOT,
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
