@@ -264,10 +264,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     import time
 
     from detection.detectors import DETECTORS
-    from detection.experiment import ExperimentConfig, check_opponents, run_experiment
+    from detection.experiment import ExperimentConfig, blocks, check_opponents, run_experiment
     from detection.offline import load_offline
     from detection.report import run_rows, table1
-    from detection.shards import ShardStore, digest
+    from detection.shards import ShardStore, auto_shard_runs, digest
     from learning.cluster import check_ray
     from learning.files import atomic_write, check_output_folder, publish_outputs
     from learning.provenance import provenance
@@ -314,7 +314,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - start
     made = provenance(library=where, wall_s=wall, processes=workers, argv=args.argv)
     made["ray"] = args.ray  # None: local processes; "": a local Ray instance
-    made["shards"] = {"runs": config.runs if args.record else args.shard_runs,
+    made["shards"] = {"runs": (config.runs if args.record else args.shard_runs
+                               or auto_shard_runs(config.runs, len(blocks(config)), workers)),
                       "reused": 0 if store is None else store.reused}
     for observer in observers:
         observer.send_provenance(made)
@@ -467,7 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from detection.detectors import DETECTORS
     from detection.models import REWARD_LIKELIHOODS
-    from detection.shards import DEFAULT_SHARD_RUNS
+    from detection.shards import MAX_AUTO_SHARD_RUNS
 
     evaluate = commands.add_parser(
         "evaluate", help="Algorithm 2: the paper's experiment", formatter_class=_Help,
@@ -515,9 +516,10 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                           help="processes playing shards side by side (same results as one); "
                                "with --ray and no address, the local Ray instance's CPUs")
-    evaluate.add_argument("--shard-runs", type=positive_int, default=DEFAULT_SHARD_RUNS,
-                          metavar="N", help="runs of an interval per shard, the unit of work "
-                                            "(same results whatever N)")
+    evaluate.add_argument("--shard-runs", type=positive_int, metavar="N",
+                          help="runs of an interval per shard, the unit of work (same results "
+                               "whatever N; default: the fewest shards of at most "
+                               f"{MAX_AUTO_SHARD_RUNS} runs that give every worker as many)")
     evaluate.add_argument("--ray", nargs="?", const="", metavar="ADDRESS",
                           help="play the shards as Ray tasks on the cluster at ADDRESS (`ray "
                                "start --head` prints it), or on a local Ray instance when no "

@@ -36,15 +36,17 @@ def main() -> None:
     parser.add_argument("--runs", default="50")
     parser.add_argument("--intervals", default="10")
     parser.add_argument("--seed", default="0")
-    parser.add_argument("--shard-runs", default="5")
+    parser.add_argument("--shard-runs", help="default: evaluate's own (for 2 workers)")
     parser.add_argument("--detectors", nargs="+", default=[])
     args = parser.parse_args()
     common = ["--runs", args.runs, "--intervals", args.intervals, "--seed", args.seed,
-              "--shard-runs", args.shard_runs]
+              "--workers", "2"]  # with --ray ADDRESS, what the shards are planned for
+    if args.shard_runs:
+        common += ["--shard-runs", args.shard_runs]
     if args.detectors:
         common += ["--detectors", *args.detectors]
     with tempfile.TemporaryDirectory() as tmp:
-        local = _evaluate(Path(tmp) / "local", common, "--workers", "2")
+        local = _evaluate(Path(tmp) / "local", common)
         with local_cluster(nodes=2, cpus=1) as address:
             on_ray = _evaluate(Path(tmp) / "ray", common, "--ray", address)
         same = ((Path(tmp) / "local" / "results.json").read_bytes()

@@ -50,7 +50,7 @@ from detection.rollouts import (
     sightings,
 )
 from detection.schedule import default_order, order_indices, schedule, step_schedule
-from detection.shards import DEFAULT_SHARD_RUNS, Shard, ShardStore, plan
+from detection.shards import Shard, ShardStore, auto_shard_runs, plan
 from detection.sighting_models import SightingModels
 from detection.step_metrics import novelty_summary, run_step_measures, step_summary
 from detection.step_play import play_step_episode
@@ -582,7 +582,7 @@ def run_experiment(
     observers: Sequence[Observer] = (),
     progress: bool = True,
     workers: int = 1,
-    shard_runs: int = DEFAULT_SHARD_RUNS,
+    shard_runs: int | None = None,
     store: ShardStore | None = None,
     ray: str | None = None,
 ) -> dict:
@@ -590,7 +590,8 @@ def run_experiment(
     measures ("steps"), which make results.json, and every run's measures ("runs", for
     `detection.report.run_rows`), each by block (`blocks`) and detector.
 
-    The work is cut into shards of `shard_runs` runs of a block (`detection.shards`), played
+    The work is cut into shards of `shard_runs` runs of a block (`detection.shards`; by
+    default `auto_shard_runs` for `workers`), played
     in this process (`workers=1`), in `workers` local processes, or as Ray tasks (`ray`: a
     cluster's address, or "" for a local Ray instance of `workers` CPUs); every way gives the
     same results, bit for bit (`play_runs`). With a `store`, the shards it holds for this
@@ -602,7 +603,11 @@ def run_experiment(
         raise ValueError("observers (recording) need workers=1 and no Ray")
     check_opponents(library, config)
     keys = blocks(config)
-    shards = plan(keys, config.runs, config.runs if observers else shard_runs)
+    if observers:
+        shard_runs = config.runs
+    elif shard_runs is None:
+        shard_runs = auto_shard_runs(config.runs, len(keys), workers)
+    shards = plan(keys, config.runs, shard_runs)
     done = {} if store is None or observers else {
         s: m for s in shards if (m := store.load(s)) is not None}
     todo = [s for s in shards if s not in done]

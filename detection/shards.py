@@ -28,9 +28,11 @@ from learning.library import Library
 FORMAT = 1
 """Version of the shard files; a change makes old shards stale."""
 
-DEFAULT_SHARD_RUNS = 25
-"""Runs per shard unless told otherwise: small enough that 500 runs keep every core busy, large
-enough that each shard's worlds are stepped in batches of hundreds."""
+MAX_AUTO_SHARD_RUNS = 100
+"""The most runs `auto_shard_runs` puts in a shard: a killed run loses at most that much of an
+interval, and batches of 100 runs step nearly as fast as batches of 500 (the experiment's
+per-step work outside the physics is paid per batch: 40 runs of the paper's eight detectors
+took 24.5 s as one shard, 30.6 s as shards of 20 runs, 48.8 s as shards of 10)."""
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,22 @@ class Shard:
     @property
     def file_name(self) -> str:
         return f"block-{self.key.replace(' ', '-')}-runs-{self.start:06d}-{self.stop:06d}.npz"
+
+
+def auto_shard_runs(runs: int, blocks: int, workers: int,
+                    most: int = MAX_AUTO_SHARD_RUNS) -> int:
+    """Runs per shard for `workers` processes: the fewest shards per block (the largest
+    batches) that give every worker the same number of shards, of at most `most` runs.
+
+    k shards per block, k * blocks a multiple of workers: 500 runs, one interval, 2 workers
+    gives k = 6 (shards of 84 runs, 3 a worker); 4 intervals give k = 5 (100 runs, 10 a
+    worker); the main job's 10 runs at 4 intervals, k = 1.
+    """
+    step = workers // math.gcd(workers, blocks)  # k must be a multiple of this
+    k = step
+    while math.ceil(runs / k) > most and k < runs:
+        k += step
+    return max(1, math.ceil(runs / k))
 
 
 def plan(blocks: list[tuple[str, int]], runs: int, shard_runs: int) -> list[Shard]:

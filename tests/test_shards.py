@@ -20,7 +20,14 @@ from detection.experiment import (
     run_experiment,
 )
 from detection.rollouts import _action_logits
-from detection.shards import Shard, ShardStore, digest, library_fingerprint, plan
+from detection.shards import (
+    Shard,
+    ShardStore,
+    auto_shard_runs,
+    digest,
+    library_fingerprint,
+    plan,
+)
 from learning.library import load_library
 from learning.models import MIN_ROWS, pad_rows
 
@@ -108,6 +115,15 @@ def test_plan_cuts_every_block_into_shards_of_the_given_runs():
     assert shards[2].runs == range(4, 5)
     with pytest.raises(ValueError, match="at least 1"):
         plan([("4", 4)], runs=5, shard_runs=0)
+
+
+def test_auto_shard_runs_gives_every_worker_as_many_shards_of_at_most_100_runs():
+    assert auto_shard_runs(500, blocks=1, workers=2) == 84  # 6 shards, 3 a worker
+    assert auto_shard_runs(500, blocks=4, workers=2) == 100  # 20 shards, 10 a worker
+    assert auto_shard_runs(10, blocks=4, workers=2) == 10  # one shard an interval
+    assert auto_shard_runs(100, blocks=1, workers=2) == 50
+    assert auto_shard_runs(3, blocks=1, workers=8) == 1  # more workers than runs
+    assert auto_shard_runs(500, blocks=1, workers=1) == 100
 
 
 def test_a_store_gives_back_its_own_shards_only(tmp_path, shipped):
