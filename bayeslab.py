@@ -515,7 +515,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--library", help="policy library folder (default: the shipped one)")
     evaluate.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                           help="processes playing shards side by side (same results as one); "
-                               "with --ray and no address, the local Ray instance's CPUs")
+                               "with --ray, the CPUs the shards are planned for (and, with no "
+                               "ADDRESS, the local Ray instance's)")
     evaluate.add_argument("--shard-runs", type=positive_int, metavar="N",
                           help="runs of an interval per shard, the unit of work (same results "
                                "whatever N; default: the fewest shards of at most "

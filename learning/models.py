@@ -198,9 +198,10 @@ class PolicyFeatures(ObservationFeatures):
 MIN_ROWS = 8
 """Every network call made while playing (acting, reconstructing, the move and sighting models)
 runs on at least this many rows, the missing ones zeros (`pad_rows`): PyTorch's CPU kernels
-round a row of a batch of 1 to 3 rows otherwise than the same row in a wider batch (measured
-here, torch 2.13 on one thread: batches of 4 to 700 rows agree bit for bit), so without it a
-world's numbers would depend on how many worlds share its batch."""
+round a row of a small batch otherwise than the same row in a wider batch (torch 2.13 on one
+thread: batches of 1 to 3 rows on this project's AVX2 machine, where 4 to 700 rows agree bit
+for bit; below 6 rows on the machine of an earlier session), so without it a world's numbers
+would depend on how many worlds share its batch."""
 
 
 def pad_rows(x: Tensor, dim: int = 0, rows: int = MIN_ROWS) -> Tensor:

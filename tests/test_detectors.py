@@ -92,13 +92,19 @@ def test_bayes_lab_follows_a_switch_within_two_episodes(name, models):
 
 
 def test_signals_with_more_information_detect_better_than_rewards_alone(models):
+    """Every opponent model's accuracy on every episode names the type whatever policy is
+    played; the reward says only whether the played policy is the type's. (Here the played
+    model's own w says no more than the reward: whether `bayes-lab-a` beat `bpr-plus` turned
+    on BPR-EI's ties between these symmetric models, which the CPU's last bits break: 0.57
+    against 0.62 on an AVX2 machine, 0.48 to 0.53 against 0.51 to 0.59 with the means moved by
+    1e-9.)"""
     schedule = [1, 1, 1, 2, 2, 2, 0, 0, 0, 3, 3, 3] * 2
     def accuracy(name):
         right = sum(
             np.sum(np.array(_play(name, models, schedule, seed)) == schedule) for seed in range(30)
         )
         return right / (30 * len(schedule))
-    assert accuracy("bayes-lab-a") > accuracy("bpr-plus") + 0.05
+    assert accuracy("bayes-lab-a-all") > accuracy("bpr-plus") + 0.2
 
 
 def test_library_model_likelihood_sums_over_the_opponent_models():
