@@ -59,7 +59,8 @@ def ray_tasks(
     import ray
 
     local = not address
-    ray.init(address=None if local else address, num_cpus=cpus if local else None,
+    # "local": a new instance, never the cluster that `ray start` left in /tmp/ray.
+    ray.init(address="local" if local else address, num_cpus=cpus if local else None,
              include_dashboard=False, logging_level=logging.WARNING, log_to_driver=False,
              configure_logging=True)
     try:
@@ -108,6 +109,20 @@ def local_cluster(nodes: int = 2, cpus: int = 1, *, timeout: float = 120.0) -> I
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(node.pid, signal.SIGKILL)
                 node.wait()
+        _forget(port)
+
+
+def _forget(port: int) -> None:
+    """Remove the address file of this machine's latest cluster (which `ray.init()` with no
+    address would try to join) if it names the cluster just stopped, as `ray stop` does."""
+    from ray._private.utils import get_ray_address_file
+
+    path = get_ray_address_file(None)
+    with contextlib.suppress(OSError):
+        with open(path) as f:
+            mine = f.read().strip().endswith(f":{port}")
+        if mine:
+            os.unlink(path)
 
 
 def _wait_for_cpus(address: str, cpus: int, timeout: float) -> None:

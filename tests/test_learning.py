@@ -27,6 +27,7 @@ from learning.models import (
     OpponentModel,
     PolicyFeatures,
     build_models,
+    pad_rows,
 )
 from learning.train import Trainer, derive_seed, train, train_library, world_seeds
 from sim.config import DEFAULT_CONFIG
@@ -425,11 +426,16 @@ def test_agent_act_and_reconstruct_shapes_and_determinism():
 @torch.no_grad()
 def reference_act(agent: Agent, obs: np.ndarray) -> np.ndarray:
     """`Agent.act` as it was written first: through the modules, each network computing the
-    observation features itself (the reference the fast path must equal bit for bit)."""
-    o = torch.as_tensor(np.asarray(obs, dtype=np.float32))
-    mean, logvar, agent._state = agent.model.encode_step(o, agent._prev, agent._state)
+    observation features itself (the reference the fast path must equal bit for bit), on the
+    batch padded to `MIN_ROWS` rows as every network call of the library is."""
+    n = len(obs)
+    o = pad_rows(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
+    mean, logvar, state = agent.model.encode_step(o, pad_rows(agent._prev),
+                                                  pad_rows(agent._state, 1))
+    agent._state = state[:, :n]
+    mean, logvar = mean[:n], logvar[:n]
     z = mean if agent.greedy else agent.model.sample(mean, logvar, agent.generator)
-    logits = agent.policy.logits(o, z)
+    logits = agent.policy.logits(o, pad_rows(z))[:n]
     if agent.greedy:
         actions = logits.argmax(-1)
     else:
