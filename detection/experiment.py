@@ -604,22 +604,15 @@ def run_experiment(
     check_opponents(library, config)
     keys = blocks(config)
     if observers:
-        shard_runs = config.runs
+        shard_runs, store = config.runs, None
     elif shard_runs is None:
         shard_runs = auto_shard_runs(config.runs, len(keys), workers)
     shards = plan(keys, config.runs, shard_runs)
-    done = {} if store is None or observers else {
-        s: m for s in shards if (m := store.load(s)) is not None}
+    done = {} if store is None else {s: m for s in shards if (m := store.load(s)) is not None}
     todo = [s for s in shards if s not in done]
     summaries: dict[str, tuple[dict, dict, dict]] = {}
     bar = tqdm(total=len(shards), initial=len(done), desc="shards", unit="shard",
                disable=not progress or len(shards) == 1)
-
-    def finished(shard: Shard, measures: dict[str, np.ndarray]) -> None:
-        if store is not None and not observers:
-            store.save(shard, measures)
-        done[shard] = measures
-        bar.update()
 
     def summarise_ready() -> None:  # a block whose shards are all in, its measures then freed
         for key, interval in keys:
@@ -628,24 +621,28 @@ def run_experiment(
                 summaries[key] = summarise(library, config, interval,
                                            merge_runs([done.pop(s) for s in mine]))
 
-    summarise_ready()
+    def finished(shard: Shard, measures: dict[str, np.ndarray]) -> None:
+        if store is not None:
+            store.save(shard, measures)
+        done[shard] = measures
+        bar.update()
+        summarise_ready()
+
+    summarise_ready()  # blocks wholly reused
     with bar:
         if ray is not None:
             for i, measures in ray_tasks(_shard_worker, library, [(config, s) for s in todo],
                                          address=ray, cpus=workers):
                 finished(todo[i], measures)
-                summarise_ready()
         elif workers <= 1:
             for s in todo:
                 finished(s, play_runs(library, config, s.interval, s.runs, observers=observers,
                                       progress=progress))
-                summarise_ready()
         else:
             with worker_pool(workers) as pool:
                 futures = {pool.submit(_shard_worker, library, config, s): s for s in todo}
                 for future in as_completed(futures):
                     finished(futures[future], future.result())
-                    summarise_ready()
     return {"config": asdict(config), "opponents": library.names,
             **{part: {key: summaries[key][k] for key, _ in keys}
                for k, part in enumerate(("results", "steps", "runs"))}}
