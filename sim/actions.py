@@ -27,3 +27,12 @@ def as_actions(actions: object, shape: tuple[int, ...]) -> np.ndarray:
     if array.size and (array.min() < 0 or array.max() >= N_ACTIONS):
         raise ValueError(f"actions must lie in 0..{N_ACTIONS - 1}, got {array.tolist()}")
     return array.astype(np.int64, copy=False)
+
+
+def as_action(action: object) -> int:
+    """One action as an int in [0, N_ACTIONS), checked as `as_actions` checks a batch (and with
+    its errors), without NumPy for an int in range."""
+    if isinstance(action, int | np.integer) and not isinstance(action, bool) and (
+            0 <= action < N_ACTIONS):
+        return int(action)
+    return int(as_actions([action], (1,))[0])

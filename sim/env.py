@@ -11,19 +11,19 @@ import numpy as np
 from gymnasium import spaces
 
 from sim import rendering, scenario
-from sim.actions import N_ACTIONS, as_actions
+from sim.actions import N_ACTIONS, as_action
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import opponent_index, opponent_names
 from sim.physics import PhysicsWorld
-from sim.worlds import StepResult, WorldBatch, WorldState
+from sim.worlds import OneStep, WorldBatch, WorldState
 
 
-def step_info(result: StepResult, i: int) -> dict[str, np.ndarray]:
-    """The info dict of world i after a step."""
+def step_info(result: OneStep) -> dict[str, np.ndarray]:
+    """The info dict of a world after a step."""
     return {
-        "predator_actions": result.predator_actions[i],
-        "collisions": result.collisions[i],
-        "vision": result.vision[i],
+        "predator_actions": result.predator_actions,
+        "collisions": result.collisions,
+        "vision": result.vision,
     }
 
 
@@ -244,10 +244,9 @@ class PredatorPreyEnv(OneWorld, gym.Env):
     def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._batch.worlds[0] is None:
             raise RuntimeError("call reset() before step()")
-        result = self._batch.step(as_actions([action], (1,)))
+        result = self._batch.step_one(as_action(action))
         self._steps_taken += 1
-        reward = float(result.rewards[0])
-        return result.obs[0], reward, False, result.truncated, step_info(result, 0)
+        return result.obs, result.reward, False, result.truncated, step_info(result)
 
     def predator_observations(self) -> np.ndarray:
         """(3, 14) float32: what each predator observes now (see `sim.scenario`)."""

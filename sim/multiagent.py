@@ -177,18 +177,18 @@ class PredatorPreyParallelEnv(OneWorld, ParallelEnv):
             raise ValueError(f"expected one action per live agent; missing {missing}, "
                              f"unknown {unknown}")
         joint = as_actions([actions[a] for a in AGENTS], (len(AGENTS),))  # predators, prey
-        result = self._batch.step(joint[N_PREDATORS:], joint[None, :N_PREDATORS])
+        result = self._batch.step_one(int(joint[N_PREDATORS]), joint[:N_PREDATORS].tolist())
         self._steps_taken += 1
-        self._observe(result.obs[0], result.vision[0])
+        self._observe(result.obs, result.vision)
 
-        reward = float(result.rewards[0])
+        reward = result.reward
         rewards = dict.fromkeys(PREDATORS, -reward)
         rewards[PREY] = reward
         terminations = dict.fromkeys(AGENTS, False)
         truncations = dict.fromkeys(AGENTS, bool(result.truncated))
         infos: dict[str, dict[str, Any]] = {
-            a: {"collision": bool(result.collisions[0, k])} for k, a in enumerate(PREDATORS)}
-        infos[PREY] = step_info(result, 0)
+            a: {"collision": bool(result.collisions[k])} for k, a in enumerate(PREDATORS)}
+        infos[PREY] = step_info(result)
         observations = self._observations()
         if result.truncated:
             self.agents = []

@@ -25,7 +25,7 @@ import hashlib
 import math
 import re
 from collections.abc import Callable
-from typing import ClassVar
+from typing import ClassVar, TypeVar
 
 import numpy as np
 
@@ -34,6 +34,8 @@ from sim.actions import DOWN, LEFT, N_ACTIONS, RIGHT, UP
 from sim.config import WorldConfig
 
 NOISE_PER_PREDATOR = 2  # uniforms per predator per step: [0] act randomly?, [1] which action
+
+_Number = TypeVar("_Number", float, np.ndarray)  # one predator's number, or an array of them
 
 
 class PredatorView:
@@ -258,6 +260,19 @@ def predator_actions(
     return actions
 
 
+def one_world_actions(opponent_id: int, view: PredatorView, noise: np.ndarray,
+                      config: WorldConfig) -> list[int]:
+    """`predator_actions` of one world (a view and noise of one row), as a list of 3 ints: the
+    paper's four in Python floats (`act_one`, the same bits), any other policy as a batch."""
+    policy = list(OPPONENTS.values())[opponent_id]
+    # The paper's four only: a plugin's subclass of one may change what it reads.
+    if isinstance(policy, _AxisPursuit) and type(policy).__module__ == __name__:
+        p = view.positions.ravel().tolist()
+        offsets = [(p[0] - p[k], p[1] - p[k + 1]) for k in (2, 4, 6)]
+        return policy.act_one(offsets, noise[0].tolist(), config)
+    return predator_actions(opponent_id, view, noise, config)[0].tolist()
+
+
 def _checked(policy: Opponent, view: PredatorView, noise: np.ndarray,
              config: WorldConfig) -> np.ndarray:
     actions = policy.act(view, noise, config)
@@ -281,12 +296,18 @@ def _span(actions: np.ndarray) -> str:
 
 # The paper's four (section 4.1) ------------------------------------------------------------
 
-_AXIS_MOVES = np.array([DOWN, UP, LEFT, RIGHT])  # [2 * horizontal + towards positive]
+_AXIS_MOVE_LIST = (DOWN, UP, LEFT, RIGHT)  # [2 * horizontal + towards positive]
+_AXIS_MOVES = np.array(_AXIS_MOVE_LIST)
 
 
 def _axis_action(dx: np.ndarray, dy: np.ndarray, horizontal: np.ndarray) -> np.ndarray:
     """Move along x (right/left by the sign of dx) where `horizontal`, else along y."""
     return _AXIS_MOVES[horizontal * 2 + (np.where(horizontal, dx, dy) > 0)]
+
+
+def _axis_move(dx: float, dy: float, horizontal: bool) -> int:
+    """`_axis_action` of one predator, in Python floats."""
+    return _AXIS_MOVE_LIST[horizontal * 2 + ((dx if horizontal else dy) > 0)]
 
 
 def longer_axis_move(d: np.ndarray) -> np.ndarray:
@@ -296,7 +317,31 @@ def longer_axis_move(d: np.ndarray) -> np.ndarray:
     return _axis_action(dx, dy, np.abs(dx) > np.abs(dy))
 
 
-class _Greedy(ScriptedTeam):
+class _AxisPursuit(ScriptedTeam):
+    """The paper's four: each predator takes the move along one axis of its heading, towards
+    it. `heading` reads floats and arrays alike, so that one world plays in Python floats
+    (`act_one`; a NumPy batch of one row costs ~5x more) with the bits of a batch."""
+
+    def heading(self, dx: _Number, dy: _Number,
+                config: WorldConfig) -> tuple[_Number, _Number, _Number]:
+        """The heading (hx, hy) of predators whose prey lies at offset (dx, dy), and whether
+        they move along x."""
+        raise NotImplementedError
+
+    def choose(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
+        offsets = view.offsets
+        return _axis_action(*self.heading(offsets[..., 0], offsets[..., 1], config))
+
+    def act_one(self, offsets: list[tuple[float, float]], noise: list[list[float]],
+                config: WorldConfig) -> list[int]:
+        """`act` of one world: the 3 predators' offsets and their noise, as lists."""
+        eps = self.random_move_probability(config)
+        return [int(random * N_ACTIONS) if draw < eps
+                else _axis_move(*self.heading(dx, dy, config))
+                for (dx, dy), (draw, random) in zip(offsets, noise, strict=True)]
+
+
+class _Greedy(_AxisPursuit):
     def random_move_probability(self, config: WorldConfig) -> float:
         return config.greedy_noise
 
@@ -309,10 +354,9 @@ class Vertical(_Greedy):
 
     name = "vertical"
 
-    def choose(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
-        offsets = view.offsets
-        dx, dy = offsets[..., 0], offsets[..., 1]
-        return _axis_action(dx, dy, np.abs(dy) <= config.align_threshold)
+    def heading(self, dx: _Number, dy: _Number,
+                config: WorldConfig) -> tuple[_Number, _Number, _Number]:
+        return dx, dy, abs(dy) <= config.align_threshold
 
 
 @register_opponent
@@ -323,26 +367,24 @@ class Horizontal(_Greedy):
 
     name = "horizontal"
 
-    def choose(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
-        offsets = view.offsets
-        dx, dy = offsets[..., 0], offsets[..., 1]
-        return _axis_action(dx, dy, np.abs(dx) > config.align_threshold)
+    def heading(self, dx: _Number, dy: _Number,
+                config: WorldConfig) -> tuple[_Number, _Number, _Number]:
+        return dx, dy, abs(dx) > config.align_threshold
 
 
-class _Circling(ScriptedTeam):
+class _Circling(_AxisPursuit):
     sign: ClassVar[float]
 
     def random_move_probability(self, config: WorldConfig) -> float:
         return config.circling_noise
 
-    def choose(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
-        # Heading: the line to the prey turned by the circling angle; the closest of the moves.
+    def heading(self, dx: _Number, dy: _Number,
+                config: WorldConfig) -> tuple[_Number, _Number, _Number]:
+        # The line to the prey turned by the circling angle; the closest of the moves.
         angle = self.sign * math.radians(config.circling_angle_deg)
         c, s = math.cos(angle), math.sin(angle)
-        offsets = view.offsets
-        dx, dy = offsets[..., 0], offsets[..., 1]
         hx, hy = c * dx - s * dy, s * dx + c * dy
-        return _axis_action(hx, hy, np.abs(hx) > np.abs(hy))
+        return hx, hy, abs(hx) > abs(hy)
 
 
 @register_opponent

@@ -118,15 +118,46 @@ def _speeds(config: WorldConfig) -> np.ndarray:
     return np.array([[config.prey_speed]] + [[config.predator_speed]] * N_PREDATORS)
 
 
+_DIRECTION_LIST = DIRECTIONS.tolist()
+
+
+def target_velocities_one(
+    prey_action: int, predator_action: list[int], config: WorldConfig
+) -> list[list[float]]:
+    """`target_velocities` of one world, in Python floats (the same bits): 4 [vx, vy]."""
+    targets = []
+    for k, action in enumerate((prey_action, *predator_action)):
+        speed = config.predator_speed if k else config.prey_speed
+        x, y = _DIRECTION_LIST[action]
+        targets.append([x * speed, y * speed])
+    return targets
+
+
 def rewards(collisions: np.ndarray) -> np.ndarray:
     """(N,) prey rewards from (N, 3) bool: which predators touched the prey this step."""
     return REWARD_TABLE[collisions.sum(axis=1)]
+
+
+_REWARD_LIST = REWARD_TABLE.tolist()
+
+
+def reward_one(collisions: list[bool]) -> float:
+    """`rewards` of one world."""
+    return _REWARD_LIST[sum(collisions)]
 
 
 def vision(agent_positions: np.ndarray, config: WorldConfig) -> np.ndarray:
     """(N, 3) bool: which predators lie within the prey's vision radius (centre to centre)."""
     d = agent_positions[:, 1:] - agent_positions[:, :1]
     return (d * d).sum(axis=2) <= config.vision_radius**2
+
+
+def vision_one(flat: list[float], config: WorldConfig) -> list[bool]:
+    """`vision` of one world whose positions are flat [x_prey, y_prey, x_0, y_0, ...], in Python
+    floats (the same bits: each distance is dx * dx + dy * dy in float64, as NumPy's sum)."""
+    x, y, r2 = flat[0], flat[1], config.vision_radius**2
+    return [(flat[k] - x) * (flat[k] - x) + (flat[k + 1] - y) * (flat[k + 1] - y) <= r2
+            for k in (2, 4, 6)]
 
 
 def observe(
@@ -145,6 +176,17 @@ def observe(
     obs[:, PREDATORS] = predators.reshape(n, 2 * N_PREDATORS)
     obs[:, OBSTACLES] = obstacle_positions.reshape(n, 2 * N_OBSTACLES)
     return obs
+
+
+def observe_one(
+    flat: list[float], prey_velocity: list[float], obstacles: list[float], seen: list[bool],
+    config: WorldConfig,
+) -> np.ndarray:
+    """`observe` of one world from lists (positions flat as in `vision_one`): (14,) float32,
+    each float64 rounded once to float32, as there."""
+    mask = config.mask_value
+    predators = [v if seen[k // 2] else mask for k, v in enumerate(flat[2:2 * N_AGENTS])]
+    return np.array([*flat[:2], *prey_velocity, *predators, *obstacles], dtype=np.float32)
 
 
 PREDATOR_OBS_DIM = 14

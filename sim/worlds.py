@@ -2,7 +2,8 @@
 
 The physics of each world is its own Pymunk space (stepped one after another); the predators'
 policies, rewards and observations are computed for all worlds at once with NumPy. A single env
-is a batch of one, so a world's trajectory does not depend on how many worlds share its batch.
+is a batch of one, so a world's trajectory does not depend on how many worlds share its batch;
+it steps with `step_one`, the same rules in Python floats with the same bits.
 """
 
 from __future__ import annotations
@@ -18,11 +19,12 @@ from sim.config import WorldConfig
 from sim.opponents import (
     NOISE_PER_PREDATOR,
     PredatorView,
+    one_world_actions,
     opponent_index,
     opponent_names,
     predator_actions,
 )
-from sim.physics import N_PREDATORS, PhysicsWorld, SolverHistory, freeze_arrays
+from sim.physics import N_AGENTS, N_PREDATORS, PhysicsWorld, SolverHistory, freeze_arrays
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,23 @@ class StepResult:
     predator_actions: np.ndarray
     collisions: np.ndarray
     vision: np.ndarray
+
+
+@dataclass(slots=True)
+class OneStep:
+    """What `WorldBatch.step_one` returns: the `StepResult` of one world, without the world
+    axis."""
+
+    obs: np.ndarray
+    """(14,) float32."""
+    reward: float
+    truncated: bool
+    predator_actions: np.ndarray
+    """(3,) int64."""
+    collisions: np.ndarray
+    """(3,) bool."""
+    vision: np.ndarray
+    """(3,) bool."""
 
 
 class WorldBatch:
@@ -168,6 +187,29 @@ class WorldBatch:
         obs, seen = self.observe()
         return StepResult(obs, scenario.rewards(collisions), self.t >= config.episode_steps,
                           actions, collisions, seen)
+
+    def step_one(self, prey_action: int, actions: list[int] | None = None) -> OneStep:
+        """`step` of a batch of one world, with the same bits: the rules in Python floats
+        (`scenario.*_one`, `opponents.one_world_actions`), as a NumPy call on one row costs more
+        than the number it computes."""
+        config = self.config
+        if actions is None:
+            t = min(self.t, config.episode_steps - 1)
+            view = PredatorView(self.agent_positions, self.obstacle_positions, self.velocities)
+            actions = one_world_actions(int(self.opponent[0]), view, self.noise[:, t], config)
+        targets = scenario.target_velocities_one(prey_action, actions, config)
+        (world,) = self.worlds
+        hits, flat = world.step(targets)
+        self.agent_positions = np.array(flat[:8]).reshape(1, N_AGENTS, 2)
+        self.prey_velocity = np.array([flat[8:]])
+        self.t += 1
+
+        seen = scenario.vision_one(flat, config)
+        obs = scenario.observe_one(flat[:8], flat[8:], self.obstacle_positions.ravel().tolist(),
+                                   seen, config)
+        return OneStep(obs, scenario.reward_one(hits), self.t >= config.episode_steps,
+                       np.array(actions, dtype=np.int64), np.array(hits, dtype=bool),
+                       np.array(seen, dtype=bool))
 
 
 def check_opponents(names: Sequence[str], config: WorldConfig, steps: int = 5) -> None:

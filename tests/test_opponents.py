@@ -5,7 +5,7 @@ import pytest
 
 import sim
 from sim.actions import DOWN, LEFT, RIGHT, STANDBY, UP
-from sim.opponents import OPPONENTS, PredatorView, predator_actions
+from sim.opponents import OPPONENTS, PredatorView, one_world_actions, predator_actions
 
 CONFIG = sim.DEFAULT_CONFIG
 QUIET = np.full((1, 3, 2), 0.999)  # noise that never triggers a random action
@@ -127,3 +127,27 @@ def test_random_move_probability_is_the_one_each_policy_uses():
         chosen = policy(name)(offsets, np.array([[[p + 1e-9, 0.99]]]), config)[0, 0]
         random = policy(name)(offsets, np.array([[[p - 1e-9, 0.99]]]), config)[0, 0]
         assert random == STANDBY != chosen, name
+
+
+def _states_with_ties(rng, n: int) -> tuple[PredatorView, np.ndarray]:
+    """n worlds whose positions lie on a 0.1 m grid (so offsets hit the align threshold and
+    |dx| == |dy| exactly) or anywhere, and noise at, around and away from each policy's eps."""
+    grid = rng.integers(-38, 39, size=(n, 4, 2)) / 10
+    positions = np.where(rng.random((n, 1, 1)) < 0.5, grid, rng.uniform(-3.8, 3.8, (n, 4, 2)))
+    noise = rng.random((n, 3, 2))
+    edges = [CONFIG.greedy_noise, CONFIG.circling_noise, np.nextafter(CONFIG.circling_noise, 0),
+             np.nextafter(1.0, 0)]
+    at_edge = rng.random((n, 3, 2)) < 0.2
+    noise[at_edge] = rng.choice(edges, size=at_edge.sum())
+    return PredatorView(positions, np.full((n, 2, 2), 1e3)), noise
+
+
+def test_one_world_actions_are_the_batch_actions_bit_for_bit(rng):
+    """The paper's four play one world in Python floats (`one_world_actions`): exactly the moves
+    of the NumPy batch, ties included."""
+    view, noise = _states_with_ties(rng, 4000)
+    for k, name in enumerate(OPPONENTS):
+        batch = predator_actions(k, view, noise, CONFIG).tolist()
+        alone = [one_world_actions(k, view[i : i + 1], noise[i : i + 1], CONFIG)
+                 for i in range(len(noise))]
+        assert alone == batch, name

@@ -15,8 +15,8 @@ from gymnasium.utils.env_checker import check_env
 from rerun.chunk import RrdReader
 
 import sim
-from sim import rendering
-from sim.opponents import OPPONENT_NAMES
+from sim import rendering, scenario
+from sim.opponents import OPPONENT_NAMES, opponent_names, register_team
 from sim.scenario import (
     OBSTACLES,
     PREY_POSITION,
@@ -26,6 +26,7 @@ from sim.scenario import (
     sample_layout,
 )
 from sim.vector import VectorPredatorPrey
+from sim.worlds import WorldBatch
 from tests.conftest import assert_same_rollouts, rollout
 from viz.replay import read_component, read_static
 
@@ -510,3 +511,66 @@ def test_a_copied_vector_is_independent_and_in_the_same_state(how, rng):
         assert np.array_equal(truncated, v_truncated)
         assert np.array_equal(info["collisions"], v_info["collisions"])
     assert vec.reset()[0].tobytes() == other.reset()[0].tobytes()
+
+
+def _states_with_ties(rng, n: int) -> np.ndarray:
+    """(n, 4, 2) positions: anywhere, on a 0.25 m grid (predators exactly on the vision radius:
+    1.5^2 + 2^2 = 2.5^2), or halfway between two float32 numbers (rounding ties)."""
+    anywhere = rng.uniform(-3.8, 3.8, (n, 4, 2))
+    grid = rng.integers(-15, 16, size=(n, 4, 2)) / 4
+    below = anywhere.astype(np.float32)
+    halfway = (below.astype(np.float64) + np.nextafter(below, np.float32(np.inf))) / 2
+    kind = rng.integers(3, size=(n, 1, 1))
+    return np.choose(kind, [anywhere, grid, halfway])
+
+
+def test_the_rules_of_one_world_in_floats_are_the_batch_rules_bit_for_bit(rng):
+    """The single env's rules in Python floats (`scenario.*_one`) against the NumPy batch."""
+    config = sim.DEFAULT_CONFIG
+    n = 3000
+    agents = _states_with_ties(rng, n)
+    velocity = _states_with_ties(rng, n)[:, 0] / 3
+    obstacles = _states_with_ties(rng, n)[:, :2]
+    seen = scenario.vision(agents, config)
+    obs = scenario.observe(agents, velocity, obstacles, seen, config)
+    prey_actions, predator_actions = rng.integers(5, size=n), rng.integers(5, size=(n, 3))
+    targets = scenario.target_velocities(prey_actions, predator_actions, config)
+    collisions = rng.random((n, 3)) < 0.5
+    assert seen.any() and not seen.all()
+    for i in range(n):
+        flat = agents[i].ravel().tolist()
+        seen_i = scenario.vision_one(flat, config)
+        assert seen_i == seen[i].tolist()
+        alone = scenario.observe_one(flat, velocity[i].tolist(), obstacles[i].ravel().tolist(),
+                                     seen_i, config)
+        assert alone.dtype == np.float32 and alone.tobytes() == obs[i].tobytes()
+        targets_i = scenario.target_velocities_one(int(prey_actions[i]),
+                                                   predator_actions[i].tolist(), config)
+        assert np.array(targets_i).tobytes() == targets[i].tobytes()
+        reward = scenario.reward_one(collisions[i].tolist())
+        assert reward == rewards(collisions[i : i + 1])[0] and type(reward) is float
+
+
+def test_a_world_stepped_alone_is_a_batch_of_one_bit_for_bit(rng, forget_plugins):
+    """`WorldBatch.step_one` (the single env's step) gives the bits of `step` on a batch of one,
+    for every opponent (a plugin's too, played as a batch) and for given predator actions."""
+    register_team("sidestep", lambda observations: (observations[..., 0] > 0).astype(np.int64))
+    config = sim.DEFAULT_CONFIG
+    for k, name in enumerate(opponent_names()):
+        alone, batch = WorldBatch(config, 1), WorldBatch(config, 1)
+        for episode in range(2):
+            alone.reset_world(0, np.random.default_rng(episode), k)
+            batch.reset_world(0, np.random.default_rng(episode), k)
+            for t in range(config.episode_steps):
+                prey = int(rng.integers(5))
+                given = rng.integers(5, size=3).tolist() if t % 3 == 0 else None
+                one = alone.step_one(prey, given)
+                wide = batch.step(np.array([prey]), None if given is None else np.array([given]))
+                assert one.obs.tobytes() == wide.obs[0].tobytes(), name
+                assert one.reward == float(wide.rewards[0]) and type(one.reward) is float
+                assert one.truncated == wide.truncated
+                for field in ("predator_actions", "collisions", "vision"):
+                    mine, theirs = getattr(one, field), getattr(wide, field)[0]
+                    assert mine.dtype == theirs.dtype and mine.tobytes() == theirs.tobytes()
+            assert alone.agent_positions.tobytes() == batch.agent_positions.tobytes()
+            assert alone.prey_velocity.tobytes() == batch.prey_velocity.tobytes()
