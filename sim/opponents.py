@@ -267,9 +267,7 @@ def one_world_actions(opponent_id: int, view: PredatorView, noise: np.ndarray,
     policy = list(OPPONENTS.values())[opponent_id]
     # The paper's four only: a plugin's subclass of one may change what it reads.
     if isinstance(policy, _AxisPursuit) and type(policy).__module__ == __name__:
-        p = view.positions.ravel().tolist()
-        offsets = [(p[0] - p[k], p[1] - p[k + 1]) for k in (2, 4, 6)]
-        return policy.act_one(offsets, noise[0].tolist(), config)
+        return policy.act_one(view.positions.ravel().tolist(), noise.ravel().tolist(), config)
     return predator_actions(opponent_id, view, noise, config)[0].tolist()
 
 
@@ -332,13 +330,21 @@ class _AxisPursuit(ScriptedTeam):
         offsets = view.offsets
         return _axis_action(*self.heading(offsets[..., 0], offsets[..., 1], config))
 
-    def act_one(self, offsets: list[tuple[float, float]], noise: list[list[float]],
+    def act_one(self, positions: list[float], noise: list[float],
                 config: WorldConfig) -> list[int]:
-        """`act` of one world: the 3 predators' offsets and their noise, as lists."""
+        """`act` of one world: its positions [x_prey, y_prey, x_0, y_0, ...] and the predators'
+        noise [u_0, v_0, u_1, ...], flat lists."""
         eps = self.random_move_probability(config)
-        return [int(random * N_ACTIONS) if draw < eps
-                else _axis_move(*self.heading(dx, dy, config))
-                for (dx, dy), (draw, random) in zip(offsets, noise, strict=True)]
+        x, y = positions[0], positions[1]
+        moves = []
+        for k in (2, 4, 6):  # predator k // 2 - 1
+            draw, random = noise[k - 2], noise[k - 1]
+            if draw < eps:
+                moves.append(int(random * N_ACTIONS))
+            else:
+                moves.append(_axis_move(*self.heading(x - positions[k], y - positions[k + 1],
+                                                      config)))
+        return moves
 
 
 class _Greedy(_AxisPursuit):

@@ -156,8 +156,11 @@ def vision_one(flat: list[float], config: WorldConfig) -> list[bool]:
     """`vision` of one world whose positions are flat [x_prey, y_prey, x_0, y_0, ...], in Python
     floats (the same bits: each distance is dx * dx + dy * dy in float64, as NumPy's sum)."""
     x, y, r2 = flat[0], flat[1], config.vision_radius**2
-    return [(flat[k] - x) * (flat[k] - x) + (flat[k + 1] - y) * (flat[k + 1] - y) <= r2
-            for k in (2, 4, 6)]
+    seen = []
+    for k in (2, 4, 6):
+        dx, dy = flat[k] - x, flat[k + 1] - y
+        seen.append(dx * dx + dy * dy <= r2)
+    return seen
 
 
 def observe(
@@ -179,14 +182,16 @@ def observe(
 
 
 def observe_one(
-    flat: list[float], prey_velocity: list[float], obstacles: list[float], seen: list[bool],
-    config: WorldConfig,
+    flat: list[float], obstacles: list[float], seen: list[bool], config: WorldConfig
 ) -> np.ndarray:
-    """`observe` of one world from lists (positions flat as in `vision_one`): (14,) float32,
-    each float64 rounded once to float32, as there."""
+    """`observe` of one world from lists: `flat` as `PhysicsWorld.step` returns it (positions as
+    in `vision_one`, then the prey's velocity), obstacles [x0, y0, x1, y1]. (14,) float32, each
+    float64 rounded once to float32, as there."""
     mask = config.mask_value
-    predators = [v if seen[k // 2] else mask for k, v in enumerate(flat[2:2 * N_AGENTS])]
-    return np.array([*flat[:2], *prey_velocity, *predators, *obstacles], dtype=np.float32)
+    row = [*flat[:2], *flat[2 * N_AGENTS :]]
+    for k, visible in enumerate(seen, 1):
+        row += flat[2 * k : 2 * k + 2] if visible else (mask, mask)
+    return np.array(row + obstacles, dtype=np.float32)
 
 
 PREDATOR_OBS_DIM = 14

@@ -179,14 +179,17 @@ class WorldBatch:
             hits.append(h)
             flat.append(f)
         collisions = np.array(hits, dtype=bool)
-        flat_array = np.array(flat)
-        self.agent_positions = flat_array[:, :8].reshape(self.n, 4, 2)
-        self.prey_velocity = flat_array[:, 8:]
-        self.t += 1
+        self._moved(np.array(flat))
 
         obs, seen = self.observe()
         return StepResult(obs, scenario.rewards(collisions), self.t >= config.episode_steps,
                           actions, collisions, seen)
+
+    def _moved(self, flat: np.ndarray) -> None:
+        """Keep what a step left: (N, 10) rows of `PhysicsWorld.step` (positions, velocity)."""
+        self.agent_positions = flat[:, :8].reshape(self.n, N_AGENTS, 2)
+        self.prey_velocity = flat[:, 8:]
+        self.t += 1
 
     def step_one(self, prey_action: int, actions: list[int] | None = None) -> OneStep:
         """`step` of a batch of one world, with the same bits: the rules in Python floats
@@ -200,13 +203,10 @@ class WorldBatch:
         targets = scenario.target_velocities_one(prey_action, actions, config)
         (world,) = self.worlds
         hits, flat = world.step(targets)
-        self.agent_positions = np.array(flat[:8]).reshape(1, N_AGENTS, 2)
-        self.prey_velocity = np.array([flat[8:]])
-        self.t += 1
+        self._moved(np.array(flat)[None])
 
         seen = scenario.vision_one(flat, config)
-        obs = scenario.observe_one(flat[:8], flat[8:], self.obstacle_positions.ravel().tolist(),
-                                   seen, config)
+        obs = scenario.observe_one(flat, self.obstacle_positions.ravel().tolist(), seen, config)
         return OneStep(obs, scenario.reward_one(hits), self.t >= config.episode_steps,
                        np.array(actions, dtype=np.int64), np.array(hits, dtype=bool),
                        np.array(seen, dtype=bool))

@@ -541,7 +541,7 @@ def test_the_rules_of_one_world_in_floats_are_the_batch_rules_bit_for_bit(rng):
         flat = agents[i].ravel().tolist()
         seen_i = scenario.vision_one(flat, config)
         assert seen_i == seen[i].tolist()
-        alone = scenario.observe_one(flat, velocity[i].tolist(), obstacles[i].ravel().tolist(),
+        alone = scenario.observe_one(flat + velocity[i].tolist(), obstacles[i].ravel().tolist(),
                                      seen_i, config)
         assert alone.dtype == np.float32 and alone.tobytes() == obs[i].tobytes()
         targets_i = scenario.target_velocities_one(int(prey_actions[i]),
