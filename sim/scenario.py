@@ -187,11 +187,14 @@ def observe_one(
     """`observe` of one world from lists: `flat` as `PhysicsWorld.step` returns it (positions as
     in `vision_one`, then the prey's velocity), obstacles [x0, y0, x1, y1]. (14,) float32, each
     float64 rounded once to float32, as there."""
-    mask = config.mask_value
-    row = [*flat[:2], *flat[2 * N_AGENTS :]]
-    for k, visible in enumerate(seen, 1):
-        row += flat[2 * k : 2 * k + 2] if visible else (mask, mask)
-    return np.array(row + obstacles, dtype=np.float32)
+    hidden = (config.mask_value, config.mask_value)
+    seen_0, seen_1, seen_2 = seen
+    return np.array([*flat[:2], *flat[8:10], *(flat[2:4] if seen_0 else hidden),
+                     *(flat[4:6] if seen_1 else hidden), *(flat[6:8] if seen_2 else hidden),
+                     *obstacles], _FLOAT32)
+
+
+_FLOAT32 = np.dtype(np.float32)  # a dtype, not a type: NumPy skips a conversion per call
 
 
 PREDATOR_OBS_DIM = 14
