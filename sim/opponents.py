@@ -333,7 +333,7 @@ class _AxisPursuit(ScriptedTeam):
     def act_one(self, positions: list[float], noise: list[float],
                 config: WorldConfig) -> list[int]:
         """`act` of one world: its positions [x_prey, y_prey, x_0, y_0, ...] and the predators'
-        noise [u_0, v_0, u_1, ...], flat lists."""
+        noise [u_0, v_0, u_1, ...], flat lists; the noise replaces moves as `_with_noise`."""
         eps = self.random_move_probability(config)
         x, y = positions[0], positions[1]
         moves = []

@@ -181,6 +181,9 @@ def observe(
     return obs
 
 
+_FLOAT32 = np.dtype(np.float32)  # a dtype, not a type: NumPy skips a conversion per call
+
+
 def observe_one(
     flat: list[float], obstacles: list[float], seen: list[bool], config: WorldConfig
 ) -> np.ndarray:
@@ -192,9 +195,6 @@ def observe_one(
     return np.array([*flat[:2], *flat[8:10], *(flat[2:4] if seen_0 else hidden),
                      *(flat[4:6] if seen_1 else hidden), *(flat[6:8] if seen_2 else hidden),
                      *obstacles], _FLOAT32)
-
-
-_FLOAT32 = np.dtype(np.float32)  # a dtype, not a type: NumPy skips a conversion per call
 
 
 PREDATOR_OBS_DIM = 14

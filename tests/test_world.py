@@ -529,7 +529,7 @@ def test_the_rules_of_one_world_in_floats_are_the_batch_rules_bit_for_bit(rng):
     config = sim.DEFAULT_CONFIG
     n = 3000
     agents = _states_with_ties(rng, n)
-    velocity = _states_with_ties(rng, n)[:, 0] / 3
+    velocity = _states_with_ties(rng, n)[:, 0] / 4  # a power of two keeps the ties
     obstacles = _states_with_ties(rng, n)[:, :2]
     seen = scenario.vision(agents, config)
     obs = scenario.observe(agents, velocity, obstacles, seen, config)
