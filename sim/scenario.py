@@ -118,15 +118,49 @@ def _speeds(config: WorldConfig) -> np.ndarray:
     return np.array([[config.prey_speed]] + [[config.predator_speed]] * N_PREDATORS)
 
 
+_DIRECTION_LIST = DIRECTIONS.tolist()
+
+
+def target_velocities_one(
+    prey_action: int, predator_action: list[int], config: WorldConfig
+) -> list[list[float]]:
+    """`target_velocities` of one world, in Python floats (the same bits): 4 [vx, vy]."""
+    targets = []
+    for k, action in enumerate((prey_action, *predator_action)):
+        speed = config.predator_speed if k else config.prey_speed
+        x, y = _DIRECTION_LIST[action]
+        targets.append([x * speed, y * speed])
+    return targets
+
+
 def rewards(collisions: np.ndarray) -> np.ndarray:
     """(N,) prey rewards from (N, 3) bool: which predators touched the prey this step."""
     return REWARD_TABLE[collisions.sum(axis=1)]
+
+
+_REWARD_LIST = REWARD_TABLE.tolist()
+
+
+def reward_one(collisions: list[bool]) -> float:
+    """`rewards` of one world."""
+    return _REWARD_LIST[sum(collisions)]
 
 
 def vision(agent_positions: np.ndarray, config: WorldConfig) -> np.ndarray:
     """(N, 3) bool: which predators lie within the prey's vision radius (centre to centre)."""
     d = agent_positions[:, 1:] - agent_positions[:, :1]
     return (d * d).sum(axis=2) <= config.vision_radius**2
+
+
+def vision_one(flat: list[float], config: WorldConfig) -> list[bool]:
+    """`vision` of one world whose positions are flat [x_prey, y_prey, x_0, y_0, ...], in Python
+    floats (the same bits: each distance is dx * dx + dy * dy in float64, as NumPy's sum)."""
+    x, y, r2 = flat[0], flat[1], config.vision_radius**2
+    seen = []
+    for k in (2, 4, 6):
+        dx, dy = flat[k] - x, flat[k + 1] - y
+        seen.append(dx * dx + dy * dy <= r2)
+    return seen
 
 
 def observe(
@@ -145,6 +179,22 @@ def observe(
     obs[:, PREDATORS] = predators.reshape(n, 2 * N_PREDATORS)
     obs[:, OBSTACLES] = obstacle_positions.reshape(n, 2 * N_OBSTACLES)
     return obs
+
+
+_FLOAT32 = np.dtype(np.float32)  # a dtype, not a type: NumPy skips a conversion per call
+
+
+def observe_one(
+    flat: list[float], obstacles: list[float], seen: list[bool], config: WorldConfig
+) -> np.ndarray:
+    """`observe` of one world from lists: `flat` as `PhysicsWorld.step` returns it (positions as
+    in `vision_one`, then the prey's velocity), obstacles [x0, y0, x1, y1]. (14,) float32, each
+    float64 rounded once to float32, as there."""
+    hidden = (config.mask_value, config.mask_value)
+    seen_0, seen_1, seen_2 = seen
+    return np.array([*flat[:2], *flat[8:10], *(flat[2:4] if seen_0 else hidden),
+                     *(flat[4:6] if seen_1 else hidden), *(flat[6:8] if seen_2 else hidden),
+                     *obstacles], _FLOAT32)
 
 
 PREDATOR_OBS_DIM = 14
