@@ -15,7 +15,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from sim import rendering, scenario
-from sim.actions import N_ACTIONS, as_actions
+from sim.actions import N_ACTIONS, as_action
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.env import OneWorld, Snapshot, step_info
 from sim.physics import N_PREDATORS
@@ -176,8 +176,8 @@ class PredatorPreyParallelEnv(OneWorld, ParallelEnv):
             unknown = sorted(map(str, actions.keys() - set(self.agents)))
             raise ValueError(f"expected one action per live agent; missing {missing}, "
                              f"unknown {unknown}")
-        joint = as_actions([actions[a] for a in AGENTS], (len(AGENTS),))  # predators, prey
-        result = self._batch.step_one(int(joint[N_PREDATORS]), joint[:N_PREDATORS].tolist())
+        joint = [as_action(actions[a]) for a in AGENTS]  # predators, prey
+        result = self._batch.step_one(joint[N_PREDATORS], joint[:N_PREDATORS])
         self._steps_taken += 1
         self._observe(result.obs, result.vision)
 
@@ -187,7 +187,8 @@ class PredatorPreyParallelEnv(OneWorld, ParallelEnv):
         terminations = dict.fromkeys(AGENTS, False)
         truncations = dict.fromkeys(AGENTS, bool(result.truncated))
         infos: dict[str, dict[str, Any]] = {
-            a: {"collision": bool(result.collisions[k])} for k, a in enumerate(PREDATORS)}
+            a: {"collision": hit} for a, hit in zip(PREDATORS, result.collisions.tolist(),
+                                                    strict=True)}
         infos[PREY] = step_info(result)
         observations = self._observations()
         if result.truncated:
@@ -200,11 +201,11 @@ class PredatorPreyParallelEnv(OneWorld, ParallelEnv):
             obs, vision = self._batch.observe()
             prey_obs, seen = obs[0], vision[0]
         self._prey_obs, self._seen = prey_obs, seen
-        self._predator_obs = self._batch.predator_observations()[0]
+        self._predator_obs = self._batch.predator_observations_one()
 
     def _observations(self) -> dict[str, np.ndarray]:
         # Fresh arrays every call: a caller that edits one cannot change the next step's.
-        observations = {a: self._predator_obs[k].copy() for k, a in enumerate(PREDATORS)}
+        observations = dict(zip(PREDATORS, self._predator_obs.copy(), strict=True))
         observations[PREY] = self._prey_obs.copy()
         return observations
 

@@ -223,7 +223,11 @@ class PhysicsWorld:
 
     def agent_velocities(self) -> np.ndarray:
         """(4, 2) float64 velocities of the prey and predators (m/s, capped at `max_speed`)."""
-        return np.array([self._capped_velocity(b) for b in self._c_bodies], dtype=np.float64)
+        return np.array(self.agent_state()[2 * N_AGENTS:]).reshape(N_AGENTS, 2)
+
+    def agent_state(self) -> list[float]:
+        """`agent_positions` and `agent_velocities` flattened, as Python floats (16 numbers)."""
+        return self._positions + [v for b in self._c_bodies for v in self._capped_velocity(b)]
 
     def positions(self) -> np.ndarray:
         """(6, 2) float64 positions, rows prey, predators 0-2, obstacles 0-1 (m)."""

@@ -6,6 +6,7 @@ Pure functions over arrays with a leading world axis N, so one env and many shar
 from __future__ import annotations
 
 import functools
+import operator
 from typing import TypeVar
 
 import numpy as np
@@ -220,6 +221,14 @@ def _predator_columns() -> np.ndarray:
 
 
 _PREDATOR_COLUMNS = _predator_columns()
+_PREDATOR_GATHER = operator.itemgetter(*_PREDATOR_COLUMNS.ravel().tolist())
+
+
+def predator_observations_one(state: list[float], obstacles: list[float]) -> np.ndarray:
+    """`predator_observations` of one world, with the same bits: (3, 14) float32 from its
+    agents' positions and velocities (`PhysicsWorld.agent_state`) and its obstacles' positions,
+    flattened, as Python floats (a NumPy gather on one row costs more than its 42 numbers)."""
+    return np.array(_PREDATOR_GATHER(state + obstacles), dtype=np.float32).reshape(N_PREDATORS, -1)
 
 
 def predator_observations(

@@ -152,6 +152,12 @@ class WorldBatch:
         return scenario.predator_observations(self.agent_positions, self.velocities(),
                                               self.obstacle_positions)
 
+    def predator_observations_one(self) -> np.ndarray:
+        """(3, 14) `predator_observations` of a batch of one world, with the same bits."""
+        (world,) = self.worlds
+        return scenario.predator_observations_one(world.agent_state(),
+                                                  self.obstacle_positions.ravel().tolist())
+
     def velocities(self) -> np.ndarray:
         """(N, 4, 2) every body's velocity now, read from the physics."""
         return np.array([w.agent_velocities() for w in self.worlds])

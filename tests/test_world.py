@@ -553,7 +553,8 @@ def test_the_rules_of_one_world_in_floats_are_the_batch_rules_bit_for_bit(rng):
 
 def test_a_world_stepped_alone_is_a_batch_of_one_bit_for_bit(rng, forget_plugins):
     """`WorldBatch.step_one` (the single env's step) gives the bits of `step` on a batch of one,
-    for every opponent (a plugin's too, played as a batch) and for given predator actions."""
+    for every opponent (a plugin's too, played as a batch) and for given predator actions; and
+    `predator_observations_one` (the ParallelEnv's) those of `predator_observations`."""
     register_team("sidestep", lambda observations: (observations[..., 0] > 0).astype(np.int64))
     config = sim.DEFAULT_CONFIG
     for k, name in enumerate(opponent_names()):
@@ -572,5 +573,8 @@ def test_a_world_stepped_alone_is_a_batch_of_one_bit_for_bit(rng, forget_plugins
                 for field in ("predator_actions", "collisions", "vision"):
                     mine, theirs = getattr(one, field), getattr(wide, field)[0]
                     assert mine.dtype == theirs.dtype and mine.tobytes() == theirs.tobytes()
+                watched = alone.predator_observations_one()
+                assert watched.dtype == np.float32 and watched.shape == (3, 14)
+                assert watched.tobytes() == batch.predator_observations()[0].tobytes()
             assert alone.agent_positions.tobytes() == batch.agent_positions.tobytes()
             assert alone.prey_velocity.tobytes() == batch.prey_velocity.tobytes()
