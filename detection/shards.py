@@ -28,11 +28,14 @@ from learning.library import Library
 FORMAT = 1
 """Version of the shard files; a change makes old shards stale."""
 
-MAX_AUTO_SHARD_RUNS = 100
-"""The most runs `auto_shard_runs` puts in a shard: a killed run loses at most that much of an
-interval, and batches of 100 runs step nearly as fast as batches of 500 (the experiment's
-per-step work outside the physics is paid per batch: 40 runs of the paper's eight detectors
-took 24.5 s as one shard, 30.6 s as shards of 20 runs, 48.8 s as shards of 10)."""
+MAX_AUTO_SHARD_RUNS = 500
+"""The most runs `auto_shard_runs` puts in a shard (a killed run loses at most that much of an
+interval). Smaller shards cost more than they should (the experiment's work outside the
+physics is paid per batch and shard: 40 runs of the paper's eight detectors took 24.5 s as one
+shard, 30.6 s as shards of 20 runs, 48.8 s as shards of 10; 120 runs of 5 episodes 18.0 s as
+one, 26.2 s as three), and the paper's scale in shards of 100 runs had played 12 of its 20
+shards after 31 minutes, where the code before shards played all of it in 38.7: so the paper's
+scale keeps one shard an interval."""
 
 
 @dataclass(frozen=True)
@@ -61,8 +64,8 @@ def auto_shard_runs(runs: int, blocks: int, workers: int,
     batches) that give every worker the same number of shards, of at most `most` runs.
 
     k shards per block, k * blocks a multiple of workers: 500 runs, one interval, 2 workers
-    gives k = 6 (shards of 84 runs, 3 a worker); 4 intervals give k = 5 (100 runs, 10 a
-    worker); the main job's 10 runs at 4 intervals, k = 1.
+    gives k = 2 (shards of 250 runs, 1 a worker); 4 intervals give k = 1 (2 a worker), as
+    100 runs at 4 intervals with `most` = 50 give k = 2 (shards of 50 runs).
     """
     step = workers // math.gcd(workers, blocks)  # k must be a multiple of this
     k = step

@@ -117,13 +117,13 @@ def test_plan_cuts_every_block_into_shards_of_the_given_runs():
         plan([("4", 4)], runs=5, shard_runs=0)
 
 
-def test_auto_shard_runs_gives_every_worker_as_many_shards_of_at_most_100_runs():
-    assert auto_shard_runs(500, blocks=1, workers=2) == 84  # 6 shards, 3 a worker
-    assert auto_shard_runs(500, blocks=4, workers=2) == 100  # 20 shards, 10 a worker
-    assert auto_shard_runs(10, blocks=4, workers=2) == 10  # one shard an interval
-    assert auto_shard_runs(100, blocks=1, workers=2) == 50
+def test_auto_shard_runs_gives_every_worker_as_many_shards_of_at_most_the_most_runs():
+    assert auto_shard_runs(500, blocks=1, workers=2) == 250  # 2 shards, 1 a worker
+    assert auto_shard_runs(500, blocks=4, workers=2) == 500  # one shard an interval
+    assert auto_shard_runs(10, blocks=3, workers=2) == 5  # 6 shards, 3 a worker
+    assert auto_shard_runs(100, blocks=4, workers=2, most=30) == 25  # k = 4: 16 shards
+    assert auto_shard_runs(500, blocks=1, workers=3, most=100) == 84  # k = 6: 3 a worker
     assert auto_shard_runs(3, blocks=1, workers=8) == 1  # more workers than runs
-    assert auto_shard_runs(500, blocks=1, workers=1) == 100
 
 
 def test_a_store_gives_back_its_own_shards_only(tmp_path, shipped):
