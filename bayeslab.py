@@ -299,13 +299,16 @@ def _evaluate(args: argparse.Namespace) -> int:
         check_ray()
     workers = 1 if args.record else args.workers  # the recorder lives in this process
     observers = experiment_observers(args, names=library.names, config=library.world)
+    shard_runs = (config.runs if args.record  # the recorder plays each interval whole
+                  else args.shard_runs or auto_shard_runs(config.runs, len(blocks(config)),
+                                                          workers))
     store = None if args.record else ShardStore(
         out / "shards", digest(library, config), fresh=args.fresh,
         say=lambda line: print(line, file=sys.stderr))
     start = time.perf_counter()
     try:
         results = run_experiment(library, config, workers=workers, observers=observers,
-                                 progress=_progress(args), shard_runs=args.shard_runs,
+                                 progress=_progress(args), shard_runs=shard_runs,
                                  store=store, ray=args.ray)
     except BaseException:
         for observer in observers:
@@ -314,9 +317,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - start
     made = provenance(library=where, wall_s=wall, processes=workers, argv=args.argv)
     made["ray"] = args.ray  # None: local processes; "": a local Ray instance
-    made["shards"] = {"runs": (config.runs if args.record else args.shard_runs
-                               or auto_shard_runs(config.runs, len(blocks(config)), workers)),
-                      "reused": 0 if store is None else store.reused}
+    made["shards"] = {"runs": shard_runs, "reused": 0 if store is None else store.reused}
     for observer in observers:
         observer.send_provenance(made)
         print(f"recorded the first {args.record_runs} run(s) of every detector to "

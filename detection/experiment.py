@@ -350,13 +350,10 @@ def play_runs(
                     observer(record)
         gc.collect()
 
-    shape = (len(config.detectors), len(runs))
-    return {"rewards": rewards.reshape(*shape, episodes),
-            "detected": detected.reshape(*shape, episodes),
-            "right_policy": right_policy.reshape(*shape, episodes),
-            "detected_steps": detected_steps.reshape(*shape, episodes, steps),
-            "flagged": flagged.reshape(*shape, episodes),
-            "flagged_steps": flagged_steps.reshape(*shape, episodes, steps)}
+    worlds_axis = (len(config.detectors), len(runs))  # the worlds were (detector, run) pairs
+    measured = (rewards, detected, right_policy, detected_steps, flagged, flagged_steps)
+    return {m: a.reshape(*worlds_axis, *a.shape[1:])
+            for m, a in zip(MEASURES, measured, strict=True)}
 
 
 def merge_runs(parts: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:

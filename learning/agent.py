@@ -145,7 +145,7 @@ class Agent:
         mean, logvar, state = self.model.encode_step_from(pad_rows(inputs, 1),
                                                           pad_rows(self._state, 1),
                                                           logvar=not self.greedy)
-        self._state = state[:, :n] if len(mean) > n else state
+        self._state = state[:, :n]
         z = pad_rows(mean[:n] if self.greedy
                      else self.model.sample(mean[:n], logvar[:n], self.generator))
         logits = self.policy.logits_from(pad_rows(features), z)[:n]

@@ -223,7 +223,7 @@ class PhysicsWorld:
 
     def agent_velocities(self) -> np.ndarray:
         """(4, 2) float64 velocities of the prey and predators (m/s, capped at `max_speed`)."""
-        return np.array(self.agent_state()[2 * N_AGENTS:]).reshape(N_AGENTS, 2)
+        return np.array([self._capped_velocity(b) for b in self._c_bodies], dtype=np.float64)
 
     def agent_state(self) -> list[float]:
         """`agent_positions` and `agent_velocities` flattened, as Python floats (16 numbers)."""
