@@ -19,20 +19,27 @@ import numpy as np
 from detection.belief import belief_probs, uniform_log_belief, update_log_belief
 from detection.gaussian import log_pdf, normal_cdf
 from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
-from detection.novelty import cusum_update, novelty_flag
+from detection.novelty import cusum_update, novelty_flag, saw_any_log_likelihoods
 from detection.selection import bpr_pi
 
 UNKNOWN = -1
 """The type of a segment played by an opponent the library does not hold ("none of these"): what
 `Reference.reveal` is told then, and what the experiment's accounting calls it."""
 
-NOVELTY_NATS = 10.0
-"""h of the move-based novelty test (`detection.novelty`), in nats. On 5 runs of interval 10,
-seed 42 (tuned on), novel `chaser` and `ambush` (examples/), h = 3, 5, 7 and 10 gave
-`bayes-lab-sync` the same delay (median 2, 90th percentile 4 episodes) and false alarms of
-0.003-0.011 of the episodes; `bayes-lab-sync-step` false alarms on 0.018, 0.011, 0.010 and
-0.014 of the steps and a median delay of 61-65 steps. The sweep does not separate them (5
-runs); h = 10, the value set before it, is kept."""
+NOVELTY_NATS = 3.0
+"""h of the episode-level move-based novelty test (`detection.novelty`), in nats: the evidence
+of an episode is its seen moves and whether any was seen. On 30 runs of interval 10, seed 42
+(tuned on), novel `chaser` and `ambush` (examples/), 90 novel segments, `bayes-lab-sync` with
+h = 2, 3, 5, 7 and 10 flagged 0.956, 0.944, 0.922, 0.911 and 0.911 of the segments within 3
+episodes, with false alarms on 0.012, 0.002, 0.004, 0.006 and 0.006 of the library types'
+episodes (a lower h also clears the flag sooner once a library type is back); with the seen
+moves alone, 0.900-0.911 whatever h. (On 5 runs, h = 3 to 10 had not separated; 10 was kept
+until then.)"""
+
+STEP_NOVELTY_NATS = 10.0
+"""h of the step forms' test, on each step's seen moves. On 5 runs of interval 10, seed 42
+(tuned on), h = 3, 5, 7 and 10 gave `bayes-lab-sync-step` false alarms on 0.018, 0.011, 0.010
+and 0.014 of the steps and a median delay of 61-65 steps: not separated; 10 is kept."""
 
 BELIEF_FLOOR = 0.01
 """beta <- max(beta, floor) / sum after every update, as in the BPR literature ([J] uses 0.01):
@@ -71,6 +78,9 @@ class EpisodeSignals:
     move models; the novelty test's alternative)."""
     ideal_none_log_likelihood: float = math.nan
     """The same as `ideal_log_likelihood` under "none of these" (of the scripted policies)."""
+    moves_seen: int | None = None
+    """How many predator moves the prey saw in the episode (given with the move or ideal
+    log-likelihoods)."""
 
 
 @dataclass(frozen=True)
@@ -298,7 +308,9 @@ class _MoveNovelty(_BPRFamily):
     """The move-based novelty test (`detection.novelty`): a CUSUM per type of the seen moves'
     log-likelihood under "none of these" (`detection.planning.none_of_these`) against the
     type's, over episodes here and over steps in the step forms (`_StepForm`); the flag when
-    every type's exceeds NOVELTY_NATS."""
+    every type's exceeds `novelty_nats`. Per episode the evidence also holds whether the prey
+    saw any predator move (`detection.novelty.saw_any_log_likelihoods`, with the library's
+    offline rates; left out for a library fitted before them)."""
 
     novelty_signal: ClassVar[str]
     novelty_nats: ClassVar[float] = NOVELTY_NATS
@@ -314,8 +326,14 @@ class _MoveNovelty(_BPRFamily):
 
     def update(self, signals: EpisodeSignals) -> None:
         super().update(signals)
-        self._observe_novelty(getattr(signals, self.novelty_signal),
-                              getattr(signals, _none_of(self.novelty_signal)))
+        log_types = getattr(signals, self.novelty_signal)
+        log_none = getattr(signals, _none_of(self.novelty_signal))
+        unseen = self.models.unseen_probability
+        if log_types is not None and unseen is not None and signals.moves_seen is not None:
+            saw_types, saw_none = saw_any_log_likelihoods(unseen[:, signals.policy],
+                                                          signals.moves_seen == 0)
+            log_types, log_none = log_types + saw_types, log_none + saw_none
+        self._observe_novelty(log_types, log_none)
 
     def novel(self) -> bool:
         return novelty_flag(self._cusum, self.novelty_nats)
@@ -390,6 +408,7 @@ class _StepForm(StepDetector, _BPRFamily):
 
     step_signal: ClassVar[str]
     step_floor: ClassVar[float] = STEP_FLOOR
+    novelty_nats: ClassVar[float] = STEP_NOVELTY_NATS
 
     def choose(self) -> int:
         return self.choose_step()

@@ -39,7 +39,7 @@ from detection.detectors import (
 from detection.ideal import move_probabilities
 from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
 from detection.offline import load_offline
-from detection.planning import candidate_moves, scored_moves
+from detection.planning import candidate_moves, scored_moves, seen_moves
 from detection.rollouts import (
     PlayedEpisodes,
     library_accuracies,
@@ -308,7 +308,9 @@ def play_runs(
                     move_log_likelihood=signals["moves"][w],
                     ideal_log_likelihood=signals["ideal"][w],
                     move_none_log_likelihood=float(signals["moves_none"][w]),
-                    ideal_none_log_likelihood=float(signals["ideal_none"][w])))
+                    ideal_none_log_likelihood=float(signals["ideal_none"][w]),
+                    moves_seen=(None if math.isnan(signals["moves_seen"][w])
+                                else int(signals["moves_seen"][w]))))
                 beliefs[w] = det.belief()
             rewards[ep, e] = signals["reward"]
             flagged[ep, e] = [det.novel() for det in ep_detectors]
@@ -440,6 +442,7 @@ def _signals(
         "reward": played.episodic_rewards, "caught": played.caught,
         "accuracy": np.full(n, math.nan), "similarity": np.full(n, math.nan),
         "moves_none": np.full(n, math.nan), "ideal_none": np.full(n, math.nan),
+        "moves_seen": np.full(n, math.nan),
         **{s: np.empty(n, dtype=object)
            for s in ("sightings", "library_accuracy", "moves", "ideal")}}
     own = wants["accuracy"] | wants["similarity"]  # read with x of the policy played
@@ -463,6 +466,10 @@ def _signals(
         l_t = rho.log_likelihoods(owner[mine], features[mine], actions[mine], n)
         for w in np.flatnonzero(wants["sightings"]).tolist():
             signals["sightings"][w] = l_t[w]
+    scored = np.flatnonzero(wants["moves"] | wants["ideal"])
+    if len(scored):
+        signals["moves_seen"][scored] = seen_moves(played.obs[:, scored],
+                                                   library.world).sum(axis=(0, 2))
     for signal, values in _move_signals(played, wants, models, library).items():
         for w, v in values.items():
             signals[signal][w] = v[0] if signal.endswith("_none") else v
@@ -512,6 +519,8 @@ def _per_world(
            "sightings": np.where(wants["sightings"], signals["sightings"][key_of], None),
            **{f"{s}_none": np.where(wants[s], signals[f"{s}_none"][key_of], math.nan)
               for s in ("moves", "ideal")},
+           "moves_seen": np.where(wants["moves"] | wants["ideal"],
+                                  signals["moves_seen"][key_of], math.nan),
            **{s: np.where(wants[s], signals[s][key_of], None)
               for s in ("library_accuracy", "moves", "ideal")}}
     if "planning_prey_positions" in signals:

@@ -83,6 +83,10 @@ class OfflineModels:
     move_models: MoveModels | None = None
     """P_tau(a | o) of a seen predator's move (`detection.move_models`), scored in the synced
     planning world; None in a library fitted before they existed."""
+    unseen_probability: np.ndarray | None = None
+    """(n_tau, n_pi) P(the prey sees no predator move in an episode | tau, pi) by the rule of
+    succession, (episodes without one + 1) / (K + 2) (the novelty test's evidence,
+    `detection.novelty.saw_any_log_likelihoods`); None in a library fitted before it existed."""
 
     def reward_log_likelihood(self, reward: float, caught: bool, policy: int,
                               kind: RewardLikelihood = "split") -> np.ndarray:
@@ -116,7 +120,9 @@ class OfflineModels:
                 "caught_reward": self.caught_reward.to_dict(),
                 **({} if self.move_noise is None else {"move_noise": self.move_noise.to_dict()}),
                 **({} if self.move_models is None
-                   else {"move_models": self.move_models.to_dict()})}
+                   else {"move_models": self.move_models.to_dict()}),
+                **({} if self.unseen_probability is None
+                   else {"unseen_probability": self.unseen_probability.tolist()})}
 
     @classmethod
     def from_dict(cls, data: dict) -> OfflineModels:
@@ -127,4 +133,6 @@ class OfflineModels:
                    float(data["u_max"]), np.array(data["win_probability"]),
                    SignalModel.from_dict(data["caught_reward"]),
                    MoveNoise.from_dict(data["move_noise"]) if "move_noise" in data else None,
-                   MoveModels.from_dict(data["move_models"]) if "move_models" in data else None)
+                   MoveModels.from_dict(data["move_models"]) if "move_models" in data else None,
+                   (np.array(data["unseen_probability"]) if "unseen_probability" in data
+                    else None))

@@ -12,11 +12,16 @@ a switch between known types raises no flag; the ceiling 2h, like a belief floor
 long a library type returning after a novel stretch takes to clear the flag (h nats of its
 evidence).
 
-For the synced planning world's move signals the alternative is a team whose every move is
-equally likely (1/5), scored on the same predictions (`detection.planning.scored_moves`).
+For the synced planning world's move signals the alternative is `detection.planning.
+none_of_these`, scored on the same predictions (`detection.planning.scored_moves`). The
+episode-level tests also read whether the prey saw any predator move at all
+(`saw_any_log_likelihoods`): the library's types hunt the prey and are seen in most episodes,
+an opponent that lies in wait may not be.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -32,3 +37,18 @@ def cusum_update(statistic: np.ndarray, log_none: float, log_types: np.ndarray,
 def novelty_flag(statistic: np.ndarray, threshold: float) -> bool:
     """Whether every type's statistic exceeds `threshold` nats: "none of these"."""
     return bool(np.min(statistic) > threshold)
+
+
+def saw_any_log_likelihoods(unseen: np.ndarray, saw_none: bool) -> tuple[np.ndarray, float]:
+    """log P(s | tau, pi) for every type and log P(s | none) of s, whether the prey saw no
+    predator move in an episode (`saw_none`), from the (n_tau,) offline rates
+    p_tau = P(no move seen | tau, pi) of the policy played (`OfflineModels.unseen_probability`):
+        P(no move seen | none) = 1/2 * 1/2 + 1/2 * mean_tau p_tau,
+    by halves a fair coin and any library type's rate, as `detection.planning.none_of_these`
+    mixes any move at all with the types' moves.
+    """
+    p = np.asarray(unseen, dtype=np.float64)
+    none = 0.25 + 0.5 * float(p.mean())
+    if saw_none:
+        return np.log(p), math.log(none)
+    return np.log1p(-p), math.log1p(-none)

@@ -9,8 +9,9 @@ reconstruction accuracy of every other x of the library is fitted too (Omega(W |
 all x: 64 Gaussians, for the `bayes-lab-a-all` detector). The same episodes
 train Deep BPR+'s opponent models on what the prey saw, and fit the synced planning world's move
 noise and its opponent models from the true moves of the predators the prey saw
-(`detection.planning`, `detection.move_models`). Everything is stored in the
-library's `extras["offline"]`.
+(`detection.planning`, `detection.move_models`), and how often the prey sees no predator move
+in an episode (the novelty test's evidence). Everything is stored in the library's
+`extras["offline"]`.
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
     world = library.world
     samples = {s: np.zeros((n, n, k)) for s in ("reward", "accuracy", "similarity")}
     samples["caught"] = np.zeros((n, n, k), dtype=bool)
+    samples["unseen"] = np.zeros((n, n, k), dtype=bool)
     samples["library_accuracy"] = np.zeros((n, n, k, n))
     sight_features, sight_actions = [], []
     planned = []  # per tau: (observations, the synced planning world's candidates, true moves)
@@ -115,6 +117,7 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
                    "accuracy": reconstruction_accuracy(episodes, recon),
                    "similarity": planning_similarity(episodes, recon)[0],
                    "caught": episodes.caught,
+                   "unseen": ~seen_moves(episodes.obs, world).any(axis=(0, 2)),
                    "library_accuracy": library_accuracies(agents, episodes)}
         for name, values in signals.items():
             samples[name][i] = values.reshape(n, k, *values.shape[1:])
@@ -147,7 +150,8 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
                            win_rate=1.0 - samples["caught"].mean(axis=2),
                            u_max=0.1 * world.episode_steps, win_probability=win_probability,
                            caught_reward=caught_reward, move_noise=move_noise,
-                           move_models=move_models)
+                           move_models=move_models,
+                           unseen_probability=(samples["unseen"].sum(axis=2) + 1.0) / (k + 2.0))
     rho = SightingModels(n, world.half_size, seed=config.seed)
     losses = rho.fit(sight_features, sight_actions)
     entry = {"config": asdict(config), "std_floors": STD_FLOORS, "models": models.to_dict(),

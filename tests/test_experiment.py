@@ -27,6 +27,10 @@ def test_offline_models_are_stored_and_reloaded(library):
     k = lib.extras["offline"]["config"]["episodes"]
     assert models.win_probability == pytest.approx((models.win_rate * k + 1) / (k + 2))
     assert (models.caught_reward.std >= 0.1).all() and (models.caught_reward.mean < 10).all()
+    # The rate of episodes without a seen predator move, by the rule of succession.
+    unseen = models.unseen_probability * (k + 2) - 1
+    assert np.allclose(unseen, np.round(unseen)) and ((unseen >= 0) & (unseen <= k)).all()
+    assert np.array_equal(models.unseen_probability, load_offline(lib)[0].unseen_probability)
     # Omega of every model x: its x = pi slice is the paper's Omega, from the same episodes.
     assert models.library_accuracy.mean.shape == (4, 4, 4)
     for j in range(4):

@@ -15,7 +15,7 @@ from detection.detectors import (
     make_detector,
 )
 from detection.experiment import ExperimentConfig, run_experiment
-from detection.novelty import cusum_update, novelty_flag
+from detection.novelty import cusum_update, novelty_flag, saw_any_log_likelihoods
 from detection.planning import none_of_these
 from detection.step_metrics import novelty_delays, novelty_summary
 from learning.library import Library
@@ -70,6 +70,43 @@ def test_the_sync_detector_flags_when_every_type_explains_the_moves_worse(untrai
     assert detector.novel()  # by h + 1 over the last two episodes
     detector.update(_signals([-20.0, -60.0, -60.0, -60.0], -20.0 - 2 * h))
     assert not detector.novel()  # type 0 is back
+
+
+def test_whether_any_move_was_seen_by_hand():
+    unseen = np.array([0.1, 0.3])  # P(no move seen | tau, pi)
+    # "none of these": 1/4 + 1/2 * mean(0.1, 0.3) = 0.35.
+    log_types, log_none = saw_any_log_likelihoods(unseen, saw_none=True)
+    assert np.allclose(np.exp(log_types), [0.1, 0.3]) and np.isclose(np.exp(log_none), 0.35)
+    log_types, log_none = saw_any_log_likelihoods(unseen, saw_none=False)
+    assert np.allclose(np.exp(log_types), [0.9, 0.7]) and np.isclose(np.exp(log_none), 0.65)
+
+
+def test_an_episode_without_a_seen_move_is_evidence_of_none_of_these(untrained_library):
+    from dataclasses import replace as _replace
+
+    lib, _ = untrained_library
+    models = _replace(_models(lib), unseen_probability=np.full((4, 4), 0.05))
+    detector = make_detector("bayes-lab-sync", models)
+    h = detector.novelty_nats
+    unseen = EpisodeSignals(policy=1, reward=10.0, caught=False,
+                            move_log_likelihood=np.zeros(4), move_none_log_likelihood=0.0,
+                            moves_seen=0)
+    detector.update(unseen)
+    # Each type's statistic gains log(0.275 / 0.05) = 1.70 nats: below h = 3 once, above twice.
+    assert np.allclose(detector._cusum, np.log(0.275 / 0.05))
+    assert not detector.novel()
+    detector.update(unseen)
+    assert detector.novel() and 2 * np.log(0.275 / 0.05) > h
+    seen = _replace(unseen, moves_seen=12)  # no move evidence, but some were seen
+    detector.update(seen)
+    assert np.allclose(detector._cusum, 2 * np.log(0.275 / 0.05) + np.log(0.725 / 0.95))
+    # A library without the rates, or a step form, reads the moves alone.
+    old = make_detector("bayes-lab-sync", _replace(models, unseen_probability=None))
+    old.update(unseen)
+    assert not old._cusum.any()
+    step = make_detector("bayes-lab-sync-step", models)
+    step.update(unseen)
+    assert not step._cusum.any() and step.novelty_nats == 10.0
 
 
 def _models(lib):
