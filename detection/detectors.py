@@ -207,8 +207,15 @@ class _BPRFamily(Detector):
         p = self.models.performance
         return bpr_pi(self.belief(), p.mean, p.std, self.models.u_max)[0]
 
+    _probs: tuple[bytes, np.ndarray] = (b"", np.zeros(0))
+    """The last log belief `belief` was asked about (its bytes) and its probabilities: a
+    step-level detector asks at every step, and most steps leave the belief as it was."""
+
     def belief(self) -> np.ndarray:
-        return belief_probs(self._log_belief)
+        key = self._log_belief.tobytes()
+        if self._probs[0] != key:
+            self._probs = (key, belief_probs(self._log_belief))
+        return self._probs[1].copy()
 
     def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
         return [self.models.reward_log_likelihood(signals.reward, signals.caught, signals.policy,

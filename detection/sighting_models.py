@@ -15,7 +15,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from learning.models import pad_rows
+from learning.models import pad_rows, run_layers
 from sim.actions import N_ACTIONS
 
 MAX_FACTORS = 10.0
@@ -71,7 +71,7 @@ class SightingModels:
     def log_probs(self, features: np.ndarray) -> np.ndarray:
         """(n_types, M, 5) log rho_tau(. | o_m) of M sightings under every tau."""
         x = pad_rows(torch.as_tensor(features / self.scale, dtype=torch.float32))
-        return np.stack([F.log_softmax(net(x), -1).numpy()[:len(features)]
+        return np.stack([F.log_softmax(run_layers(net, x), -1).numpy()[:len(features)]
                          for net in self.networks])
 
     def log_likelihoods(

@@ -244,6 +244,17 @@ def test_an_uncaught_episode_moves_the_belief_by_the_win_probabilities_alone(mod
     assert paper.belief() == pytest.approx(np.full(N, 0.25), abs=1e-12)
 
 
+def test_the_belief_is_a_fresh_copy_that_follows_every_update(models):
+    detector = make_detector("bpr-plus", models)
+    first = detector.belief()
+    first[:] = 0.0  # the caller's copy: the detector's belief is untouched
+    assert detector.belief() == pytest.approx(np.full(N, 0.25), abs=1e-12)
+    detector.update(EpisodeSignals(policy=1, reward=10.0, caught=False))
+    assert detector.belief() == pytest.approx(
+        np.exp(detector._log_belief) / np.exp(detector._log_belief).sum(), abs=1e-12)
+    assert not np.allclose(detector.belief(), 0.25)
+
+
 def test_fit_caught_reward_by_hand():
     from detection.offline import fit_caught_reward
 
