@@ -212,8 +212,11 @@ def test_an_interruption_ends_in_one_line_and_stops_the_workers(sig, tmp_path):
     out = tmp_path / "out"
     command = [sys.executable, "-m", "bayeslab", "evaluate", "--runs", "40", "--intervals",
                "4,10", "--workers", "2", "--detectors", "bayes-lab", "--out", str(out)]
+    # A shell without job control starts background commands with SIGINT ignored, and Python
+    # keeps an ignored SIGINT ignored: the command gets the default, as from a terminal.
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+                               stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(15.0)  # the workers are playing by now
     process.send_signal(sig)
     _, err = process.communicate(timeout=120)
