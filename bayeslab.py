@@ -221,8 +221,11 @@ def _extend(args: argparse.Namespace) -> int:
     args.kept = f"the checkpoints are kept in {checkpoints}: rerun the same command to resume"
     config = ExtendConfig(opponent=args.opponent, total_timesteps=args.steps,
                           warm_episodes=args.warm_episodes, seed=args.seed, cold=args.cold,
-                          offline=OfflineConfig(episodes=args.episodes, seed=args.seed))
-    print(f"extend {where} with a pair for {args.opponent}"
+                          offline=OfflineConfig(episodes=args.episodes, seed=args.seed),
+                          warm_start=args.warm_start, kickstart_lambda=args.kickstart_lambda,
+                          kickstart_steps=args.kickstart_steps, train_seed=args.train_seed)
+    config.warm()  # a bad warm start fails here, before anything is written
+    print(f"extend {where} with a pair for {args.opponent} ({args.warm_start} warm start)"
           + (" (and a cold start beside it, for the comparison)" if args.cold else ""))
     start = time.perf_counter()
     bigger, report = extend_library(library, config, checkpoint_dir=checkpoints,
@@ -251,6 +254,22 @@ def _extend(args: argparse.Namespace) -> int:
     print(f"wrote the library to {target} ({wall:.0f} s) and {report_dir / 'extend.json'}, "
           f"provenance.json, learning_curves.png")
     return 0
+
+
+WARM_START_CHOICES = ("copy", "kickstart")
+"""`extend --warm-start` values: `learning.train.WARM_STARTS` (not imported, to keep torch out
+of argument parsing)."""
+
+
+def _nonnegative_float(text: str) -> float:
+    """argparse type of a weight: a finite number of at least 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (np.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
 
 
 def _intervals(text: str) -> tuple[int, ...]:
@@ -562,6 +581,19 @@ def build_parser() -> argparse.ArgumentParser:
                         help="seed of the warm-start and offline episodes")
     extend.add_argument("--cold", action="store_true",
                         help="also train a cold start, for the comparison")
+    extend.add_argument("--warm-start", choices=WARM_START_CHOICES, default="copy",
+                        metavar="NAME",
+                        help="how the new pair begins from the best old one: 'copy' (its "
+                             "weights) or 'kickstart' (a fresh policy taught by it, Schmitt et "
+                             "al. 2018; see learning.train.WarmStart)")
+    extend.add_argument("--kickstart-lambda", type=_nonnegative_float, default=1.0,
+                        metavar="L", help="kickstart: the distillation weight at the start")
+    extend.add_argument("--kickstart-steps", type=positive_int, default=1_000_000,
+                        metavar="N", help="kickstart: world steps over which the "
+                                          "distillation weight decays linearly to 0")
+    extend.add_argument("--train-seed", type=seed_int, metavar="SEED",
+                        help="run seed of the new pair's training (and the cold start's; "
+                             "default the library pairs' own)")
     extend.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                         help="processes (the warm and cold starts side by side)")
     extend.add_argument("--report", default="runs/extend",

@@ -8,8 +8,11 @@ Deep BPR+ learn the new policy from scratch once they detect a new opponent; her
 1. every pair of the library plays `warm_episodes` episodes against the new opponent (seeds of
    `learning.evaluate.evaluation_seeds`); the pair with the best mean reward is the start;
 2. the new pair trains as `bayeslab train` trains (same hyper-parameters as the library's
-   pairs, same seeds for the new opponent) but starts from the chosen pair's weights, policy
-   and opponent model both, with fresh optimisers;
+   pairs, same seeds for the new opponent) but starts from the chosen pair as
+   `ExtendConfig.warm_start` says (`learning.train.WarmStart`): "copy", its weights, policy
+   and opponent model both, with fresh optimisers; or "kickstart" (Schmitt et al. 2018), a
+   fresh policy taught by the chosen one through a distillation term that decays to 0, the
+   opponent model from its weights;
 3. the bigger library's offline models are fitted (`detection.offline.fit_offline`).
 
 Optionally a cold start (the seeded initialisation of `train`) trains beside it, for the
@@ -29,7 +32,7 @@ from learning.config import TrainConfig
 from learning.evaluate import episode_returns
 from learning.library import Library, TrainedPair
 from learning.processes import worker_pool
-from learning.train import train
+from learning.train import WarmStart, train
 from sim.plugins import load_plugins
 
 
@@ -47,6 +50,24 @@ class ExtendConfig:
     """Seed of those episodes (`evaluation_seeds`)."""
     cold: bool = False
     """Also train a cold start beside the warm one, for the comparison."""
+    warm_start: str = "copy"
+    """How the new pair begins from the chosen one (`learning.train.WARM_STARTS`): "copy",
+    theta_0 = theta_old for the policy and the opponent model; "kickstart", Kickstarting
+    (Schmitt et al. 2018, arXiv:1803.03835): a fresh policy trained on
+    L_A2C + lambda_k(t) * H(pi_old || pi_theta) over its own transitions, lambda_k decaying
+    linearly to 0 (`learning.train.WarmStart`), the opponent model from the old weights."""
+    kickstart_lambda: float = 1.0
+    """lambda_k(0) of "kickstart" (`WarmStart.kickstart_lambda`)."""
+    kickstart_steps: int = 1_000_000
+    """World steps over which "kickstart"'s lambda_k decays linearly to 0:
+    lambda_k(t) = kickstart_lambda * max(0, 1 - t / kickstart_steps)."""
+    train_seed: int | None = None
+    """Run seed of the new pair's training (`TrainConfig.seed`; the cold start's too); default
+    the library pairs' own."""
+
+    def warm(self) -> WarmStart:
+        """The `WarmStart` of these fields (a ValueError names a bad one)."""
+        return WarmStart(self.warm_start, self.kickstart_lambda, self.kickstart_steps)
     offline: OfflineConfig = field(default_factory=OfflineConfig)
     """How the bigger library's offline models are fitted."""
 
@@ -60,10 +81,11 @@ def warm_start_scores(library: Library, opponent: str, *, episodes: int = 256,
 
 
 def _train_worker(config: TrainConfig, library: Library, start: str | None,
-                  checkpoint: str | None, plugins: tuple[str, ...]) -> TrainedPair:
+                  checkpoint: str | None, plugins: tuple[str, ...],
+                  warm: WarmStart) -> TrainedPair:
     load_plugins(plugins)  # a spawned process knows the built-in opponents only
     return train(config, world=library.world, checkpoint=checkpoint, progress=False,
-                 start=None if start is None else library[start])
+                 start=None if start is None else library[start], warm=warm)
 
 
 def extend_library(
@@ -88,6 +110,7 @@ def extend_library(
             from.
     """
     name = config.opponent
+    warm = config.warm()
     if name in library.pairs:
         raise ValueError(f"the library already holds a pair for {name!r}")
     if not library.pairs:
@@ -98,11 +121,13 @@ def extend_library(
     train_config = replace(base, opponent=name)
     if config.total_timesteps is not None:
         train_config = replace(train_config, total_timesteps=config.total_timesteps)
+    if config.train_seed is not None:
+        train_config = replace(train_config, seed=config.train_seed)
     runs = {"warm": start, **({"cold": None} if config.cold else {})}
     folder = None if checkpoint_dir is None else Path(checkpoint_dir)
     checkpoints = {run: None if folder is None else str(folder / f"{name}.{run}.pt")
                    for run in runs}
-    jobs = [(train_config, library, s, checkpoints[run], tuple(plugins))
+    jobs = [(train_config, library, s, checkpoints[run], tuple(plugins), warm)
             for run, s in runs.items()]
     if workers <= 1:
         pairs = [_train_worker(*job) for job in jobs]
@@ -114,8 +139,9 @@ def extend_library(
                      {k: v for k, v in library.extras.items() if k != "offline"})
     fit_offline(bigger, config.offline, progress=progress)
     report = {
-        "opponent": name, "warm_start": start, "warm_start_scores": scores,
-        "warm_episodes": config.warm_episodes, "seed": config.seed,
+        "opponent": name, "warm_start": start, "warm_start_method": warm.to_dict(),
+        "warm_start_scores": scores, "warm_episodes": config.warm_episodes,
+        "seed": config.seed, "train_seed": train_config.seed,
         "total_timesteps": train_config.total_timesteps,
         "runs": {run: {"steps_to_9": pair.training["steps_to_9"],
                        "final_mean_return": pair.training["final_mean_return"],

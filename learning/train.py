@@ -20,11 +20,12 @@ continues exactly as if it had not stopped.
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +64,57 @@ def world_seeds(seed: int, opponent: str, batch: int, num_envs: int) -> list[int
     """Seeds of the num_envs worlds of training batch `batch` of the run (seed, opponent)."""
     sequence = np.random.SeedSequence(seed, spawn_key=(seed_key(opponent), _WORLDS, batch))
     return [int(s) for s in sequence.generate_state(num_envs, np.uint32)]
+
+
+WARM_STARTS = ("copy", "kickstart")
+"""The ways a run can begin from an old pair (`WarmStart.method`)."""
+
+
+@dataclass(frozen=True)
+class WarmStart:
+    """How a run begins from an old pair (`Trainer(start=...)`); ignored without a start."""
+
+    method: str = "copy"
+    """"copy": the policy and the opponent model begin as the old pair's weights (theta_0 =
+    theta_old), the optimisers afresh. "kickstart": Kickstarting (Schmitt et al. 2018,
+    "Kickstarting Deep Reinforcement Learning", arXiv:1803.03835): the policy and critic begin
+    as the seeded initialisation of a cold start, the opponent model as the old pair's weights,
+    and the old pair is a frozen teacher: each policy update minimises
+
+        L_A2C(theta) + lambda_k(t) * mean_s H(pi_T(. | s) || pi_theta(. | s)),
+        H(p || q) = -sum_a p(a) log q(a),
+
+    on the student's own transitions s = (o, z) (the paper's equation (2) with the A2C loss as
+    L_RL), pi_T the old policy given the mean of its own opponent model's q(z | o_<=t, a_<t)
+    (frozen, its GRU run over the same episodes: no random draw), t the world steps of
+    experience before the update."""
+    kickstart_lambda: float = 1.0
+    """lambda_k(0), the distillation weight at the start (the A2C policy term, with
+    standardised advantages, is of order 1)."""
+    kickstart_steps: int = 1_000_000
+    """World steps over which lambda_k decays linearly to 0:
+    lambda_k(t) = kickstart_lambda * max(0, 1 - t / kickstart_steps) (the paper anneals
+    lambda_k to 0 so the student ends on its own RL loss alone)."""
+
+    def __post_init__(self) -> None:
+        if self.method not in WARM_STARTS:
+            raise ValueError(f"unknown warm start {self.method!r}; known: "
+                             f"{', '.join(WARM_STARTS)}")
+        if not (math.isfinite(self.kickstart_lambda) and self.kickstart_lambda >= 0):
+            raise ValueError(f"kickstart_lambda must be a finite number >= 0, got "
+                             f"{self.kickstart_lambda!r}")
+        if self.kickstart_steps < 1:
+            raise ValueError(f"kickstart_steps must be at least 1, got {self.kickstart_steps!r}")
+
+    def weight(self, t: int) -> float:
+        """lambda_k(t) at t world steps of experience (0 for "copy")."""
+        if self.method != "kickstart":
+            return 0.0
+        return self.kickstart_lambda * max(0.0, 1.0 - t / self.kickstart_steps)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 @dataclass(frozen=True)
@@ -153,9 +205,10 @@ class Trainer:
         observers: receive per-step and per-batch data.
         progress: show a tqdm progress bar.
         bar_position: line of the progress bar (for several trainers side by side).
-        start: a warm start: the policy and the opponent model begin as this pair's weights
-            (trained with the same `ModelConfig`), the optimisers afresh; default the seeded
-            initialisation.
+        start: a warm start from this pair (trained with the same `ModelConfig`), as
+            `warm` says: by default the policy and the opponent model begin as its weights, the
+            optimisers afresh; default no start (the seeded initialisation).
+        warm: how the run begins from `start` (`WarmStart`; ignored without one).
     """
 
     def __init__(
@@ -168,6 +221,7 @@ class Trainer:
         progress: bool = True,
         bar_position: int = 0,
         start: TrainedPair | None = None,
+        warm: WarmStart = WarmStart(),
     ) -> None:
         if world.episode_steps % config.rollout_steps:
             raise ValueError(f"rollout_steps {config.rollout_steps} must divide the episode "
@@ -183,11 +237,20 @@ class Trainer:
         self.policy, self.model = build_models(config.model, world,
                                                seed=derive_seed(config.seed, key, _INIT))
         self.start = None if start is None else start.opponent
+        self.warm = None if start is None else warm
+        self.teacher: tuple[Any, Any] | None = None  # (pi_T, x_T) of a kickstart
+        self._teacher_state: torch.Tensor | None = None
         if start is not None:
             if start.config.model != config.model:
                 raise ValueError(f"the warm start {start.opponent!r} has other networks "
                                  "(ModelConfig) than this run")
-            self.policy.load_state_dict(start.policy.state_dict())
+            if warm.method == "copy":
+                self.policy.load_state_dict(start.policy.state_dict())
+            else:  # kickstart: a fresh student policy, the old pair as its frozen teacher
+                teacher = copy.deepcopy(start.policy).eval(), copy.deepcopy(start.model).eval()
+                for net in teacher:
+                    net.requires_grad_(False)
+                self.teacher = teacher
             self.model.load_state_dict(start.model.state_dict())
         self.policy_opt = torch.optim.Adam(self.policy.parameters(), lr=config.policy_lr,
                                            eps=config.adam_eps)
@@ -269,8 +332,16 @@ class Trainer:
         return {"obs_mse": loss.observation_mse.item(), "action_ce": loss.action_ce.item(),
                 "mmd2": loss.mmd2.item(), "action_accuracy": accuracy.item()}
 
-    def _update_policy(self, r: _Rollout) -> dict[str, float]:
-        """One Adam step of pi_i on equation (5)."""
+    @torch.no_grad()
+    def _teacher_probs(self, r: _Rollout) -> torch.Tensor:
+        """(T, N, 5) pi_T(. | o, mean of x_T's q(z)) on the rollout, x_T's GRU carried on."""
+        policy, model = self.teacher
+        mean, _, self._teacher_state = model.encode(r.obs, r.prev_actions, self._teacher_state)
+        return F.softmax(policy(r.obs, mean)[0], -1)
+
+    def _update_policy(self, r: _Rollout, t: int = 0) -> dict[str, float]:
+        """One Adam step of pi_i on equation (5) (plus a kickstart's distillation term, t the
+        world steps of experience before the update)."""
         c = self.config
         logits, values = self.policy(r.obs, r.z)
         advantages, targets = gae(r.rewards * c.reward_scale, values,
@@ -279,8 +350,13 @@ class Trainer:
             advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
         loss = a2c_loss(logits, values, r.actions, advantages, targets, ent_coef=c.ent_coef,
                         vf_coef=c.vf_coef)
+        total = loss.total
+        weight = 0.0 if self.teacher is None else self.warm.weight(t)
+        if weight > 0.0:
+            cross_entropy = -(self._teacher_probs(r) * F.log_softmax(logits, -1)).sum(-1).mean()
+            total = total + weight * cross_entropy
         self.policy_opt.zero_grad(set_to_none=True)
-        loss.total.backward()
+        total.backward()
         clip_grad_norm_(self.policy.parameters(), c.max_grad_norm)
         self.policy_opt.step()
         return {"policy_loss": loss.policy.item(), "value_loss": loss.value.item(),
@@ -296,6 +372,8 @@ class Trainer:
             self.vae_opt.param_groups[0]["lr"] = remaining * c.vae_lr
         obs, _ = self.envs.reset(seed=world_seeds(c.seed, c.opponent, self.batch, N))
         state = self.model.initial_state(N)
+        if self.teacher is not None:
+            self._teacher_state = self.teacher[1].initial_state(N)
         prev = torch.full((N,), -1, dtype=torch.int64)
         returns = np.zeros(N)
         sums: dict[str, float] = {}
@@ -304,7 +382,8 @@ class Trainer:
             rollout, obs, state, prev = self._collect(obs, state, prev, k * c.rollout_steps)
             returns += rollout.rewards.sum(0).double().numpy()
             tick = time.perf_counter()
-            stats = self._update_vae(rollout) | self._update_policy(rollout)
+            t = (self.batch * self.world.episode_steps + k * c.rollout_steps) * N
+            stats = self._update_vae(rollout) | self._update_policy(rollout, t)
             self.update_s += time.perf_counter() - tick
             self.updates += 1
             for key, value in stats.items():
@@ -372,6 +451,8 @@ class Trainer:
             "updates": self.updates,
             "update_s": self.update_s,
         }
+        if self.start is not None:
+            payload["warm"] = self._warm_record()
         with atomic_path(path) as tmp:
             torch.save(payload, tmp)
 
@@ -388,6 +469,8 @@ class Trainer:
             raise ValueError(f"checkpoint {path} was written with another training config")
         if payload["world"] != self.world.to_dict():
             raise ValueError(f"checkpoint {path} was written in a world with other constants")
+        if payload.get("warm") != (None if self.start is None else self._warm_record()):
+            raise ValueError(f"checkpoint {path} was written with another warm start")
         self.policy.load_state_dict(payload["policy"])
         self.model.load_state_dict(payload["model"])
         self.policy_opt.load_state_dict(payload["policy_opt"])
@@ -399,6 +482,9 @@ class Trainer:
         self.wall_s = float(payload["wall_s"])
         self.updates = int(payload["updates"])
         self.update_s = float(payload["update_s"])
+
+    def _warm_record(self) -> dict[str, Any]:
+        return {"start": self.start, **self.warm.to_dict()}
 
     def summary(self, points: int = 50) -> dict[str, Any]:
         """JSON-ready summary: the curve averaged into at most `points` blocks, final numbers,
@@ -433,6 +519,7 @@ class Trainer:
             "curve": curve,
             "warm_start": self.start,
             "steps_to_9": steps_to_reach(self.history, 9.0),
+            **({} if self.start is None else {"warm_start_method": self.warm.to_dict()}),
         }
 
     def pair(self) -> TrainedPair:
@@ -461,10 +548,12 @@ def train(
     progress: bool = True,
     bar_position: int = 0,
     start: TrainedPair | None = None,
+    warm: WarmStart = WarmStart(),
 ) -> TrainedPair:
     """Train one pair (pi_i, x_i) against `config.opponent` (see `Trainer` for the arguments)."""
     return Trainer(config, world=world, checkpoint=checkpoint, observers=observers,
-                   progress=progress, bar_position=bar_position, start=start).run().pair()
+                   progress=progress, bar_position=bar_position, start=start,
+                   warm=warm).run().pair()
 
 
 def _train_worker(config: TrainConfig, world: WorldConfig, checkpoint: str | None,
@@ -568,5 +657,5 @@ def train_library(
     return Library({c.opponent: pairs[c.opponent] for c in configs}, world)
 
 
-__all__ = ["BatchRecord", "Observer", "StepRecord", "Trainer", "derive_seed", "reusable",
-           "train", "train_library", "world_seeds"]
+__all__ = ["WARM_STARTS", "BatchRecord", "Observer", "StepRecord", "Trainer", "WarmStart",
+           "derive_seed", "reusable", "train", "train_library", "world_seeds"]
