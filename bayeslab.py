@@ -562,7 +562,8 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=_Help,
         description="Train a pair (pi, x) against an opponent the library holds none for, "
                     "warm-started from the library pair that does best against it (its "
-                    "weights as the start), fit the bigger library's offline models and write "
+                    "weights as the start, or with --warm-start kickstart a fresh policy "
+                    "taught by it), fit the bigger library's offline models and write "
                     "it to --out; --cold also trains a cold start beside it and reports both "
                     "(steps to a mean reward of 9, learning curves) in --report.")
     extend.add_argument("--library", help="the policy library to extend (default: the shipped "
