@@ -146,3 +146,31 @@ def test_extend_refuses_a_bad_warm_start_in_one_line(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_extend_kickstarts_with_its_own_training_seed(untrained_library):
+    from pathlib import Path
+
+    from detection.extend import ExtendConfig, extend_library
+    from detection.offline import OfflineConfig
+    from learning.library import Library
+    from sim.plugins import load_plugins
+
+    ambush = str(Path(__file__).resolve().parents[1] / "examples" / "ambush.py")
+    lib, _ = untrained_library
+    load_plugins([ambush])
+    small = Library({n: replace(p, config=replace(p.config, num_envs=4, rollout_steps=50))
+                     for n, p in lib.pairs.items()}, lib.world, lib.extras)
+    config = ExtendConfig("ambush", total_timesteps=400, warm_episodes=4, seed=1, cold=True,
+                          warm_start="kickstart", kickstart_lambda=0.5, kickstart_steps=200,
+                          train_seed=5, offline=OfflineConfig(episodes=1, seed=1))
+    bigger, report = extend_library(small, config, plugins=[ambush], progress=False)
+    method = {"method": "kickstart", "kickstart_lambda": 0.5, "kickstart_steps": 200}
+    assert report["warm_start_method"] == method and report["train_seed"] == 5
+    pair = bigger["ambush"]
+    assert pair.config.seed == 5 and pair.training["warm_start_method"] == method
+    assert pair.training["warm_start"] == report["warm_start"]
+    assert set(report["runs"]) == {"warm", "cold"}
+    with pytest.raises(ValueError, match="unknown warm start 'soften'"):
+        extend_library(small, replace(config, warm_start="soften"), progress=False)
