@@ -103,7 +103,9 @@ def learning_curves(report: dict, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6.5, 3.8))
     for run, data in report["runs"].items():
         curve = data["curve"]
-        label = (f"warm start from {report['warm_start']}" if run == "warm" else "cold start")
+        method = report.get("warm_start_method", {}).get("method", "copy")
+        label = (f"warm start ({method}) from {report['warm_start']}" if run == "warm"
+                 else "cold start")
         line, = ax.plot([c["timesteps"] for c in curve], [c["mean_return"] for c in curve],
                         label=label)
         if data["steps_to_9"] is not None:
