@@ -55,7 +55,10 @@ class ExtendConfig:
     theta_0 = theta_old for the policy and the opponent model; "kickstart", Kickstarting
     (Schmitt et al. 2018, arXiv:1803.03835): a fresh policy trained on
     L_A2C + lambda_k(t) * H(pi_old || pi_theta) over its own transitions, lambda_k decaying
-    linearly to 0 (`learning.train.WarmStart`), the opponent model from the old weights."""
+    linearly to 0 (`learning.train.WarmStart`), the opponent model from the old weights.
+    "copy" is the default: Kickstarting reached 9 against `ambush` in 89,600 steps (the copy
+    64,000, the cold start 224,000) and neither reached it against `chaser` in 8M steps
+    (README, "A new response from the old ones")."""
     kickstart_lambda: float = 1.0
     """lambda_k(0) of "kickstart" (`WarmStart.kickstart_lambda`)."""
     kickstart_steps: int = 1_000_000
@@ -64,12 +67,12 @@ class ExtendConfig:
     train_seed: int | None = None
     """Run seed of the new pair's training (`TrainConfig.seed`; the cold start's too); default
     the library pairs' own."""
+    offline: OfflineConfig = field(default_factory=OfflineConfig)
+    """How the bigger library's offline models are fitted."""
 
     def warm(self) -> WarmStart:
         """The `WarmStart` of these fields (a ValueError names a bad one)."""
         return WarmStart(self.warm_start, self.kickstart_lambda, self.kickstart_steps)
-    offline: OfflineConfig = field(default_factory=OfflineConfig)
-    """How the bigger library's offline models are fitted."""
 
 
 def warm_start_scores(library: Library, opponent: str, *, episodes: int = 256,
