@@ -466,10 +466,6 @@ def _signals(
         l_t = rho.log_likelihoods(owner[mine], features[mine], actions[mine], n)
         for w in np.flatnonzero(wants["sightings"]).tolist():
             signals["sightings"][w] = l_t[w]
-    scored = np.flatnonzero(wants["moves"] | wants["ideal"])
-    if len(scored):
-        signals["moves_seen"][scored] = seen_moves(played.obs[:, scored],
-                                                   library.world).sum(axis=(0, 2))
     for signal, values in _move_signals(played, wants, models, library).items():
         for w, v in values.items():
             signals[signal][w] = v[0] if signal.endswith("_none") else v
@@ -481,11 +477,12 @@ def _move_signals(
     wants: dict[str, np.ndarray],
     models: OfflineModels,
     library: Library,
-) -> dict[str, dict[int, np.ndarray]]:
+) -> dict[str, dict[int, np.ndarray | float]]:
     """The move log-likelihoods in the synced planning world, {signal: {world: (n,)}}: under
     every type's move model ("moves", `OfflineModels.move_models`) and every type's scripted
     policy ("ideal"), each for the worlds that want it, with their "none of these" ("moves_none",
-    "ideal_none": floats). All score the same planned moves."""
+    "ideal_none": floats), and how many predator moves the prey saw ("moves_seen": a count for
+    each of those worlds). All score the same planned moves."""
     rows = np.flatnonzero(wants["moves"] | wants["ideal"])
     if not len(rows):
         return {}
@@ -497,9 +494,11 @@ def _move_signals(
              if wants["ideal"][rows].any() else None)
     scored = scored_moves(candidate_moves(obs, actions, world), obs, models.move_noise, world,
                           learned=learned, exact=exact)
-    return {signal: {int(w): _over_steps(per_step[:, :, m])
-                     for m, w in enumerate(rows) if wants[signal.removesuffix("_none")][w]}
-            for signal, per_step in scored.items()}
+    seen = seen_moves(obs, world).sum(axis=(0, 2))
+    return {"moves_seen": {int(w): float(seen[m]) for m, w in enumerate(rows)},
+            **{signal: {int(w): _over_steps(per_step[:, :, m])
+                        for m, w in enumerate(rows) if wants[signal.removesuffix("_none")][w]}
+               for signal, per_step in scored.items()}}
 
 
 def _over_steps(values: np.ndarray) -> np.ndarray:
