@@ -207,9 +207,14 @@ def _extend(args: argparse.Namespace) -> int:
     from learning.files import atomic_write, check_output_folder, publish_outputs
     from learning.library import check_library_target
     from learning.provenance import provenance
+    from learning.train import WarmStart
     from viz import figures
     from viz.cli import load_opponent_plugins
 
+    # A bad warm start fails here, before anything is written.
+    warm = WarmStart(args.warm_start, **{name: value for name, value in (
+        ("kickstart_lambda", args.kickstart_lambda), ("kickstart_steps", args.kickstart_steps))
+        if value is not None})
     where, library = _load_library(args.library)
     plugins = load_opponent_plugins(args, args.opponent)
     if args.opponent in library.pairs:
@@ -222,9 +227,7 @@ def _extend(args: argparse.Namespace) -> int:
     config = ExtendConfig(opponent=args.opponent, total_timesteps=args.steps,
                           warm_episodes=args.warm_episodes, seed=args.seed, cold=args.cold,
                           offline=OfflineConfig(episodes=args.episodes, seed=args.seed),
-                          warm_start=args.warm_start, kickstart_lambda=args.kickstart_lambda,
-                          kickstart_steps=args.kickstart_steps, train_seed=args.train_seed)
-    config.warm()  # a bad warm start fails here, before anything is written
+                          warm=warm, train_seed=args.train_seed)
     print(f"extend {where} with a pair for {args.opponent} ({args.warm_start} warm start)"
           + (" (and a cold start beside it, for the comparison)" if args.cold else ""))
     start = time.perf_counter()
@@ -587,11 +590,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="how the new pair begins from the best old one: 'copy' (its "
                              "weights) or 'kickstart' (a fresh policy taught by it, Schmitt et "
                              "al. 2018; see learning.train.WarmStart)")
-    extend.add_argument("--kickstart-lambda", type=_nonnegative_float, default=1.0,
-                        metavar="L", help="kickstart: the distillation weight at the start")
-    extend.add_argument("--kickstart-steps", type=positive_int, default=1_000_000,
-                        metavar="N", help="kickstart: world steps over which the "
-                                          "distillation weight decays linearly to 0")
+    extend.add_argument("--kickstart-lambda", type=_nonnegative_float, metavar="L",
+                        help="kickstart: the distillation weight at the start (default: "
+                             "learning.train.WarmStart's)")
+    extend.add_argument("--kickstart-steps", type=positive_int, metavar="N",
+                        help="kickstart: world steps over which the distillation weight "
+                             "decays linearly to 0 (default: learning.train.WarmStart's)")
     extend.add_argument("--train-seed", type=seed_int, metavar="SEED",
                         help="run seed of the new pair's training (and the cold start's; "
                              "default the library pairs' own)")

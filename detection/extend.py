@@ -9,7 +9,7 @@ Deep BPR+ learn the new policy from scratch once they detect a new opponent; her
    `learning.evaluate.evaluation_seeds`); the pair with the best mean reward is the start;
 2. the new pair trains as `bayeslab train` trains (same hyper-parameters as the library's
    pairs, same seeds for the new opponent) but starts from the chosen pair as
-   `ExtendConfig.warm_start` says (`learning.train.WarmStart`): "copy", its weights, policy
+   `ExtendConfig.warm` says (`learning.train.WarmStart`): "copy", its weights, policy
    and opponent model both, with fresh optimisers; or "kickstart" (Schmitt et al. 2018), a
    fresh policy taught by the chosen one through a distillation term that decays to 0, the
    opponent model from its weights;
@@ -50,29 +50,17 @@ class ExtendConfig:
     """Seed of those episodes (`evaluation_seeds`)."""
     cold: bool = False
     """Also train a cold start beside the warm one, for the comparison."""
-    warm_start: str = "copy"
-    """How the new pair begins from the chosen one (`learning.train.WARM_STARTS`): "copy",
-    theta_0 = theta_old for the policy and the opponent model; "kickstart", Kickstarting
-    (Schmitt et al. 2018, arXiv:1803.03835): a fresh policy trained on
-    L_A2C + lambda_k(t) * H(pi_old || pi_theta) over its own transitions, lambda_k decaying
-    linearly to 0 (`learning.train.WarmStart`), the opponent model from the old weights.
-    "copy" is the default: Kickstarting reached 9 against `ambush` in 89,600 steps (the copy
-    64,000, the cold start 224,000) and neither reached it against `chaser` in 8M steps
-    (README, "A new response from the old ones")."""
-    kickstart_lambda: float = 1.0
-    """lambda_k(0) of "kickstart" (`WarmStart.kickstart_lambda`)."""
-    kickstart_steps: int = 1_000_000
-    """World steps over which "kickstart"'s lambda_k decays linearly to 0:
-    lambda_k(t) = kickstart_lambda * max(0, 1 - t / kickstart_steps)."""
+    warm: WarmStart = field(default_factory=WarmStart)
+    """How the new pair begins from the chosen one (`learning.train.WarmStart`): "copy", its
+    weights (the default), or "kickstart", Kickstarting (Schmitt et al. 2018). The copy stays
+    the default: Kickstarting reached 9 against `ambush` in 89,600 steps (the copy 64,000, the
+    cold start 224,000) and neither reached it against `chaser` in 8M steps (README, "A new
+    response from the old ones")."""
     train_seed: int | None = None
     """Run seed of the new pair's training (`TrainConfig.seed`; the cold start's too); default
     the library pairs' own."""
     offline: OfflineConfig = field(default_factory=OfflineConfig)
     """How the bigger library's offline models are fitted."""
-
-    def warm(self) -> WarmStart:
-        """The `WarmStart` of these fields (a ValueError names a bad one)."""
-        return WarmStart(self.warm_start, self.kickstart_lambda, self.kickstart_steps)
 
 
 def warm_start_scores(library: Library, opponent: str, *, episodes: int = 256,
@@ -113,7 +101,7 @@ def extend_library(
             from.
     """
     name = config.opponent
-    warm = config.warm()
+    warm = config.warm
     if name in library.pairs:
         raise ValueError(f"the library already holds a pair for {name!r}")
     if not library.pairs:

@@ -163,7 +163,7 @@ def test_extend_kickstarts_with_its_own_training_seed(untrained_library):
     small = Library({n: replace(p, config=replace(p.config, num_envs=4, rollout_steps=50))
                      for n, p in lib.pairs.items()}, lib.world, lib.extras)
     config = ExtendConfig("ambush", total_timesteps=400, warm_episodes=4, seed=1, cold=True,
-                          warm_start="kickstart", kickstart_lambda=0.5, kickstart_steps=200,
+                          warm=WarmStart("kickstart", kickstart_lambda=0.5, kickstart_steps=200),
                           train_seed=5, offline=OfflineConfig(episodes=1, seed=1))
     bigger, report = extend_library(small, config, plugins=[ambush], progress=False)
     method = {"method": "kickstart", "kickstart_lambda": 0.5, "kickstart_steps": 200}
@@ -173,4 +173,4 @@ def test_extend_kickstarts_with_its_own_training_seed(untrained_library):
     assert pair.training["warm_start"] == report["warm_start"]
     assert set(report["runs"]) == {"warm", "cold"}
     with pytest.raises(ValueError, match="unknown warm start 'soften'"):
-        extend_library(small, replace(config, warm_start="soften"), progress=False)
+        replace(config, warm=WarmStart("soften"))
