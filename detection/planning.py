@@ -23,9 +23,12 @@ Any model of the predators' moves then gives the likelihood of what the prey saw
 log p(y_k | model) = log sum_a P_model(a) p(y_k | a). A move blocked by a wall or a body gives
 the same f_k for several a, and the likelihood sums them: nothing is read off a displacement.
 
-The planning worlds persist over an episode (one Pymunk space per world and move, placed anew
-every step; `sim.physics.PhysicsWorld.step_from`), so they are a deterministic function of the
-prey's observations and actions only.
+Every prediction is the step of a world freshly built at the observed positions
+(`sim.physics.PlanningWorld`): it is a function of o_t, a_t and the move alone, whatever was
+planned before. A seen predator clear of every other body, obstacle and wall by more than any
+step can close (`clear_of_contact`) moves in a straight line, and its f_k(a) is computed as
+Chipmunk integrates that line (`free_moves`), with the same bits; only a world where a seen
+predator may touch something is stepped.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ import numpy as np
 
 from sim.actions import DIRECTIONS, N_ACTIONS, STANDBY
 from sim.config import WorldConfig
-from sim.physics import N_AGENTS, N_PREDATORS, PhysicsWorld
+from sim.physics import N_AGENTS, N_PREDATORS, PlanningWorld
 from sim.scenario import PREY_POSITION, obstacle_positions, predator_positions, target_velocities
 
 PARKED = 30.0
@@ -46,6 +49,11 @@ PARKED = 30.0
 JOINT_PASSES = 2
 """How often the moves of predators that may touch are planned again, each time with the others'
 moves read off the last pass."""
+
+CLEARANCE_MARGIN = 0.05
+"""Extra distance (m) beyond the most that two bodies can close in one step (each moving at
+most max_speed * dt, pushes included: measured at most 0.132 m against 0.16) before a seen
+predator counts as clear of contact (`clear_of_contact`)."""
 
 PROBABILITY_FLOOR = 0.01
 """A model's move probabilities are mixed with this much of the uniform, (1 - d) P + d / 5, so
@@ -69,12 +77,9 @@ class SyncedPlanner:
     def __init__(self, config: WorldConfig, obs: np.ndarray) -> None:
         self.config = config
         obs = np.asarray(obs, dtype=np.float64)
-        parked = np.array([[0.0, 0.0]] + [[PARKED + 3.0 * k, PARKED] for k in range(3)])
-        zero = np.zeros((N_AGENTS, 2))
-        self._worlds = [[PhysicsWorld(config, parked, zero, obstacle_positions(o),
-                                      np.zeros(N_PREDATORS, dtype=bool))
-                         for _ in range(N_ACTIONS)] for o in obs]
-        self._parked = parked[1:]
+        self._worlds = [PlanningWorld(config, obstacle_positions(o)) for o in obs]
+        self._obstacles = obstacle_positions(obs)
+        self._parked = np.array([[PARKED + 3.0 * k, PARKED] for k in range(3)])
         self._velocities = (DIRECTIONS * config.predator_speed).tolist()  # per move (m/s)
         step = config.dt * config.predator_speed
         # Two bodies closer than this may touch during the step: two moves and a margin apart.
@@ -100,35 +105,53 @@ class SyncedPlanner:
         prey_targets = target_velocities(np.asarray(prey_actions, dtype=np.int64),
                                          np.zeros((len(obs), 3), dtype=np.int64), self.config)
         out = np.full((len(obs), N_PREDATORS, N_ACTIONS, 2), np.nan)
-        for n, worlds in enumerate(self._worlds):
-            if not (seen[n] & seen_next[n]).any():
-                continue  # no move of a predator the prey sees twice to score
-            place = [*obs[n, PREY_POSITION].tolist(), *predators[n].reshape(-1).tolist()]
-            prey = prey_targets[n, 0].tolist()
-            for a, world in enumerate(worlds):
-                out[n, :, a] = self._step(world, place, prey, np.full(3, a), seen[n])
-            joint = self._interacting(np.array(place).reshape(4, 2), seen[n])
-            if not joint.any():
-                continue
-            for _ in range(JOINT_PASSES):
-                error = np.where(seen_next[n, :, None],
-                                 ((out[n] - after[n, :, None]) ** 2).sum(axis=-1), np.inf)
-                explained = np.where(seen_next[n], error.argmin(axis=1), -1)
-                for k in np.flatnonzero(joint).tolist():
-                    for a, world in enumerate(worlds):
-                        moves = np.where(explained >= 0, explained, a)
-                        moves[k] = a
-                        out[n, k, a] = self._step(world, place, prey, moves, seen[n])[k]
+        scored = (seen & seen_next).any(axis=1)  # a move of a predator seen twice to score
+        place = np.concatenate([obs[:, None, PREY_POSITION].astype(np.float64), predators], axis=1)
+        clear = clear_of_contact(place, self._obstacles, self.config)
+        free = scored & (clear | ~seen).all(axis=1)  # every seen predator touches nothing
+        out[free] = free_moves(predators[free], self.config)
+        for n in np.flatnonzero(scored & ~free).tolist():
+            out[n] = self._plan(self._worlds[n], place[n], prey_targets[n, 0].tolist(), seen[n],
+                                seen_next[n], after[n])
         out[~seen] = np.nan
         return out
 
-    def _step(self, world: PhysicsWorld, place: list[float], prey: list[float],
-              moves: np.ndarray, seen: np.ndarray) -> np.ndarray:
-        """(3, 2) the predators' positions after one step of `world` placed at `place`, the
-        seen predators making `moves` (the parked ones stand still)."""
+    def _plan(self, world: PlanningWorld, place: np.ndarray, prey: list[float], seen: np.ndarray,
+              seen_next: np.ndarray, after: np.ndarray) -> np.ndarray:
+        """(3, 5, 2) `predict` of one world stepped in `world`, from `place` (4, 2) (m), the
+        prey commanded `prey`, predators `seen` in o_t and `seen_next` in o_{t+1} at `after`
+        (3, 2) (m)."""
+        start, seen_now = place.reshape(-1).tolist(), seen.tolist()
+        planned: dict[tuple[int, ...], np.ndarray] = {}
+
+        def step(moves: list[int]) -> np.ndarray:
+            # Each prediction is a function of the moves alone (`PlanningWorld`): ask once.
+            key = tuple(m if s else STANDBY for m, s in zip(moves, seen_now, strict=True))
+            if key not in planned:
+                planned[key] = self._step(world, start, prey, key)
+            return planned[key]
+
+        out = np.stack([step([a] * N_PREDATORS) for a in range(N_ACTIONS)], axis=1)
+        joint = self._interacting(place, seen)
+        if not joint.any():
+            return out
+        for _ in range(JOINT_PASSES):
+            error = np.where(seen_next[:, None], ((out - after[:, None]) ** 2).sum(axis=-1),
+                             np.inf)
+            explained = np.where(seen_next, error.argmin(axis=1), -1)
+            for k in np.flatnonzero(joint).tolist():
+                for a in range(N_ACTIONS):
+                    moves = np.where(explained >= 0, explained, a)
+                    moves[k] = a
+                    out[k, a] = step(moves.tolist())[k]
+        return out
+
+    def _step(self, world: PlanningWorld, place: list[float], prey: list[float],
+              moves: tuple[int, ...]) -> np.ndarray:
+        """(3, 2) the predators' positions after one step of `world` from `place`, the prey
+        commanded `prey` and the predators `moves` (a parked one stands by)."""
         velocities = self._velocities
-        targets = [prey] + [velocities[m] if s else velocities[STANDBY]
-                            for m, s in zip(moves.tolist(), seen.tolist(), strict=True)]
+        targets = [prey] + [velocities[m] for m in moves]
         return np.array(world.step_from(place, targets)[2:8]).reshape(3, 2)
 
     def _interacting(self, positions: np.ndarray, seen: np.ndarray) -> np.ndarray:
@@ -138,6 +161,39 @@ class SyncedPlanner:
         near = d[1:, 1:] & seen[:, None] & seen[None] & ~np.eye(3, dtype=bool)
         at_prey = d[0, 1:] & seen
         return near.any(axis=1) | (at_prey & (at_prey.sum() > 1))
+
+
+def clear_of_contact(place: np.ndarray, obstacles: np.ndarray,
+                     config: WorldConfig) -> np.ndarray:
+    """(N, 3) whether each predator is sure to touch nothing during the step: farther from
+    every other agent than 2 r + 2 max_speed dt, from every obstacle than r + R + max_speed dt
+    and from every wall than r + max_speed dt, each plus CLEARANCE_MARGIN.
+
+    Args:
+        place: (N, 4, 2) the prey and the predators where the planning world puts them (m).
+        obstacles: (N, 2, 2) the obstacles' centres (m).
+    """
+    reach = config.max_speed * config.dt + CLEARANCE_MARGIN
+    predators = place[:, 1:]
+    apart = np.linalg.norm(predators[:, :, None] - place[:, None], axis=-1)  # (N, 3, 4)
+    apart[:, np.arange(N_PREDATORS), np.arange(1, N_AGENTS)] = np.inf  # itself
+    clear = (apart > 2 * config.agent_radius + reach + config.max_speed * config.dt).all(axis=2)
+    to_obstacle = np.linalg.norm(predators[:, :, None] - obstacles[:, None], axis=-1)
+    clear &= (to_obstacle > config.agent_radius + config.obstacle_radius + reach).all(axis=2)
+    clear &= (np.abs(predators) < config.half_size - config.agent_radius - reach).all(axis=2)
+    return clear
+
+
+def free_moves(predators: np.ndarray, config: WorldConfig) -> np.ndarray:
+    """(..., 3, 5, 2) where predators at (..., 3, 2) (m) would be after each of their moves,
+    touching nothing: Chipmunk's integration of a free body, p <- p + (v + 0) h at every
+    substep h (its velocity update leaves v as it is: no gravity, damping 1, no force), in the
+    same floating-point operations, so the bits are those of a stepped `PlanningWorld`."""
+    step = DIRECTIONS * config.predator_speed * (config.dt / config.substeps)  # (5, 2): v h
+    p = np.broadcast_to(predators[..., None, :], (*predators.shape[:-1], N_ACTIONS, 2))
+    for _ in range(config.substeps):
+        p = p + step
+    return p
 
 
 def candidate_moves(obs: np.ndarray, actions: np.ndarray, config: WorldConfig) -> np.ndarray:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
-from pymunk._chipmunk_cffi import lib
+from pymunk._chipmunk_cffi import ffi, lib
 
 from sim.config import WorldConfig
 
@@ -94,7 +94,6 @@ class PhysicsWorld:
                             np.array(agent_velocities, dtype=np.float64),
                             np.array(touching, dtype=bool))
         self._commands: list[list[list[float]]] = []
-        self._placed = False
         self._bodies: list[pymunk.Body] = []
         for i in range(N_AGENTS):
             body = pymunk.Body(config.agent_mass, math.inf)
@@ -114,11 +113,8 @@ class PhysicsWorld:
             shape.elasticity = 0.0
             space.add(shape)
 
-        # Thick walls whose inner faces lie exactly at +-half_size.
-        h, w = config.half_size, 1.0
-        for a, b in (((-h - w, -h - w), (h + w, -h - w)), ((h + w, -h - w), (h + w, h + w)),
-                     ((h + w, h + w), (-h - w, h + w)), ((-h - w, h + w), (-h - w, -h - w))):
-            wall = pymunk.Segment(space.static_body, a, b, w)
+        for a, b in _wall_ends(config):
+            wall = pymunk.Segment(space.static_body, a, b, WALL_THICKNESS)
             wall.friction = 0.0
             wall.elasticity = 0.0
             space.add(wall)
@@ -172,24 +168,9 @@ class PhysicsWorld:
         self._positions = flat  # only stepping moves the bodies: readers need no Pymunk calls
         return flat
 
-    def step_from(self, agent_positions: list[float], targets: list[list[float]]) -> list[float]:
-        """Move the prey and predators to [x_prey, y_prey, x_0, y_0, ...] (m), then take one
-        step with `targets`; returns their new positions (8 numbers). How a planning world is
-        brought back in line with an observation and asked one step ahead. The solver keeps
-        its cached contacts, so the world stays a deterministic function of its calls, but it
-        is no longer a replica of any world that was only stepped (`history` refuses it)."""
-        self._placed = True
-        set_position, set_velocity = lib.cpBodySetPosition, lib.cpBodySetVelocity
-        for k, (body, target) in enumerate(zip(self._c_bodies, targets, strict=True)):
-            set_position(body, (agent_positions[2 * k], agent_positions[2 * k + 1]))
-            set_velocity(body, target)
-        return self._advance()
-
     def history(self) -> SolverHistory:
         """What this world was built from and every command since: enough to rebuild it exactly
         (`replay`), cached contacts included."""
-        if self._placed:
-            raise ValueError("a placed planning world has no history to replay")
         positions, velocities, touching = self._built_from
         return SolverHistory(positions, velocities, touching,
                              np.array(self._commands, dtype=np.float64).reshape(-1, N_AGENTS, 2))
@@ -240,6 +221,92 @@ class PhysicsWorld:
     def radii(self) -> np.ndarray:
         """(6,) float64 radii, rows as in `positions` (m)."""
         return radii(self.config)
+
+
+WALL_THICKNESS = 1.0
+"""Half the thickness of the walls (m): thick walls whose inner faces lie at +-half_size."""
+
+
+def _wall_ends(config: WorldConfig) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """The four walls' segments, their ends at the centre line of each wall (m)."""
+    h, w = config.half_size, WALL_THICKNESS
+    return (((-h - w, -h - w), (h + w, -h - w)), ((h + w, -h - w), (h + w, h + w)),
+            ((h + w, h + w), (-h - w, h + w)), ((-h - w, h + w), (-h - w, -h - w)))
+
+
+class PlanningWorld:
+    """One layout's planning world: each `step_from` is the step that a world freshly built at
+    the given positions, at rest, would take:
+
+        PlanningWorld(config, obstacles).step_from(p, targets)
+            == PhysicsWorld(config, p, 0, obstacles, no contact).step(targets)'s positions,
+
+    bit for bit, whatever was asked before. A Pymunk space that only moves its bodies keeps
+    state the positions do not hold (the solver's cached contacts, the broad phase's tree and
+    its stamps, the bodies' pending corrections), so a planning world placed anew and stepped
+    would answer by its own past; here every step gets a new Chipmunk space and new bodies,
+    and only the static shapes are kept. Built with Chipmunk's C calls directly: the same
+    objects with the same settings as `PhysicsWorld`, at about a sixth of the cost of
+    building one (no collision handler: it counts contacts and changes no motion).
+
+    Args:
+        config: the world's constants.
+        obstacle_positions: (2, 2) centres of the obstacles (m).
+    """
+
+    def __init__(self, config: WorldConfig, obstacle_positions: np.ndarray) -> None:
+        self.config = config
+        self._substep_dt = config.dt / config.substeps
+        # Chipmunk's shapes start frictionless and inelastic, as `PhysicsWorld` sets them.
+        self._static = ffi.gc(lib.cpBodyNewStatic(), lib.cpBodyFree)
+        shapes = [lib.cpCircleShapeNew(self._static, config.obstacle_radius, (x, y))
+                  for x, y in np.asarray(obstacle_positions, dtype=np.float64).tolist()]
+        shapes += [lib.cpSegmentShapeNew(self._static, a, b, WALL_THICKNESS)
+                   for a, b in _wall_ends(config)]
+        self._static_shapes = [ffi.gc(shape, lib.cpShapeFree) for shape in shapes]
+
+    def step_from(self, agent_positions: list[float], targets: list[list[float]]) -> list[float]:
+        """The prey's and predators' positions (8 numbers, m) after one step with `targets`,
+        from [x_prey, y_prey, x_0, y_0, ...] (m) at rest."""
+        config = self.config
+        space = lib.cpSpaceNew()
+        # The agents' bodies and shapes are new too: a body taken out of a stepped space keeps
+        # hidden state.
+        bodies = [lib.cpBodyNew(config.agent_mass, math.inf) for _ in range(N_AGENTS)]
+        shapes = [lib.cpCircleShapeNew(body, config.agent_radius, (0.0, 0.0)) for body in bodies]
+        try:
+            lib.cpSpaceSetIterations(space, config.solver_iterations)
+            lib.cpSpaceSetCollisionSlop(space, config.collision_slop)
+            add_body, add_shape = lib.cpSpaceAddBody, lib.cpSpaceAddShape
+            for k, (body, shape) in enumerate(zip(bodies, shapes, strict=True)):
+                lib.cpBodySetPosition(body, (agent_positions[2 * k], agent_positions[2 * k + 1]))
+                add_body(space, body)
+                add_shape(space, shape)
+            add_body(space, self._static)
+            for shape in self._static_shapes:
+                add_shape(space, shape)
+            set_velocity = lib.cpBodySetVelocity
+            for body, target in zip(bodies, targets, strict=True):
+                set_velocity(body, target)
+            space_step, h = lib.cpSpaceStep, self._substep_dt
+            for _ in range(config.substeps):
+                space_step(space, h)
+            flat: list[float] = []
+            for body in bodies:
+                p = lib.cpBodyGetPosition(body)
+                flat += (p.x, p.y)
+            return flat
+        finally:  # the static shapes leave for the next space; the rest is freed
+            for shape in self._static_shapes:
+                if lib.cpShapeGetSpace(shape) == space:
+                    lib.cpSpaceRemoveShape(space, shape)
+            if lib.cpBodyGetSpace(self._static) == space:
+                lib.cpSpaceRemoveBody(space, self._static)
+            lib.cpSpaceFree(space)  # it reads its bodies, not its shapes: free them after it
+            for shape in shapes:
+                lib.cpShapeFree(shape)
+            for body in bodies:
+                lib.cpBodyFree(body)
 
 
 def radii(config: WorldConfig) -> np.ndarray:

@@ -9,6 +9,7 @@ import pytest
 from detection.detectors import EpisodeSignals, make_detector
 from detection.experiment import _move_signals
 from detection.ideal import move_probabilities
+from detection import planning
 from detection.offline import load_offline
 from detection.planning import (
     MoveNoise,
@@ -21,7 +22,7 @@ from detection.rollouts import PlayedEpisodes, planning_similarity, play_episode
 from sim.actions import STANDBY
 from sim.config import DEFAULT_CONFIG
 from sim.opponents import OPPONENT_NAMES
-from sim.scenario import predator_positions
+from sim.scenario import obstacle_positions, predator_positions
 from sim.vector import VectorPredatorPrey
 from sim.worlds import WorldState
 
@@ -90,6 +91,35 @@ def test_the_synced_world_predicts_every_seen_move_blocked_ones_too(played):
     assert total > 1000
     assert hits / total > 0.97
     assert blocked > 20
+
+
+def test_predators_clear_of_contact_are_predicted_with_the_bits_of_the_physics(played,
+                                                                              monkeypatch):
+    """The straight-line shortcut for seen predators that touch nothing (`free_moves`) gives
+    the same candidates as stepping every planning world."""
+    config = DEFAULT_CONFIG
+    episodes = played["vertical"]
+    obs = episodes.obs[:-1].reshape(-1, 14).astype(np.float64)
+    seen = planning.seen_in(obs, config)
+    place = np.concatenate([obs[:, None, 0:2], predator_positions(obs)], axis=1)
+    place[:, 1:][~seen] = 30.0  # parked, as the planner parks the unseen ones
+    clear = planning.clear_of_contact(place, obstacle_positions(obs), config)
+    assert 0.3 < (clear | ~seen).all(axis=1)[seen.any(axis=1)].mean() < 0.99  # both paths run
+    shortcut = [candidate_moves(e.obs, e.actions, config) for e in played.values()]
+    monkeypatch.setattr(planning, "clear_of_contact",
+                        lambda place, *_: np.zeros((len(place), 3), dtype=bool))
+    stepped = [candidate_moves(e.obs, e.actions, config) for e in played.values()]
+    assert all(np.array_equal(a, b, equal_nan=True)
+               for a, b in zip(shortcut, stepped, strict=True))
+
+
+def test_a_free_move_by_hand():
+    config = DEFAULT_CONFIG
+    got = planning.free_moves(np.array([[1.0, -2.0]]), config)[0]  # (5, 2)
+    step = config.predator_speed * config.dt
+    assert got == pytest.approx(np.array([[1.0, -2.0 + step], [1.0 + step, -2.0],
+                                          [1.0, -2.0 - step], [1.0 - step, -2.0],
+                                          [1.0, -2.0]]), abs=1e-15)
 
 
 def test_noise_fit_and_likelihood_by_hand():

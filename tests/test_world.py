@@ -16,7 +16,9 @@ from rerun.chunk import RrdReader
 
 import sim
 from sim import rendering, scenario
+from sim.actions import DIRECTIONS
 from sim.opponents import OPPONENT_NAMES, opponent_names, register_team
+from sim.physics import PhysicsWorld, PlanningWorld
 from sim.scenario import (
     OBSTACLES,
     PREY_POSITION,
@@ -211,6 +213,32 @@ def _random_vector_steps(rng, n_worlds=64, episodes=1):
 
 MAX_PENETRATION = 0.15
 """Largest overlap of two bodies, as a fraction of the agent radius, ever allowed (8 substeps)."""
+
+
+def test_a_planning_world_steps_as_a_world_built_afresh_whatever_came_before():
+    """`PlanningWorld.step_from` gives the bits of a new `PhysicsWorld` at the same positions,
+    at rest, stepped once, in crowded placements full of contacts, asked in any order."""
+    config = sim.DEFAULT_CONFIG
+    rng = np.random.default_rng(3)
+    obstacles = np.array([[1.0, 0.5], [-1.5, -1.0]])
+    velocities = DIRECTIONS * config.predator_speed
+    cases = []
+    for _ in range(300):
+        centre = rng.uniform(-3.3, 3.3, 2)
+        positions = np.clip(centre + rng.normal(0.0, 0.35, (4, 2)), -3.69, 3.69)
+        targets = [rng.uniform(-1.2, 1.2, 2).tolist(),
+                   *velocities[rng.integers(5, size=3)].tolist()]
+        cases.append((positions, targets))
+    fresh = [PhysicsWorld(config, p, np.zeros((4, 2)), obstacles, np.zeros(3, dtype=bool))
+             .step(t)[1][:8] for p, t in cases]
+    world = PlanningWorld(config, obstacles)
+    forward = [world.step_from(p.reshape(-1).tolist(), t) for p, t in cases]
+    backward = [world.step_from(p.reshape(-1).tolist(), t) for p, t in cases[::-1]][::-1]
+    assert forward == fresh
+    assert backward == fresh
+    moved_apart = sum(not np.allclose(np.array(f).reshape(4, 2), p + 0.1 * np.array(t))
+                      for f, (p, t) in zip(fresh, cases, strict=True))
+    assert moved_apart > 100  # most of these steps have contacts
 
 
 def test_penetration_bounds_and_speed_over_thousands_of_steps(rng):
