@@ -27,13 +27,15 @@ def uniform_log_belief(n: int) -> np.ndarray:
     return np.full(n, -np.log(n), dtype=np.float64)
 
 
-def _log_normalize(log_weights: np.ndarray) -> np.ndarray | None:
-    """log_weights - logsumexp(log_weights), or None when every weight is 0 (all -inf)."""
-    top = log_weights.max()
-    if top == -np.inf:
-        return None
-    shifted = log_weights - top  # largest entry 0, so exp cannot overflow and the sum is >= 1
-    return shifted - np.log(np.sum(np.exp(shifted)))
+def _log_normalize(log_weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(log_weights - logsumexp(log_weights) along the last axis, which rows have any weight):
+    a row whose every weight is 0 (all -inf) comes back as it was."""
+    top = log_weights.max(axis=-1, keepdims=True)
+    alive = top[..., 0] != -np.inf
+    shifted = log_weights - np.where(alive[..., None], top, 0.0)  # largest entry 0: no overflow
+    with np.errstate(divide="ignore", invalid="ignore"):  # the dead rows, put back below
+        normalised = shifted - np.log(np.sum(np.exp(shifted), axis=-1, keepdims=True))
+    return np.where(alive[..., None], normalised, log_weights), alive
 
 
 def _as_log_vector(values: ArrayLike, what: str) -> np.ndarray:
@@ -90,19 +92,40 @@ def update_log_belief(
         lik = lik[np.newaxis]
     if lik.ndim != 2 or lik.shape[1] != n:
         raise ValueError(f"log_likelihoods must have shape ({n},) or (m, {n}), got {lik.shape}")
+    with np.errstate(over="ignore"):  # -1e308 + -1e308 -> -inf is the intended saturation
+        total = np.sum(lik, axis=0)
+    return update_log_beliefs(prior[np.newaxis], total[np.newaxis], floor)[0]
+
+
+def update_log_beliefs(log_beliefs: ArrayLike, log_likelihoods: ArrayLike,
+                       floor: float) -> np.ndarray:
+    """`update_log_belief` of N beliefs at once, each row with its own (summed) signals; every
+    row gets the bits it would get alone, whatever the other rows.
+
+    Args:
+        log_beliefs: (N, n) log priors, as `update_log_belief`'s.
+        log_likelihoods: (N, n) each row's log-likelihood of its signals under each type.
+        floor: the belief floor, 0 <= floor <= 1 / n.
+
+    Returns:
+        (N, n) float64 log posteriors, normalised.
+    """
+    prior = _as_log_vector(log_beliefs, "log_beliefs")
+    lik = _as_log_vector(log_likelihoods, "log_likelihoods")
+    if prior.ndim != 2 or prior.shape[1] == 0 or lik.shape != prior.shape:
+        raise ValueError(f"log_beliefs and log_likelihoods must both have one shape (N, n), "
+                         f"got {prior.shape} and {lik.shape}")
+    n = prior.shape[1]
     if not (np.isfinite(floor) and floor >= 0.0 and n * floor <= 1.0 + 1e-12):
         raise ValueError(f"floor must lie in [0, 1/n] = [0, {1.0 / n}], got {floor}")
-
-    log_prior = _log_normalize(prior)
-    if log_prior is None:
-        log_prior = uniform_log_belief(n)
+    log_prior, alive = _log_normalize(prior)
+    log_prior = np.where(alive[:, np.newaxis], log_prior, uniform_log_belief(n))
     with np.errstate(over="ignore"):  # -1e308 + -1e308 -> -inf is the intended saturation
-        total = log_prior + np.sum(lik, axis=0)
-    posterior = _log_normalize(total)
-    if posterior is None:
-        posterior = log_prior
+        total = log_prior + lik
+    posterior, alive = _log_normalize(total)
+    posterior = np.where(alive[:, np.newaxis], posterior, log_prior)
     if floor > 0.0:
-        posterior = _log_normalize(np.maximum(posterior, np.log(floor)))
+        posterior = _log_normalize(np.maximum(posterior, np.log(floor)))[0]
     return posterior
 
 
@@ -119,8 +142,16 @@ def belief_probs(log_belief: ArrayLike) -> np.ndarray:
         ValueError: on NaN or +inf entries, or when every entry is -inf.
     """
     log_b = _as_log_vector(log_belief, "log_belief")
-    normalised = _log_normalize(log_b) if log_b.size else None
-    if normalised is None:
+    if not log_b.size:
+        raise ValueError("a belief with no mass has no probabilities")
+    return belief_probs_rows(log_b[np.newaxis])[0]
+
+
+def belief_probs_rows(log_beliefs: np.ndarray) -> np.ndarray:
+    """`belief_probs` of every row of (N, n) log beliefs (float64, none NaN or +inf), each
+    with the bits it would get alone."""
+    normalised, alive = _log_normalize(log_beliefs)
+    if not alive.all():
         raise ValueError("a belief with no mass has no probabilities")
     probs = np.exp(normalised)
-    return probs / np.sum(probs)
+    return probs / np.sum(probs, axis=-1, keepdims=True)

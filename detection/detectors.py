@@ -11,16 +11,23 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from detection.belief import belief_probs, uniform_log_belief, update_log_belief
+from detection.belief import (
+    belief_probs,
+    belief_probs_rows,
+    uniform_log_belief,
+    update_log_belief,
+    update_log_beliefs,
+)
 from detection.gaussian import log_pdf, normal_cdf
 from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
 from detection.novelty import cusum_update, novelty_flag, saw_any_log_likelihoods
-from detection.selection import bpr_pi
+from detection.selection import bpr_pi, bpr_pi_choices
 
 UNKNOWN = -1
 """The type of a segment played by an opponent the library does not hold ("none of these"): what
@@ -186,6 +193,25 @@ class StepDetector(Detector):
     @abstractmethod
     def update_step(self, signals: StepSignals) -> None:
         """Update the belief with the signals of the step just played."""
+
+    # The experiment asks all the detectors of one class (and one `models`) at once, so that a
+    # class may do the work of a step for all its worlds together; by default one by one.
+    @classmethod
+    def choose_steps(cls, detectors: Sequence[StepDetector]) -> list[int]:
+        """`choose_step` of each of `detectors` (all of this class), in order."""
+        return [d.choose_step() for d in detectors]
+
+    @classmethod
+    def update_steps(cls, detectors: Sequence[StepDetector],
+                     signals: Sequence[StepSignals]) -> None:
+        """`update_step` of each of `detectors` (all of this class) with its signals."""
+        for detector, step in zip(detectors, signals, strict=True):
+            detector.update_step(step)
+
+    @classmethod
+    def beliefs(cls, detectors: Sequence[StepDetector]) -> np.ndarray:
+        """(N, n_types) `belief` of each of `detectors` (all of this class)."""
+        return np.array([d.belief() for d in detectors])
 
 
 STEP_FLOOR = 1e-4
@@ -421,16 +447,39 @@ class _StepForm(StepDetector, _BPRFamily):
         return self.choose_step()
 
     def choose_step(self) -> int:
-        return self._bpr_ei(self.belief())
+        return type(self).choose_steps([self])[0]
 
     def update_step(self, signals: StepSignals) -> None:
-        log_likelihood = getattr(signals, self.step_signal)
-        if log_likelihood is None:
-            raise ValueError(f"{self.name} needs {self.step_signal}")
-        if np.any(log_likelihood != 0.0):  # a step with no move seen carries no evidence
-            self._log_belief = update_log_belief(self._log_belief, log_likelihood,
-                                                 self.step_floor)
-            self._observe_novelty(log_likelihood, getattr(signals, _none_of(self.step_signal)))
+        type(self).update_steps([self], [signals])
+
+    # Each world's numbers come out with the bits they have alone (`update_log_beliefs`,
+    # `bpr_pi_choices`), so a world's episode does not depend on the worlds beside it.
+    @classmethod
+    def choose_steps(cls, detectors: Sequence[StepDetector]) -> list[int]:
+        models = detectors[0].models
+        p = models.performance
+        return bpr_pi_choices(cls.beliefs(detectors), p.mean, p.std, models.u_max).tolist()
+
+    @classmethod
+    def update_steps(cls, detectors: Sequence[StepDetector],
+                     signals: Sequence[StepSignals]) -> None:
+        log_likelihoods = [getattr(s, cls.step_signal) for s in signals]
+        if any(x is None for x in log_likelihoods):
+            raise ValueError(f"{cls.name} needs {cls.step_signal}")
+        evidence = np.array(log_likelihoods, dtype=np.float64)
+        rows = np.flatnonzero((evidence != 0.0).any(axis=1))  # no move seen: no evidence
+        if not len(rows):
+            return
+        updated = [detectors[i] for i in rows.tolist()]
+        posterior = update_log_beliefs(np.array([d._log_belief for d in updated]),
+                                       evidence[rows], cls.step_floor)
+        for i, detector, log_belief in zip(rows.tolist(), updated, posterior, strict=True):
+            detector._log_belief = log_belief
+            detector._observe_novelty(evidence[i], getattr(signals[i], _none_of(cls.step_signal)))
+
+    @classmethod
+    def beliefs(cls, detectors: Sequence[StepDetector]) -> np.ndarray:
+        return belief_probs_rows(np.array([d._log_belief for d in detectors]))
 
     def update(self, signals: EpisodeSignals) -> None:
         pass

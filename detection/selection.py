@@ -23,7 +23,8 @@ _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 def _check(
     belief: ArrayLike, means: ArrayLike, stds: ArrayLike
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Validated float64 (belief normalised, means, stds floored at MIN_STD)."""
+    """Validated float64 (belief normalised, means, stds floored at MIN_STD); the belief may be
+    (n_tau,) or rows (N, n_tau), each normalised on its own."""
     beta = np.asarray(belief, dtype=np.float64)
     mu = np.asarray(means, dtype=np.float64)
     sigma = np.asarray(stds, dtype=np.float64)
@@ -31,11 +32,12 @@ def _check(
         raise ValueError(f"means must be a non-empty (n_tau, n_pi) array, got shape {mu.shape}")
     if sigma.shape != mu.shape:
         raise ValueError(f"stds must have the shape of means {mu.shape}, got {sigma.shape}")
-    if beta.shape != (mu.shape[0],):
+    if beta.ndim not in (1, 2) or beta.shape[-1] != mu.shape[0]:
         raise ValueError(f"belief must have shape ({mu.shape[0]},), got {beta.shape}")
     if not (np.isfinite(mu).all() and np.isfinite(sigma).all()):
         raise ValueError("means and stds must be finite")
-    if not np.isfinite(beta).all() or (beta < 0).any() or (total := np.sum(beta)) <= 0:
+    total = np.sum(beta, axis=-1, keepdims=True)
+    if not np.isfinite(beta).all() or (beta < 0).any() or (total <= 0).any():
         raise ValueError("belief must be finite, >= 0 and not all zero")
     return beta / total, mu, np.maximum(sigma, MIN_STD)
 
@@ -93,17 +95,20 @@ def _std_normal_pdf(z: np.ndarray) -> np.ndarray:
 def _standardised_bounds(
     beta: np.ndarray, mu: np.ndarray, sigma: np.ndarray, u_max: float
 ) -> tuple[float, np.ndarray, np.ndarray]:
-    """(U_bar, (U_bar - mu) / sigma, (U_max - mu) / sigma)."""
+    """(U_bar, (U_bar - mu) / sigma, (U_max - mu) / sigma), of a belief (n_tau,) or of each
+    row of (N, n_tau) beliefs (U_bar (N,), the first (N, n_tau, n_pi)): a row's U_bar is its
+    own product with mu, so its bits do not depend on the other rows."""
     if math.isnan(u_max):
         raise ValueError("u_max must not be NaN")
-    u_bar = float(np.max(beta @ mu))
-    if u_max < u_bar:
+    u_bar = np.array([np.max(b @ mu) for b in beta.reshape(-1, beta.shape[-1])])
+    u_bar = u_bar.reshape(beta.shape[:-1])
+    if (u_max < u_bar).any():
         raise ValueError(
-            f"u_max={u_max} is below U_bar={u_bar}: the improvement interval is empty "
-            "(u_max must bound the utilities from above)"
+            f"u_max={u_max} is below U_bar={float(u_bar.max())}: the improvement interval is "
+            "empty (u_max must bound the utilities from above)"
         )
     with np.errstate(over="ignore"):  # a huge z may become +-inf: the tails handle it exactly
-        return u_bar, (u_bar - mu) / sigma, (u_max - mu) / sigma
+        return u_bar, (u_bar[..., None, None] - mu) / sigma, (u_max - mu) / sigma
 
 
 def bpr_pi_scores(
@@ -202,6 +207,24 @@ def bpr_pi(
     """
     scores = bpr_pi_scores(belief, means, stds, u_max)
     return select(scores), scores
+
+
+def bpr_pi_choices(
+    beliefs: ArrayLike, means: ArrayLike, stds: ArrayLike, u_max: float = math.inf
+) -> np.ndarray:
+    """`bpr_pi`'s choice for every row of (N, n_tau) beliefs at once, each with the bits that
+    `bpr_pi` gives it alone: the elementwise work is done for all rows together, and the two
+    sums over tau row by row, as `bpr_pi` does them.
+
+    Returns:
+        (N,) int64 indices of pi*.
+    """
+    beta, mu, sigma = _check(beliefs, means, stds)
+    if beta.ndim != 2:
+        raise ValueError(f"beliefs must be rows (N, {mu.shape[0]}), got {beta.shape}")
+    _, lo, hi = _standardised_bounds(beta, mu, sigma, u_max)
+    mass = _normal_mass(lo, hi)
+    return np.array([select(b @ m) for b, m in zip(beta, mass, strict=True)], dtype=np.int64)
 
 
 def bpr_ei(

@@ -99,10 +99,14 @@ def play_step_episode(
     synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
     for d in detectors:
         checked_policy(d, d.choose())
+    groups = _groups(detectors)
     for t in range(steps):
         if t and (types[:, t] != types[:, t - 1]).any():
             vec.switch_opponents([names[k] for k in types[:, t]])
-        policies[:, t] = [checked_policy(d, d.choose_step()) for d in detectors]
+        for cls, members in groups:
+            chosen = cls.choose_steps([detectors[w] for w in members])
+            policies[members, t] = [checked_policy(detectors[w], c)
+                                    for w, c in zip(members, chosen, strict=True)]
         actions = np.stack([agent.act(obs) for agent in agents])[policies[:, t], rows]
         for agent in agents:
             agent.took(actions)
@@ -113,11 +117,13 @@ def play_step_episode(
                                         info["vision"], wants, models, rho, library)
         if synced is not None:
             synced[planned, t] = predicted
-        for w, d in enumerate(detectors):
-            d.update_step(StepSignals(t, int(policies[w, t]), float(log.rewards[t, w]),
-                                      **{k: v[w] for k, v in step.items()}))
-            beliefs[w, t] = d.belief()
-            novel[w, t] = d.novel()
+        signals = [StepSignals(t, int(policies[w, t]), float(log.rewards[t, w]),
+                               **{k: v[w] for k, v in step.items()}) for w in range(n)]
+        for cls, members in groups:
+            group = [detectors[w] for w in members]
+            cls.update_steps(group, [signals[w] for w in members])
+            beliefs[members, t] = cls.beliefs(group)
+            novel[members, t] = [d.novel() for d in group]
         obs, vision = next_obs, info["vision"]
     played = log.played()
     u, caught = played.episodic_rewards, played.caught
@@ -126,6 +132,15 @@ def play_step_episode(
                                 caught=bool(caught[w])))
     return StepEpisode(u, beliefs.argmax(axis=2), policies, beliefs, caught, played, synced,
                        novel)
+
+
+def _groups(detectors: Sequence[StepDetector]) -> list[tuple[type[StepDetector], list[int]]]:
+    """The detectors' indices by class and offline models, in order of first appearance: the
+    groups that `StepDetector.choose_steps` and `update_steps` take at once."""
+    groups: dict[tuple[type, int], list[int]] = {}
+    for w, d in enumerate(detectors):
+        groups.setdefault((type(d), id(d.models)), []).append(w)
+    return [(cls, rows) for (cls, _), rows in groups.items()]
 
 
 def _step_signals(

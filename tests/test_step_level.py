@@ -114,6 +114,34 @@ def test_step_level_beliefs_never_nan(models):  # noqa: F811
             assert np.isfinite(detector.belief()).all()
 
 
+def test_detectors_of_a_class_stepped_together_get_the_bits_each_gets_alone(models):  # noqa: F811
+    """`choose_steps` / `update_steps` / `beliefs` of a group: every detector's choices and
+    beliefs are the bits of the same detector stepped alone."""
+    rng = np.random.default_rng(5)
+    for name in STEP_LEVEL:
+        together = [make_detector(name, _with_noise(models)) for _ in range(6)]
+        alone = [make_detector(name, _with_noise(models)) for _ in range(6)]
+        cls = type(together[0])
+        for d in together + alone:
+            d.choose()
+        for t in range(60):
+            signals = []
+            for _ in together:
+                values = rng.normal(0.0, 3.0, 4) * (rng.random() < 0.7)  # some steps see nothing
+                sightings = rng.normal(-1.0, 1.0, (int(rng.integers(3)), 4))
+                signals.append(StepSignals(t, 0, 0.1, move_log_likelihood=values,
+                                           ideal_log_likelihood=values,
+                                           sighting_log_probs=sightings,
+                                           move_none_log_likelihood=float(values.mean()),
+                                           ideal_none_log_likelihood=float(values.mean())))
+            assert cls.choose_steps(together) == [d.choose_step() for d in alone]
+            cls.update_steps(together, signals)
+            for d, step in zip(alone, signals, strict=True):
+                d.update_step(step)
+            assert cls.beliefs(together).tobytes() == np.array([d.belief() for d in alone]).tobytes()
+            assert [d.novel() for d in together] == [d.novel() for d in alone]
+
+
 def test_bayes_okr_by_hand(models):  # noqa: F811
     """One sighting favouring type 2 (rho = 0.7 against 0.1): P(Q | tau) = rho / sum rho, xi
     takes it, zeta = rho^1 beta + (1 - rho^1) xi with rho = 0.1; at the episode's end
