@@ -224,7 +224,8 @@ def bpr_pi_choices(
         raise ValueError(f"beliefs must be rows (N, {mu.shape[0]}), got {beta.shape}")
     _, lo, hi = _standardised_bounds(beta, mu, sigma, u_max)
     mass = _normal_mass(lo, hi)
-    return np.array([select(b @ m) for b, m in zip(beta, mass, strict=True)], dtype=np.int64)
+    # np.argmax returns the first maximum, as `select` (no NaN: the masses are clipped).
+    return np.array([np.argmax(b @ m) for b, m in zip(beta, mass, strict=True)], dtype=np.int64)
 
 
 def bpr_ei(

@@ -277,11 +277,12 @@ class PlanningWorld:
         try:
             lib.cpSpaceSetIterations(space, config.solver_iterations)
             lib.cpSpaceSetCollisionSlop(space, config.collision_slop)
-            add_body, add_shape = lib.cpSpaceAddBody, lib.cpSpaceAddShape
-            for k, (body, shape) in enumerate(zip(bodies, shapes, strict=True)):
-                lib.cpBodySetPosition(body, (agent_positions[2 * k], agent_positions[2 * k + 1]))
-                add_body(space, body)
-                add_shape(space, shape)
+            add_body, add_shape, set_position = (lib.cpSpaceAddBody, lib.cpSpaceAddShape,
+                                                 lib.cpBodySetPosition)
+            for k in range(N_AGENTS):
+                set_position(bodies[k], (agent_positions[2 * k], agent_positions[2 * k + 1]))
+                add_body(space, bodies[k])
+                add_shape(space, shapes[k])
             add_body(space, self._static)
             for shape in self._static_shapes:
                 add_shape(space, shape)
@@ -292,16 +293,23 @@ class PlanningWorld:
             for _ in range(config.substeps):
                 space_step(space, h)
             flat: list[float] = []
+            get_position = lib.cpBodyGetPosition
             for body in bodies:
-                p = lib.cpBodyGetPosition(body)
+                p = get_position(body)
                 flat += (p.x, p.y)
+            remove_shape = lib.cpSpaceRemoveShape
+            for shape in self._static_shapes:
+                remove_shape(space, shape)
+            lib.cpSpaceRemoveBody(space, self._static)
             return flat
-        finally:  # the static shapes leave for the next space; the rest is freed
+        except BaseException:  # the static shapes and body must not stay in a freed space
             for shape in self._static_shapes:
                 if lib.cpShapeGetSpace(shape) == space:
                     lib.cpSpaceRemoveShape(space, shape)
             if lib.cpBodyGetSpace(self._static) == space:
                 lib.cpSpaceRemoveBody(space, self._static)
+            raise
+        finally:
             lib.cpSpaceFree(space)  # it reads its bodies, not its shapes: free them after it
             for shape in shapes:
                 lib.cpShapeFree(shape)
