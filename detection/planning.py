@@ -24,11 +24,13 @@ log p(y_k | model) = log sum_a P_model(a) p(y_k | a). A move blocked by a wall o
 the same f_k for several a, and the likelihood sums them: nothing is read off a displacement.
 
 Every prediction is the step of a world freshly built at the observed positions
-(`sim.physics.PlanningWorld`): it is a function of o_t, a_t and the move alone, whatever was
-planned before. A seen predator clear of every other body, obstacle and wall by more than any
-step can close (`clear_of_contact`) moves in a straight line, and its f_k(a) is computed as
-Chipmunk integrates that line (`free_moves`), with the same bits; only a world where a seen
-predator may touch something is stepped.
+(`sim.physics.PlanningWorld`): it is a function of o_t, a_t and the moves alone, whatever was
+planned before, so that one world's predictions may be asked in any order, or not at all. (The
+worlds persisted over an episode until Session 13, and Chipmunk's cached contacts carried each
+one's past into its next prediction.) A seen predator clear of every other body, obstacle and
+wall by more than any step can close (`clear_of_contact`) moves in a straight line, and its
+f_k(a) is computed as Chipmunk integrates that line (`free_moves`), with the same bits; only a
+world where a seen predator may touch something is stepped.
 """
 
 from __future__ import annotations
@@ -67,7 +69,8 @@ def seen_in(obs: np.ndarray, config: WorldConfig) -> np.ndarray:
 
 
 class SyncedPlanner:
-    """N worlds' synced planning worlds, five per world (one per move of a seen predator).
+    """N worlds' synced planning worlds: one `PlanningWorld` per world (its obstacles), asked
+once per move of the seen predators, each time afresh.
 
     Args:
         config: the world's constants.

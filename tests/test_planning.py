@@ -6,10 +6,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from detection import planning
 from detection.detectors import EpisodeSignals, make_detector
 from detection.experiment import _move_signals
 from detection.ideal import move_probabilities
-from detection import planning
 from detection.offline import load_offline
 from detection.planning import (
     MoveNoise,

@@ -138,7 +138,8 @@ def test_detectors_of_a_class_stepped_together_get_the_bits_each_gets_alone(mode
             cls.update_steps(together, signals)
             for d, step in zip(alone, signals, strict=True):
                 d.update_step(step)
-            assert cls.beliefs(together).tobytes() == np.array([d.belief() for d in alone]).tobytes()
+            alone_beliefs = np.array([d.belief() for d in alone])
+            assert cls.beliefs(together).tobytes() == alone_beliefs.tobytes()
             assert [d.novel() for d in together] == [d.novel() for d in alone]
 
 
