@@ -175,7 +175,8 @@ class StepDetector(Detector):
     """
 
     _last_choice: tuple[bytes, int] = (b"", -1)
-    """The last belief `_bpr_ei` was asked about (its bytes) and its choice."""
+    """The last belief `_bpr_ei` (or a step form's `choose_steps`) was asked about (its bytes)
+    and its choice."""
 
     def _bpr_ei(self, belief: np.ndarray) -> int:
         """BPR-EI's choice on `belief`, remembered for the last belief: most steps leave it as
@@ -456,9 +457,18 @@ class _StepForm(StepDetector, _BPRFamily):
     # `bpr_pi_choices`), so a world's episode does not depend on the worlds beside it.
     @classmethod
     def choose_steps(cls, detectors: Sequence[StepDetector]) -> list[int]:
-        models = detectors[0].models
-        p = models.performance
-        return bpr_pi_choices(cls.beliefs(detectors), p.mean, p.std, models.u_max).tolist()
+        # Most steps leave a belief as it was (no move seen): its last choice stands.
+        keys = [d._log_belief.tobytes() for d in detectors]
+        asked = [i for i, (d, key) in enumerate(zip(detectors, keys, strict=True))
+                 if d._last_choice[0] != key]
+        if asked:
+            models = detectors[0].models
+            p = models.performance
+            beliefs = cls.beliefs([detectors[i] for i in asked])
+            for i, choice in zip(asked, bpr_pi_choices(beliefs, p.mean, p.std, models.u_max),
+                                 strict=True):
+                detectors[i]._last_choice = (keys[i], int(choice))
+        return [d._last_choice[1] for d in detectors]
 
     @classmethod
     def update_steps(cls, detectors: Sequence[StepDetector],

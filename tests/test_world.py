@@ -239,6 +239,9 @@ def test_a_planning_world_steps_as_a_world_built_afresh_whatever_came_before():
     moved_apart = sum(not np.allclose(np.array(f).reshape(4, 2), p + 0.1 * np.array(t))
                       for f, (p, t) in zip(fresh, cases, strict=True))
     assert moved_apart > 100  # most of these steps have contacts
+    with pytest.raises(ValueError):  # three targets for four bodies: nothing is left behind
+        world.step_from(cases[0][0].reshape(-1).tolist(), cases[0][1][:3])
+    assert world.step_from(cases[0][0].reshape(-1).tolist(), cases[0][1]) == fresh[0]
 
 
 def test_penetration_bounds_and_speed_over_thousands_of_steps(rng):
