@@ -171,7 +171,10 @@ class StepDetector(Detector):
 
     The experiment plays it in worlds of its own: `choose` at the episode's start, then at every
     step `choose_step` (the response that acts now) and, after the step, `update_step`; at the
-    episode's end `update` with the episode's signals (policy: the last response played).
+    episode's end `update` with the episode's signals (policy: the last response played). It
+    asks the detectors of one class (and one `models`) together, through the class methods
+    `choose_steps`, `update_steps` and `beliefs`: by default one by one, and a class of your own
+    may override them to do a step's work for all its worlds at once, with the same results.
     """
 
     _last_choice: tuple[bytes, int] = (b"", -1)
@@ -195,8 +198,6 @@ class StepDetector(Detector):
     def update_step(self, signals: StepSignals) -> None:
         """Update the belief with the signals of the step just played."""
 
-    # The experiment asks all the detectors of one class (and one `models`) at once, so that a
-    # class may do the work of a step for all its worlds together; by default one by one.
     @classmethod
     def choose_steps(cls, detectors: Sequence[StepDetector]) -> list[int]:
         """`choose_step` of each of `detectors` (all of this class), in order."""

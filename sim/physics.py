@@ -114,7 +114,7 @@ class PhysicsWorld:
             space.add(shape)
 
         for a, b in _wall_ends(config):
-            wall = pymunk.Segment(space.static_body, a, b, WALL_THICKNESS)
+            wall = pymunk.Segment(space.static_body, a, b, WALL_RADIUS)
             wall.friction = 0.0
             wall.elasticity = 0.0
             space.add(wall)
@@ -223,13 +223,14 @@ class PhysicsWorld:
         return radii(self.config)
 
 
-WALL_THICKNESS = 1.0
-"""Half the thickness of the walls (m): thick walls whose inner faces lie at +-half_size."""
+WALL_RADIUS = 1.0
+"""The radius of the walls' segments (m): walls 2 m thick whose inner faces lie at
++-half_size."""
 
 
 def _wall_ends(config: WorldConfig) -> tuple[tuple[tuple[float, float], ...], ...]:
     """The four walls' segments, their ends at the centre line of each wall (m)."""
-    h, w = config.half_size, WALL_THICKNESS
+    h, w = config.half_size, WALL_RADIUS
     return (((-h - w, -h - w), (h + w, -h - w)), ((h + w, -h - w), (h + w, h + w)),
             ((h + w, h + w), (-h - w, h + w)), ((-h - w, h + w), (-h - w, -h - w)))
 
@@ -261,7 +262,7 @@ class PlanningWorld:
         self._static = ffi.gc(lib.cpBodyNewStatic(), lib.cpBodyFree)
         shapes = [lib.cpCircleShapeNew(self._static, config.obstacle_radius, (x, y))
                   for x, y in np.asarray(obstacle_positions, dtype=np.float64).tolist()]
-        shapes += [lib.cpSegmentShapeNew(self._static, a, b, WALL_THICKNESS)
+        shapes += [lib.cpSegmentShapeNew(self._static, a, b, WALL_RADIUS)
                    for a, b in _wall_ends(config)]
         self._static_shapes = [ffi.gc(shape, lib.cpShapeFree) for shape in shapes]
 
