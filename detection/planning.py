@@ -79,9 +79,8 @@ once per move of the seen predators, each time afresh.
 
     def __init__(self, config: WorldConfig, obs: np.ndarray) -> None:
         self.config = config
-        obs = np.asarray(obs, dtype=np.float64)
-        self._worlds = [PlanningWorld(config, obstacle_positions(o)) for o in obs]
-        self._obstacles = obstacle_positions(obs)
+        self._obstacles = obstacle_positions(np.asarray(obs, dtype=np.float64))  # (N, 2, 2)
+        self._worlds = [PlanningWorld(config, o) for o in self._obstacles]
         self._parked = np.array([[PARKED + 3.0 * k, PARKED] for k in range(3)])
         self._velocities = (DIRECTIONS * config.predator_speed).tolist()  # per move (m/s)
         step = config.dt * config.predator_speed
