@@ -169,7 +169,8 @@ class Detector(ABC):
 class StepDetector(Detector):
     """A detector that also updates its belief and may switch the response at every step.
 
-    The experiment plays it in worlds of its own: `choose` at the episode's start, then at every
+    The experiment plays it step by step (in the shared world of the response it plays, until
+    it switches: `detection.step_play`): `choose` at the episode's start, then at every
     step `choose_step` (the response that acts now) and, after the step, `update_step`; at the
     episode's end `update` with the episode's signals (policy: the last response played). It
     asks the detectors of one class (and one `models`) together, through the class methods

@@ -6,8 +6,9 @@ on (seed, interval, run, episode) only, so every detector meets the same worlds 
 numbers) and the same schedule. An episode is then fixed by (run, episode, policy played), so
 the detectors of a run that choose the same policy share one played episode: the results are
 those of playing every detector's episode separately, at a fraction of the cost. Step-level
-detectors (`StepDetector`), which may switch the response at any step, play worlds of their
-own (`detection.step_play`) on the same layouts and schedules. With `switch_steps` the
+detectors (`StepDetector`), which may switch the response at any step, follow the shared
+episode of the response they start with and fork it where they switch
+(`detection.step_play`). With `switch_steps` the
 predators switch every so many steps instead, mid-episode too.
 
 Every detector is also measured step by step (`detection.step_metrics`): the belief it holds
@@ -53,7 +54,7 @@ from detection.schedule import default_order, order_indices, schedule, step_sche
 from detection.shards import Shard, ShardStore, auto_shard_runs, plan
 from detection.sighting_models import SightingModels
 from detection.step_metrics import novelty_summary, run_step_measures, step_summary
-from detection.step_play import play_step_episode
+from detection.step_play import first_choices, play_shared_episode
 from learning.agent import Agent
 from learning.cluster import ray_tasks
 from learning.library import Library
@@ -246,8 +247,9 @@ def play_runs(
                                  for d in detector_of]
     stepwise = np.array([isinstance(d, StepDetector) for d in detectors], dtype=bool)
     ep = np.flatnonzero(~stepwise)  # played by episodes, shared between detectors
-    st = np.flatnonzero(stepwise)  # played step by step, each in worlds of its own
+    st = np.flatnonzero(stepwise)  # played step by step, forking the shared worlds to switch
     ep_detectors = [detectors[w] for w in ep]
+    st_detectors = [detectors[w] for w in st]
     ep_detector_of = [detector_of[w] for w in ep]
     ep_run_of = run_of[ep]
     needs = np.array([sorted(DETECTORS[d].needs) for d in ep_detector_of], dtype=object)
@@ -269,34 +271,50 @@ def play_runs(
     bar = tqdm(range(episodes), desc=label, disable=not progress, leave=not part)
     for e in bar:
         true = truth[run_of, e, -1]  # the type that ends the episode (its only one, by default)
+        ep_true = true[ep]
+        for det, tau in zip(ep_detectors, ep_true, strict=True):
+            if type(det) in REFERENCES:  # told the truth: the library's references only
+                det.reveal(int(tau))
         if len(ep):
-            ep_true = true[ep]
-            for det, tau in zip(ep_detectors, ep_true, strict=True):
-                if type(det) in REFERENCES:  # told the truth: the library's references only
-                    det.reveal(int(tau))
             detected_steps[ep, e] = np.array([d.belief().argmax() for d in ep_detectors])[:, None]
             flagged_steps[ep, e] = np.array([d.novel() for d in ep_detectors])[:, None]
-            policies = np.array([checked_policy(det, det.choose()) for det in ep_detectors])
-            # An episode is a function of (run, episode, policy) alone: the layout, the schedule
-            # and the predators' noise come from the run's seeds and the agents are
-            # deterministic. So the detectors of a run that choose the same policy share one
-            # played episode.
-            keys, key_of = np.unique(ep_run_of * n_types + policies, return_inverse=True)
-            key_run, key_policy = keys // n_types, keys % n_types
-            key_wants = {s: np.zeros(len(keys), dtype=bool) for s in wants}
-            for s, rows in wants.items():
-                np.logical_or.at(key_wants[s], key_of, rows)
-            key_fork = np.flatnonzero(key_wants["similarity"])
-            played = play_episodes(VectorPredatorPrey(len(keys), config=library.world), agents,
-                                   key_policy, layout_seeds[key_run, e].tolist(),
+        policies = np.array([checked_policy(det, det.choose()) for det in ep_detectors],
+                            dtype=np.int64)
+        first = first_choices(st_detectors) if len(st) else np.zeros(0, np.int64)
+        # An episode is a function of (run, episode, policy) alone: the layout, the schedule
+        # and the predators' noise come from the run's seeds and the agents are
+        # deterministic. So the detectors of a run that choose the same policy share one
+        # played episode, the step-level ones until they switch (`detection.step_play`).
+        keys, key_of = np.unique(np.concatenate([ep_run_of, run_of[st]]) * n_types
+                                 + np.concatenate([policies, first]), return_inverse=True)
+        ep_key_of, st_key_of = key_of[:len(ep)], key_of[len(ep):]
+        key_run, key_policy = keys // n_types, keys % n_types
+        key_wants = {s: np.zeros(len(keys), dtype=bool) for s in wants}
+        for s, rows in wants.items():
+            np.logical_or.at(key_wants[s], ep_key_of, rows)
+        key_fork = np.flatnonzero(key_wants["similarity"])
+        vec = VectorPredatorPrey(len(keys), config=library.world)
+        key_seeds = layout_seeds[key_run, e].tolist()
+        candidates = None
+        if len(st):
+            shared = play_shared_episode(
+                vec, agents, key_policy, key_seeds, types[key_run, e], st_detectors, st_key_of,
+                first, np.bincount(ep_key_of, minlength=len(keys)) > 0, library, models, rho,
+                fork_worlds=key_fork, planned=np.flatnonzero(key_wants["moves"]
+                                                             | key_wants["ideal"]),
+                names=played_names, keep_synced=bool(observers))
+            played, candidates, episode = shared.played, shared.candidates, shared.step
+        else:
+            played = play_episodes(vec, agents, key_policy, key_seeds,
                                    [played_names[t] for t in types[key_run, e, 0]],
                                    fork_worlds=key_fork,
                                    step_opponents=(None if config.switch_steps is None else
                                                    [[played_names[t] for t in types[r, e]]
                                                     for r in key_run]))
+        if len(ep):
             signals = _signals(played, agents, key_policy, key_wants, key_fork, models, rho,
-                               library)
-            signals = _per_world(signals, key_of, key_fork, wants)
+                               library, candidates)
+            signals = _per_world(signals, ep_key_of, key_fork, wants)
             beliefs = np.empty((len(ep), n_types))
             for w, det in enumerate(ep_detectors):
                 det.update(EpisodeSignals(
@@ -320,17 +338,11 @@ def play_runs(
             if observers:
                 record = EpisodeRecord(interval, e, ep_detector_of, runs.start + ep_run_of,
                                        ep_true, policies,
-                                       beliefs, _select_worlds(played, key_of,
-                                                               wants["similarity"]),
+                                       beliefs, played.select(ep_key_of, wants["similarity"]),
                                        signals, novel=flagged[ep, e])
                 for observer in observers:
                     observer(record)
-            del played, signals  # this episode's worlds, freed by the next line
         if len(st):
-            episode = play_step_episode([detectors[w] for w in st], agents, library, models,
-                                        rho, layout_seeds[run_of[st], e].tolist(),
-                                        types[run_of[st], e], keep_synced=bool(observers),
-                                        names=played_names)
             rewards[st, e] = episode.rewards
             beliefs = np.array([detectors[w].belief() for w in st])
             flagged[st, e] = episode.novel[:, -1]
@@ -350,6 +362,8 @@ def play_runs(
                                        novel=flagged[st, e], step_novel=episode.novel)
                 for observer in observers:
                     observer(record)
+            del episode
+        del vec, played  # this episode's worlds, freed by the next line
         gc.collect()
 
     worlds_axis = (len(config.detectors), len(runs))  # the worlds were (detector, run) pairs
@@ -434,9 +448,12 @@ def _signals(
     models: OfflineModels,
     rho: SightingModels,
     library: Library,
+    candidates: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """The signals of every world's episode that some detector needs (NaN elsewhere; None for
-    the per-world arrays: sightings, library accuracies and move likelihoods)."""
+    the per-world arrays: sightings, library accuracies and move likelihoods); `candidates`,
+    the synced planning world's predictions of the worlds that want moves scored, if the
+    episode's player has them already (`_move_signals`)."""
     n = len(policies)
     signals: dict[str, np.ndarray] = {
         "reward": played.episodic_rewards, "caught": played.caught,
@@ -456,7 +473,7 @@ def _signals(
             signals["planning_prey_positions"] = predicted  # (T, len(similarity_rows), 2)
     rows = np.flatnonzero(wants["library_accuracy"])
     if len(rows):
-        for w, values in zip(rows, library_accuracies(agents, _select_worlds(played, rows)),
+        for w, values in zip(rows, library_accuracies(agents, played.select(rows)),
                              strict=True):
             signals["library_accuracy"][w] = values
     if wants["sightings"].any():
@@ -466,7 +483,7 @@ def _signals(
         l_t = rho.log_likelihoods(owner[mine], features[mine], actions[mine], n)
         for w in np.flatnonzero(wants["sightings"]).tolist():
             signals["sightings"][w] = l_t[w]
-    for signal, values in _move_signals(played, wants, models, library).items():
+    for signal, values in _move_signals(played, wants, models, library, candidates).items():
         for w, v in values.items():
             signals[signal][w] = v[0] if signal.endswith("_none") else v
     return signals
@@ -477,12 +494,14 @@ def _move_signals(
     wants: dict[str, np.ndarray],
     models: OfflineModels,
     library: Library,
+    candidates: np.ndarray | None = None,
 ) -> dict[str, dict[int, np.ndarray | float]]:
     """The move log-likelihoods in the synced planning world, {signal: {world: (n,)}}: under
     every type's move model ("moves", `OfflineModels.move_models`) and every type's scripted
     policy ("ideal"), each for the worlds that want it, with their "none of these" ("moves_none",
     "ideal_none": floats), and how many predator moves the prey saw ("moves_seen": a count for
-    each of those worlds). All score the same planned moves."""
+    each of those worlds). All score the same planned moves: `candidates` (T, M, 3, 5, 2), of
+    those M worlds in order, or `candidate_moves` of their episodes."""
     rows = np.flatnonzero(wants["moves"] | wants["ideal"])
     if not len(rows):
         return {}
@@ -492,7 +511,9 @@ def _move_signals(
                if wants["moves"][rows].any() else None)
     exact = (move_probabilities(obs[:-1], library.names, world)
              if wants["ideal"][rows].any() else None)
-    scored = scored_moves(candidate_moves(obs, actions, world), obs, models.move_noise, world,
+    if candidates is None:
+        candidates = candidate_moves(obs, actions, world)
+    scored = scored_moves(candidates, obs, models.move_noise, world,
                           learned=learned, exact=exact)
     seen = seen_moves(obs, world).sum(axis=(0, 2))
     return {"moves_seen": {int(w): float(seen[m]) for m, w in enumerate(rows)},
@@ -526,19 +547,6 @@ def _per_world(
         forked = np.searchsorted(key_fork, key_of[wants["similarity"]])
         out["planning_prey_positions"] = signals["planning_prey_positions"][:, forked]
     return out
-
-
-def _select_worlds(
-    played: PlayedEpisodes, rows: np.ndarray, forked: np.ndarray | None = None
-) -> PlayedEpisodes:
-    """The episodes of worlds `rows` of `played` (with repeats: as every world saw them, for
-    observers); `forked` marks the selected worlds whose planning world is drawn (their rows of
-    `planning_prey_positions`, in order)."""
-    start_worlds = np.flatnonzero(forked) if forked is not None else np.zeros(0, np.int64)
-    return PlayedEpisodes(played.obs[:, rows], played.actions[:, rows],
-                          played.predator_actions[:, rows], played.rewards[:, rows],
-                          played.collisions[:, rows], played.vision[:, rows],
-                          played.positions[:, rows], None, start_worlds)
 
 
 def check_opponents(library: Library, config: ExperimentConfig) -> None:

@@ -87,11 +87,13 @@ once per move of the seen predators, each time afresh.
         # Two bodies closer than this may touch during the step: two moves and a margin apart.
         self._reach = 2 * config.agent_radius + 2 * max(step, config.dt * config.prey_speed)
 
-    def predict(self, obs: np.ndarray, prey_actions: np.ndarray,
-                next_obs: np.ndarray) -> np.ndarray:
+    def predict(self, obs: np.ndarray, prey_actions: np.ndarray, next_obs: np.ndarray, *,
+                worlds: np.ndarray | None = None) -> np.ndarray:
         """(N, 3, 5, 2) where each predator seen in `obs` (N, 14) would be after each of its
         moves, the prey making `prey_actions` (N,); NaN for the predators not seen, and for
         every predator of a world in which none is seen in both `obs` and `next_obs`.
+        `worlds` (N,) says which of the planner's worlds (their obstacles) each row is in:
+        all, in order, by default.
 
         The other seen predators make the same move in a first pass. Where two seen predators
         may touch each other, or both the prey, during the step, the move of one changes where
@@ -109,12 +111,13 @@ once per move of the seen predators, each time afresh.
         out = np.full((len(obs), N_PREDATORS, N_ACTIONS, 2), np.nan)
         scored = (seen & seen_next).any(axis=1)  # a move of a predator seen twice to score
         place = np.concatenate([obs[:, None, PREY_POSITION].astype(np.float64), predators], axis=1)
-        clear = clear_of_contact(place, self._obstacles, self.config)
+        worlds = np.arange(len(obs)) if worlds is None else np.asarray(worlds)
+        clear = clear_of_contact(place, self._obstacles[worlds], self.config)
         free = scored & (clear | ~seen).all(axis=1)  # every seen predator touches nothing
         out[free] = free_moves(predators[free], self.config)
         for n in np.flatnonzero(scored & ~free).tolist():
-            out[n] = self._plan(self._worlds[n], place[n], prey_targets[n, 0].tolist(), seen[n],
-                                seen_next[n], after[n])
+            out[n] = self._plan(self._worlds[worlds[n]], place[n], prey_targets[n, 0].tolist(),
+                                seen[n], seen_next[n], after[n])
         out[~seen] = np.nan
         return out
 

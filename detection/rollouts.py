@@ -56,6 +56,16 @@ class PlayedEpisodes:
         """(N,) whether any predator touched the prey during the episode."""
         return self.collisions.any(axis=(0, 2))
 
+    def select(self, rows: np.ndarray, forked: np.ndarray | None = None) -> PlayedEpisodes:
+        """The episodes of worlds `rows` (with repeats: as every world saw them, for observers),
+        without the start's fork; `forked` marks the selected worlds whose planning world is
+        drawn (their rows of `planning_prey_positions`, in order)."""
+        start_worlds = np.flatnonzero(forked) if forked is not None else np.zeros(0, np.int64)
+        return PlayedEpisodes(self.obs[:, rows], self.actions[:, rows],
+                              self.predator_actions[:, rows], self.rewards[:, rows],
+                              self.collisions[:, rows], self.vision[:, rows],
+                              self.positions[:, rows], None, start_worlds)
+
 
 def play_episodes(
     vec: VectorPredatorPrey,
@@ -102,37 +112,56 @@ class EpisodeLog:
     plays (by `play_episodes` and by the step-level player, `detection.step_play`).
 
     Args:
-        vec: the worlds, just reset.
+        vec: the worlds, just reset: rows 0..num_envs - 1.
         obs: (N, 14) and vision: (N, 3), what the reset returned.
+        capacity: rows to hold (N by default): worlds forked from these mid-episode take the
+            rows after them (`fork`).
     """
 
-    def __init__(self, vec: VectorPredatorPrey, obs: np.ndarray, vision: np.ndarray) -> None:
+    def __init__(self, vec: VectorPredatorPrey, obs: np.ndarray, vision: np.ndarray,
+                 capacity: int | None = None) -> None:
         steps, n = vec.config.episode_steps, vec.num_envs
-        self.obs = np.empty((steps + 1, n, obs.shape[1]), dtype=np.float32)
-        self.actions = np.empty((steps, n), dtype=np.int64)
+        size = n if capacity is None else capacity
+        self.obs = np.empty((steps + 1, size, obs.shape[1]), dtype=np.float32)
+        self.actions = np.empty((steps, size), dtype=np.int64)
         """The prey's actions: step t's row is written before `step(vec, t)`."""
-        self.predator_actions = np.empty((steps, n, 3), dtype=np.int64)
-        self.rewards = np.empty((steps, n))
-        self.collisions = np.empty((steps, n, 3), dtype=bool)
-        self.vision = np.empty((steps + 1, n, 3), dtype=bool)
-        self.positions = np.empty((steps + 1, n, 6, 2))
-        self.positions[:, :, 4:] = vec.batch.obstacle_positions
-        self.positions[0, :, :4] = vec.batch.agent_positions
-        self.obs[0], self.vision[0] = obs, vision
+        self.predator_actions = np.empty((steps, size, 3), dtype=np.int64)
+        self.rewards = np.empty((steps, size))
+        self.collisions = np.empty((steps, size, 3), dtype=bool)
+        self.vision = np.empty((steps + 1, size, 3), dtype=bool)
+        self.positions = np.empty((steps + 1, size, 6, 2))
+        self.positions[:, :n, 4:] = vec.batch.obstacle_positions
+        self.positions[0, :n, :4] = vec.batch.agent_positions
+        self.obs[0, :n], self.vision[0, :n] = obs, vision
 
-    def step(self, vec: VectorPredatorPrey, t: int) -> dict[str, np.ndarray]:
-        """Step `vec` with the prey's actions of row t, keep what it returns; its info."""
-        obs, reward, _, _, info = vec.step(self.actions[t])
-        self.obs[t + 1], self.rewards[t], self.vision[t + 1] = obs, reward, info["vision"]
-        self.predator_actions[t], self.collisions[t] = info["predator_actions"], info["collisions"]
-        self.positions[t + 1, :, :4] = vec.batch.agent_positions
+    def step(self, vec: VectorPredatorPrey, t: int,
+             rows: slice | np.ndarray = slice(None)) -> dict[str, np.ndarray]:
+        """Step `vec`, the worlds of `rows`, with the prey's actions of step t; keep what it
+        returns; its info."""
+        obs, reward, _, _, info = vec.step(self.actions[t, rows])
+        self.obs[t + 1, rows], self.rewards[t, rows] = obs, reward
+        self.vision[t + 1, rows] = info["vision"]
+        self.predator_actions[t, rows] = info["predator_actions"]
+        self.collisions[t, rows] = info["collisions"]
+        self.positions[t + 1, rows, :4] = vec.batch.agent_positions
         return info
 
+    def fork(self, sources: np.ndarray, rows: np.ndarray, t: int) -> None:
+        """Rows `rows` start as copies of rows `sources` before step t: worlds forked there."""
+        for a in (self.obs, self.vision):
+            a[:t + 1, rows] = a[:t + 1, sources]
+        for a in (self.actions, self.predator_actions, self.rewards, self.collisions):
+            a[:t, rows] = a[:t, sources]
+        self.positions[:t + 1, rows] = self.positions[:t + 1, sources]
+        self.positions[t + 1:, rows, 4:] = self.positions[t + 1:, sources, 4:]
+
     def played(self, start: VectorPredatorPrey | None = None,
-               start_worlds: np.ndarray | None = None) -> PlayedEpisodes:
-        """The episodes, with the fork of their start if there is one."""
-        return PlayedEpisodes(self.obs, self.actions, self.predator_actions, self.rewards,
-                              self.collisions, self.vision, self.positions, start,
+               start_worlds: np.ndarray | None = None, rows: int | None = None) -> PlayedEpisodes:
+        """The episodes of the first `rows` rows (all by default), with the fork of their start
+        if there is one."""
+        arrays = (self.obs, self.actions, self.predator_actions, self.rewards, self.collisions,
+                  self.vision, self.positions)
+        return PlayedEpisodes(*(a[:, :rows] for a in arrays), start,
                               np.zeros(0, np.int64) if start_worlds is None else start_worlds)
 
 

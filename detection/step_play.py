@@ -1,17 +1,29 @@
-"""One episode of step-level detectors (`detection.detectors.StepDetector`), each in its own world.
+"""One episode of a block of runs, step-level detectors (`StepDetector`) following the worlds
+that the episode-level detectors share, and forking them where they switch.
 
-A step-level detector may switch the response at any step, so its episode is its own: it
-cannot share a played episode with the detectors that chose the same policy for the whole
-episode. Every agent of the library reads every world's trajectory at every step (its encoder
-fed the actions really taken), so that any of them can take over mid-episode; the one the
-detector chose acts. After each step the detector gets that step's signals: the seen moves
-scored in the synced planning world (`detection.planning`) under every type's move model
-(`detection.move_models`) or every scripted policy, and Deep BPR+'s models'
-log-probabilities of the moves read off the displacements.
+An episode is a function of (run, episode, the response at every step) alone: the layout, the
+schedule and the predators' noise come from the run's seeds, the agents are deterministic and
+every world's bits are its own whatever the batch. So a step-level detector that starts with
+response pi plays the shared world of (run, pi), as the episode-level detectors that chose pi
+do, and only at the step where it chooses another response does it need a world of its own:
+a fork of the one it was in, taken there (`VectorPredatorPrey.fork`, bit for bit), with every
+agent's memory of it (`learning.agent.Agent.fork`). Detectors in one world that choose alike
+stay together; a world no episode-level detector plays switches in place for one of them.
+
+In every world that a step-level detector plays, every agent of the library reads the
+trajectory at every step (its encoder fed the actions really taken), so that any of them can
+take over mid-episode; the one the world's response names acts. The step's signals are
+computed once per world and given to each detector there (only those it `needs`): the seen
+moves scored in the synced planning world (`detection.planning`) under every type's move
+model (`detection.move_models`) or every scripted policy, and Deep BPR+'s models'
+log-probabilities of the moves read off the displacements. The synced planning world's
+predictions of the shared worlds that episode-level detectors score (`bayes-lab-sync`,
+`ideal-observer`) come from the same step-by-step prediction.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -29,13 +41,17 @@ from sim.vector import VectorPredatorPrey
 
 _STEP_FIELDS = {"moves": "move_log_likelihood", "ideal": "ideal_log_likelihood",
                 "moves_none": "move_none_log_likelihood",
-                "ideal_none": "ideal_none_log_likelihood"}
-"""The `StepSignals` field of each scored-move signal."""
+                "ideal_none": "ideal_none_log_likelihood",
+                "sightings": "sighting_log_probs"}
+"""The `StepSignals` field of each step signal."""
+
+_PLANNED = ("moves", "ideal")
+"""The step signals read off the synced planning world."""
 
 
 @dataclass(frozen=True)
 class StepEpisode:
-    """What the worlds of one step-level episode gave, world-major."""
+    """What one episode gave the step-level detectors, detector-major."""
 
     rewards: np.ndarray
     """(N,) u, summed step after step."""
@@ -48,7 +64,7 @@ class StepEpisode:
     caught: np.ndarray
     """(N,) whether any predator touched the prey."""
     played: PlayedEpisodes
-    """The worlds' episodes as the episode-level path gives them (for observers)."""
+    """Each detector's episode as the episode-level path gives them (for observers)."""
     synced: np.ndarray | None
     """(N, T, 3, 5, 2) where the synced planning world put each seen predator after each of
     its moves (NaN where it did not plan: no move to score, or a detector that reads none);
@@ -57,81 +73,173 @@ class StepEpisode:
     """(N, T) each detector's "none of these" flag after every step's update."""
 
 
-def play_step_episode(
-    detectors: Sequence[StepDetector],
+@dataclass(frozen=True)
+class SharedEpisode:
+    """One episode of K shared worlds and of the step-level detectors that followed them."""
+
+    played: PlayedEpisodes
+    """The K shared worlds' episodes (with the fork of their start, if asked for)."""
+    candidates: np.ndarray
+    """(T, M, 3, 5, 2) the synced planning world's predictions (`SyncedPlanner.predict`) of
+    the shared worlds `planned` at every step."""
+    step: StepEpisode
+
+
+def first_choices(detectors: Sequence[StepDetector]) -> np.ndarray:
+    """(N,) the response each step-level detector starts the episode with: `choose` (its
+    episode-level choice, which starts its episode), then the first step's `choose_steps`."""
+    for d in detectors:
+        checked_policy(d, d.choose())
+    return _choices(detectors, _groups(detectors))
+
+
+def play_shared_episode(
+    vec: VectorPredatorPrey,
     agents: Sequence[Agent],
+    policies: np.ndarray,
+    seeds: Sequence[int],
+    types: np.ndarray,
+    detectors: Sequence[StepDetector],
+    starts: np.ndarray,
+    first: np.ndarray,
+    held: np.ndarray,
     library: Library,
     models: OfflineModels,
     rho: SightingModels,
-    seeds: Sequence[int],
-    types: np.ndarray,
     *,
+    fork_worlds: np.ndarray,
+    planned: np.ndarray,
+    names: Sequence[str],
     keep_synced: bool = False,
-    names: Sequence[str] | None = None,
-) -> StepEpisode:
-    """Play one episode in one world per detector, and update each detector at every step and
-    at the end (`StepDetector`).
+) -> SharedEpisode:
+    """Play one episode in the K worlds of `vec` and in the forks the step-level detectors
+    take; update each step-level detector at every step and at the end.
 
     Args:
-        seeds: (N,) the worlds' layout seeds.
-        types: (N, T) the predators' policy (index into `names`) at every step.
-        names: the opponents `types` index: the library's types, then any it does not hold
-            (`library.names` by default).
+        vec: K worlds (reset here with `seeds` and the predators of `types`' first column).
+        agents: one agent per library policy.
+        policies: (K,) the response each world starts with (`agents` index).
+        seeds: (K,) the worlds' layout seeds.
+        types: (K, T) the predators' policy (index into `names`) at every step.
+        detectors: the N step-level detectors, each started by `first_choices`.
+        starts: (N,) the world each starts in, and first (N,) its first choice: the response
+            of that world.
+        held: (K,) the worlds that episode-level detectors play: their response never changes.
+        fork_worlds: these worlds are also forked at the start (env_p, as `play_episodes`).
+        planned: the worlds whose synced planning episode-level detectors read (`candidates`).
+        names: the opponents `types` index: the library's types, then any it does not hold.
         keep_synced: keep the synced planning world's predictions (for a recording).
     """
     world = library.world
-    names = library.names if names is None else names
-    n, steps = types.shape
-    vec = VectorPredatorPrey(n, config=world)
-    obs, info = vec.reset(seed=list(seeds), options={"opponent": [names[k] for k in types[:, 0]]})
-    vision = info["vision"]
-    for agent in agents:
-        agent.reset(n)
-    wants = {s: np.array([s in d.needs for d in detectors]) for s in ("moves", "ideal",
-                                                                        "sightings")}
-    planned = np.flatnonzero(wants["moves"] | wants["ideal"])
-    planner = SyncedPlanner(world, obs[planned]) if len(planned) else None
-    rows = np.arange(n)
-    policies = np.empty((n, steps), dtype=np.int64)
+    k, steps = types.shape
+    n = len(detectors)
+    obs, info = vec.reset(seed=list(seeds), options={"opponent": [names[x] for x in types[:, 0]]})
+    start = vec.fork(fork_worlds) if len(fork_worlds) else None
+    log = EpisodeLog(vec, obs, info["vision"], capacity=k + n)  # each detector forks once at most
+    # Row i of the log is world i: the K shared ones, then the forks in the order taken.
+    segments: list[tuple[VectorPredatorPrey, np.ndarray]] = [(vec, np.arange(k))]
+    row_policy = np.concatenate([policies, np.zeros(n, dtype=np.int64)])
+    row_types = np.concatenate([types, np.zeros((n, steps), dtype=types.dtype)])
+    planner_world = np.concatenate([np.arange(k), np.zeros(n, dtype=np.int64)])
+    held = np.concatenate([held, np.zeros(n, dtype=bool)])  # a fork is held by no one
+    rows = k
+    row_of = np.asarray(starts, dtype=np.int64).copy()
+    # Every agent reads the worlds that step-level detectors play (`tracked`, in the order of
+    # `trackers`' rows); the others are read by the agent that acts there only.
+    tracked = list(np.unique(row_of).tolist())
+    untracked = np.setdiff1d(np.arange(k), tracked)
+    groups_by_policy = [(j, untracked[policies[untracked] == j]) for j in range(len(agents))]
+    groups_by_policy = [(j, r) for j, r in groups_by_policy if len(r)]
+    for j, r in groups_by_policy:
+        agents[j].reset(len(r))
+    trackers = [copy.copy(a) for a in agents]  # the same networks, a memory of their own
+    for tracker in trackers:
+        tracker.reset(len(tracked))
+    needs = [{s: s in d.needs for s in ("moves", "ideal", "sightings")} for d in detectors]
+    plans = np.array([nd["moves"] or nd["ideal"] for nd in needs], dtype=bool)
+    planner = SyncedPlanner(world, obs) if plans.any() or len(planned) else None
+    ep_candidates = np.full((steps, len(planned), 3, 5, 2), np.nan)
+
+    chosen = np.zeros((n, steps), dtype=np.int64)
     beliefs = np.empty((n, steps, len(library.names)))
     novel = np.zeros((n, steps), dtype=bool)
-    log = EpisodeLog(vec, obs, vision)
     synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
-    for d in detectors:
-        checked_policy(d, d.choose())
-    groups = _groups(detectors)
+    det_groups = _groups(detectors)
     for t in range(steps):
-        if t and (types[:, t] != types[:, t - 1]).any():
-            vec.switch_opponents([names[k] for k in types[:, t]])
-        for cls, members in groups:
-            chosen = cls.choose_steps([detectors[w] for w in members])
-            policies[members, t] = [checked_policy(detectors[w], c)
-                                    for w, c in zip(members, chosen, strict=True)]
-        actions = np.stack([agent.act(obs) for agent in agents])[policies[:, t], rows]
-        for agent in agents:
-            agent.took(actions)
-        log.actions[t] = actions
-        info = log.step(vec, t)
-        next_obs = log.obs[t + 1]
-        step, predicted = _step_signals(planner, planned, obs, actions, next_obs, vision,
-                                        info["vision"], wants, models, rho, library)
-        if synced is not None:
-            synced[planned, t] = predicted
-        signals = [StepSignals(t, int(policies[w, t]), float(log.rewards[t, w]),
-                               **{k: v[w] for k, v in step.items()}) for w in range(n)]
-        for cls, members in groups:
+        choice = first if t == 0 else _choices(detectors, det_groups)
+        chosen[:, t] = choice
+        # Forks: detectors whose choice is not their world's response leave it.
+        forks: list[tuple[int, int]] = []  # (source row, new row)
+        for row in np.unique(row_of[choice != row_policy[row_of]]).tolist():
+            members = np.flatnonzero(row_of == row)
+            wanted = choice[members]
+            if not held[row] and not (wanted == row_policy[row]).any():
+                row_policy[row] = wanted[0]  # one of them takes the world over
+            for q in np.unique(wanted[wanted != row_policy[row]]).tolist():
+                row_of[members[wanted == q]] = rows
+                row_policy[rows], row_types[rows] = q, row_types[row]
+                planner_world[rows] = planner_world[row]
+                forks.append((row, rows))
+                rows += 1
+        if forks:
+            sources = np.array([s for s, _ in forks])
+            new = np.array([r for _, r in forks])
+            log.fork(sources, new, t)
+            position = {r: i for i, r in enumerate(tracked)}
+            for tracker in trackers:
+                tracker.fork(np.array([position[s] for s in sources.tolist()]))
+            tracked.extend(new.tolist())
+            for seg_vec, seg_rows in list(segments):
+                inside = np.isin(sources, seg_rows)
+                if inside.any():
+                    local = np.searchsorted(seg_rows, sources[inside])
+                    segments.append((seg_vec.fork(local), new[inside]))
+        obs_t = log.obs[t, :rows]
+        actions = log.actions[t, :rows]
+        for j, r in groups_by_policy:
+            actions[r] = agents[j].act(obs_t[r])
+        track = np.array(tracked)
+        every = np.stack([tracker.act(obs_t[track]) for tracker in trackers])
+        actions[track] = every[row_policy[track], np.arange(len(track))]
+        for tracker in trackers:
+            tracker.took(actions[track])
+        for seg_vec, seg_rows in segments:
+            if t and (row_types[seg_rows, t] != row_types[seg_rows, t - 1]).any():
+                seg_vec.switch_opponents([names[x] for x in row_types[seg_rows, t]])
+            log.step(seg_vec, t, seg_rows)
+        # The synced planning world, once per world: the followed worlds whose detectors plan,
+        # and the shared worlds the episode-level detectors score.
+        plan_rows = np.union1d(row_of[plans], planned).astype(np.int64)
+        candidates = np.full((len(plan_rows), 3, 5, 2), np.nan)
+        if planner is not None:
+            candidates = planner.predict(log.obs[t, plan_rows], actions[plan_rows],
+                                         log.obs[t + 1, plan_rows],
+                                         worlds=planner_world[plan_rows])
+            ep_candidates[t] = candidates[np.searchsorted(plan_rows, planned)]
+        followed = np.unique(row_of)
+        step = _step_signals(followed, row_of, needs, plan_rows, candidates, log, t, models,
+                             rho, library)
+        at = np.searchsorted(followed, row_of)
+        signals = [StepSignals(t, int(choice[w]), float(log.rewards[t, row_of[w]]),
+                               **{_STEP_FIELDS[s]: v[at[w]] for s, v in step.items()
+                                  if needs[w][s.removesuffix("_none")]})
+                   for w in range(n)]
+        for cls, members in det_groups:
             group = [detectors[w] for w in members]
             cls.update_steps(group, [signals[w] for w in members])
             beliefs[members, t] = cls.beliefs(group)
             novel[members, t] = [d.novel() for d in group]
-        obs, vision = next_obs, info["vision"]
-    played = log.played()
+        if synced is not None:
+            synced[plans, t] = candidates[np.searchsorted(plan_rows, row_of[plans])]
+    played = log.played(rows=rows)
     u, caught = played.episodic_rewards, played.caught
     for w, d in enumerate(detectors):
-        d.update(EpisodeSignals(policy=int(policies[w, -1]), reward=float(u[w]),
-                                caught=bool(caught[w])))
-    return StepEpisode(u, beliefs.argmax(axis=2), policies, beliefs, caught, played, synced,
-                       novel)
+        d.update(EpisodeSignals(policy=int(chosen[w, -1]), reward=float(u[row_of[w]]),
+                                caught=bool(caught[row_of[w]])))
+    shared = log.played(start, np.asarray(fork_worlds, dtype=np.int64), rows=k)
+    mine = StepEpisode(u[row_of], beliefs.argmax(axis=2), chosen, beliefs, caught[row_of],
+                       played.select(row_of), synced, novel)
+    return SharedEpisode(shared, ep_candidates, mine)
 
 
 def _groups(detectors: Sequence[StepDetector]) -> list[tuple[type[StepDetector], list[int]]]:
@@ -143,47 +251,63 @@ def _groups(detectors: Sequence[StepDetector]) -> list[tuple[type[StepDetector],
     return [(cls, rows) for (cls, _), rows in groups.items()]
 
 
+def _choices(detectors: Sequence[StepDetector],
+             groups: list[tuple[type[StepDetector], list[int]]]) -> np.ndarray:
+    """(N,) every detector's `choose_steps`, checked."""
+    out = np.empty(len(detectors), dtype=np.int64)
+    for cls, members in groups:
+        chosen = cls.choose_steps([detectors[w] for w in members])
+        out[members] = [checked_policy(detectors[w], c)
+                        for w, c in zip(members, chosen, strict=True)]
+    return out
+
+
 def _step_signals(
-    planner: SyncedPlanner | None,
-    planned: np.ndarray,
-    obs: np.ndarray,
-    actions: np.ndarray,
-    next_obs: np.ndarray,
-    vision: np.ndarray,
-    next_vision: np.ndarray,
-    wants: dict[str, np.ndarray],
+    followed: np.ndarray,
+    row_of: np.ndarray,
+    needs: Sequence[dict[str, bool]],
+    plan_rows: np.ndarray,
+    candidates: np.ndarray,
+    log: EpisodeLog,
+    t: int,
     models: OfflineModels,
     rho: SightingModels,
     library: Library,
-) -> tuple[dict[str, list], np.ndarray]:
-    """{StepSignals field: one value per world} of the signals some world wants (None where
-    its detector does not), and the synced planning world's (M, 3, 5, 2) predictions of the
-    M `planned` worlds."""
-    n = len(obs)
+) -> dict[str, list]:
+    """{step signal: one value per world of `followed`} of the signals that some detector in
+    that world needs (None where none does); `candidates` are the planning world's
+    predictions of the worlds `plan_rows`."""
     world = library.world
+    wants = {s: np.zeros(len(followed), dtype=bool) for s in ("moves", "ideal", "sightings")}
+    at = np.searchsorted(followed, row_of)
+    for w, nd in enumerate(needs):
+        for s, needed in nd.items():
+            wants[s][at[w]] |= needed
+    obs, next_obs = log.obs[t, followed], log.obs[t + 1, followed]
     out: dict[str, list] = {}
-    candidates = np.full((1, len(planned), 3, 5, 2), np.nan)
-    if planner is not None:
-        pair = np.stack([obs[planned], next_obs[planned]])
-        candidates = planner.predict(obs[planned], actions[planned], next_obs[planned])[None]
-        learned = (models.move_models.move_probabilities(obs[planned])[:, None]
+    planning = np.flatnonzero(wants["moves"] | wants["ideal"])
+    if len(planning):
+        rows = followed[planning]
+        pair = np.stack([obs[planning], next_obs[planning]])
+        learned = (models.move_models.move_probabilities(obs[planning])[:, None]
                    if wants["moves"].any() else None)
-        exact = (move_probabilities(obs[planned], library.names, world)[:, None]
+        exact = (move_probabilities(obs[planning], library.names, world)[:, None]
                  if wants["ideal"].any() else None)
-        scored = scored_moves(candidates, pair, models.move_noise, world, learned=learned,
-                              exact=exact)
+        scored = scored_moves(candidates[np.searchsorted(plan_rows, rows)][None], pair,
+                              models.move_noise, world, learned=learned, exact=exact)
         for signal, values in scored.items():
             none = signal.endswith("_none")  # one float: "none of these"
-            column = [None] * n
-            for m, w in enumerate(planned.tolist()):
-                if wants[signal.removesuffix("_none")][w]:
-                    column[w] = float(values[0, 0, m]) if none else values[:, 0, m]
-            out[_STEP_FIELDS[signal]] = column
+            column: list = [None] * len(followed)
+            for m, f in enumerate(planning.tolist()):
+                if wants[signal.removesuffix("_none")][f]:
+                    column[f] = float(values[0, 0, m]) if none else values[:, 0, m]
+            out[signal] = column
     if wants["sightings"].any():
         owner, features, moves = sightings_in(np.stack([obs, next_obs]),
-                                              np.stack([vision, next_vision]),
+                                              np.stack([log.vision[t, followed],
+                                                        log.vision[t + 1, followed]]),
                                               world.predator_speed * world.dt)
         logp = rho.log_probs(features)[:, np.arange(len(moves)), moves].T  # (M, n_tau)
-        out["sighting_log_probs"] = [logp[owner == w] if wants["sightings"][w] else None
-                                     for w in range(n)]
-    return out, candidates[0]
+        out["sightings"] = [logp[owner == f] if wants["sightings"][f] else None
+                            for f in range(len(followed))]
+    return out

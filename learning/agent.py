@@ -162,6 +162,16 @@ class Agent:
         mid-episode with a memory of what the prey really did."""
         self._prev = torch.as_tensor(np.asarray(actions, dtype=np.int64))
 
+    def fork(self, worlds: np.ndarray) -> None:
+        """Add copies of `worlds` after the current ones, as if they had been played there
+        from the start (their encoder memory and previous action, bit for bit): worlds forked
+        mid-episode from them go on with an agent that remembers their past."""
+        if self._state is None or self._prev is None:
+            raise RuntimeError("call reset(n_worlds) before fork()")
+        rows = torch.as_tensor(np.asarray(worlds, dtype=np.int64))
+        self._state = torch.cat([self._state, self._state[:, rows]], dim=1)
+        self._prev = torch.cat([self._prev, self._prev[rows]])
+
     @torch.no_grad()
     def reconstruct(self, prey_obs: np.ndarray, prey_actions: np.ndarray) -> Reconstruction:
         """Reconstruct the predators' actions and observations over a whole episode.

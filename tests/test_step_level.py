@@ -16,7 +16,7 @@ from detection.detectors import (
     StepSignals,
     make_detector,
 )
-from detection.experiment import ExperimentConfig, run_experiment
+from detection.experiment import MEASURES, ExperimentConfig, play_runs, run_experiment
 from detection.move_models import MoveModels
 from detection.planning import MoveNoise
 from detection.report import table1
@@ -199,3 +199,40 @@ def test_predators_switching_every_k_steps(untrained_library):
     assert a["steps"]["150 steps"]["oracle"]["switch_latency"]["switches"] == 2 * 1
     assert "switch every 150 steps" in table1(a)
     assert "switch every 150 steps, in a seeded draw" in table1(a)
+
+
+@pytest.mark.parametrize("switch_steps", [None, 150])
+def test_step_level_detectors_that_follow_shared_worlds_and_fork_them_get_their_bits_alone(
+        untrained_library, switch_steps):
+    """A step-level detector follows the world that others of its run play while it chooses
+    as they do, and forks it where it switches: each detector's measures are those it gets
+    played alone, and the episode-level ones' are as without it."""
+    lib, _ = untrained_library
+    runs = range(3)
+    config = ExperimentConfig(runs=3, episodes=4, seed=5, intervals=(2,),
+                              switch_steps=switch_steps,
+                              detectors=("bayes-lab-sync", "bpr-plus", *STEP_LEVEL))
+    interval = switch_steps or 2
+    together = play_runs(lib, config, interval, runs, progress=False)
+    for i, d in enumerate(config.detectors):
+        alone = play_runs(lib, replace(config, detectors=(d,)), interval, runs, progress=False)
+        for m in MEASURES:
+            assert np.array_equal(together[m][i], alone[m][0]), (d, m)
+    # Some step-level detectors did switch mid-episode, so forks were taken.
+    step_rows = [config.detectors.index(d) for d in STEP_LEVEL]
+    right = together["right_policy"][step_rows]
+    assert ((right > 0) & (right < 1)).any()
+
+
+def test_a_forked_agent_acts_as_the_world_it_was_forked_from(untrained_library):
+    lib, _ = untrained_library
+    agent = lib[lib.names[0]].agent()
+    rng = np.random.default_rng(0)
+    obs = rng.normal(size=(6, 3, 14)).astype(np.float32)
+    agent.reset(3)
+    agent.act(obs[0])
+    agent.took(np.array([4, 0, 2]))
+    agent.fork(np.array([2, 0]))  # worlds 3 and 4 are copies of worlds 2 and 0
+    for t in range(1, 6):
+        actions = agent.act(np.concatenate([obs[t], obs[t][[2, 0]]]))
+        assert np.array_equal(actions[3:], actions[[2, 0]])
