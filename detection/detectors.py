@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -179,17 +179,27 @@ class StepDetector(Detector):
     """
 
     _last_choice: tuple[bytes, int] = (b"", -1)
-    """The last belief `_bpr_ei` (or a step form's `choose_steps`) was asked about (its bytes)
-    and its choice."""
+    """The state (its bytes) that `_bpr_ei_rows` last chose on for this detector, and its
+    choice."""
 
-    def _bpr_ei(self, belief: np.ndarray) -> int:
-        """BPR-EI's choice on `belief`, remembered for the last belief: most steps leave it as
-        it was, and the integral is the costliest thing a step does."""
-        key = belief.tobytes()
-        if self._last_choice[0] != key:
-            p = self.models.performance
-            self._last_choice = (key, bpr_pi(belief, p.mean, p.std, self.models.u_max)[0])
-        return self._last_choice[1]
+    @staticmethod
+    def _bpr_ei_rows(detectors: Sequence[StepDetector], states: Sequence[np.ndarray],
+                     beliefs: Callable[[list[int]], np.ndarray]) -> list[int]:
+        """BPR-EI's choice for each of `detectors` (one class, one `models`): the one it last
+        made where its state (`states`: what its belief is a function of) is as it was then,
+        since most steps leave a belief as it was and the integral is the costliest thing a
+        step does; else `bpr_pi_choices` on the rows `beliefs(asked)` gives, each with the
+        bits `bpr_pi` gives it alone."""
+        keys = [s.tobytes() for s in states]
+        asked = [i for i, (d, key) in enumerate(zip(detectors, keys, strict=True))
+                 if d._last_choice[0] != key]
+        if asked:
+            models = detectors[0].models
+            p = models.performance
+            for i, choice in zip(asked, bpr_pi_choices(beliefs(asked), p.mean, p.std,
+                                                       models.u_max), strict=True):
+                detectors[i]._last_choice = (keys[i], int(choice))
+        return [d._last_choice[1] for d in detectors]
 
     @abstractmethod
     def choose_step(self) -> int:
@@ -459,18 +469,8 @@ class _StepForm(StepDetector, _BPRFamily):
     # `bpr_pi_choices`), so a world's episode does not depend on the worlds beside it.
     @classmethod
     def choose_steps(cls, detectors: Sequence[StepDetector]) -> list[int]:
-        # Most steps leave a belief as it was (no move seen): its last choice stands.
-        keys = [d._log_belief.tobytes() for d in detectors]
-        asked = [i for i, (d, key) in enumerate(zip(detectors, keys, strict=True))
-                 if d._last_choice[0] != key]
-        if asked:
-            models = detectors[0].models
-            p = models.performance
-            beliefs = cls.beliefs([detectors[i] for i in asked])
-            for i, choice in zip(asked, bpr_pi_choices(beliefs, p.mean, p.std, models.u_max),
-                                 strict=True):
-                detectors[i]._last_choice = (keys[i], int(choice))
-        return [d._last_choice[1] for d in detectors]
+        return cls._bpr_ei_rows(detectors, [d._log_belief for d in detectors],
+                                lambda asked: cls.beliefs([detectors[i] for i in asked]))
 
     @classmethod
     def update_steps(cls, detectors: Sequence[StepDetector],
@@ -555,7 +555,13 @@ class BayesOKR(StepDetector, _BPRFamily):
         return self.choose_step()  # `reset` or the last `update` started the episode
 
     def choose_step(self) -> int:
-        return self._bpr_ei(self._zeta)
+        return type(self).choose_steps([self])[0]
+
+    @classmethod
+    def choose_steps(cls, detectors: Sequence[StepDetector]) -> list[int]:
+        zetas = [d._zeta for d in detectors]
+        return cls._bpr_ei_rows(detectors, zetas, lambda asked: np.array([zetas[i]
+                                                                          for i in asked]))
 
     def update_step(self, signals: StepSignals) -> None:
         if signals.sighting_log_probs is None:

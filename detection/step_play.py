@@ -10,9 +10,10 @@ a fork of the one it was in, taken there (`VectorPredatorPrey.fork`, bit for bit
 agent's memory of it (`learning.agent.Agent.fork`). Detectors in one world that choose alike
 stay together; a world no episode-level detector plays switches in place for one of them.
 
-In every world that a step-level detector plays, every agent of the library reads the
-trajectory at every step (its encoder fed the actions really taken), so that any of them can
-take over mid-episode; the one the world's response names acts. The step's signals are
+Every agent of the library reads every world's trajectory at every step (its encoder fed the
+actions really taken), so that any of them can take over mid-episode; the one the world's
+response names acts (in the worlds that only episode-level detectors play, too: one call per
+agent and step costs less than one per agent and group of worlds). The step's signals are
 computed once per world and given to each detector there (only those it `needs`): the seen
 moves scored in the synced planning world (`detection.planning`) under every type's move
 model (`detection.move_models`) or every scripted policy, and Deep BPR+'s models'
@@ -23,7 +24,6 @@ predictions of the shared worlds that episode-level detectors score (`bayes-lab-
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -144,17 +144,8 @@ def play_shared_episode(
     held = np.concatenate([held, np.zeros(n, dtype=bool)])  # a fork is held by no one
     rows = k
     row_of = np.asarray(starts, dtype=np.int64).copy()
-    # Every agent reads the worlds that step-level detectors play (`tracked`, in the order of
-    # `trackers`' rows); the others are read by the agent that acts there only.
-    tracked = list(np.unique(row_of).tolist())
-    untracked = np.setdiff1d(np.arange(k), tracked)
-    groups_by_policy = [(j, untracked[policies[untracked] == j]) for j in range(len(agents))]
-    groups_by_policy = [(j, r) for j, r in groups_by_policy if len(r)]
-    for j, r in groups_by_policy:
-        agents[j].reset(len(r))
-    trackers = [copy.copy(a) for a in agents]  # the same networks, a memory of their own
-    for tracker in trackers:
-        tracker.reset(len(tracked))
+    for agent in agents:  # every agent reads every world, row i of the log
+        agent.reset(k)
     needs = [{s: s in d.needs for s in ("moves", "ideal", "sightings")} for d in detectors]
     plans = np.array([nd["moves"] or nd["ideal"] for nd in needs], dtype=bool)
     planner = SyncedPlanner(world, obs) if plans.any() or len(planned) else None
@@ -185,24 +176,18 @@ def play_shared_episode(
             sources = np.array([s for s, _ in forks])
             new = np.array([r for _, r in forks])
             log.fork(sources, new, t)
-            position = {r: i for i, r in enumerate(tracked)}
-            for tracker in trackers:
-                tracker.fork(np.array([position[s] for s in sources.tolist()]))
-            tracked.extend(new.tolist())
+            for agent in agents:
+                agent.fork(sources)
             for seg_vec, seg_rows in list(segments):
                 inside = np.isin(sources, seg_rows)
                 if inside.any():
                     local = np.searchsorted(seg_rows, sources[inside])
                     segments.append((seg_vec.fork(local), new[inside]))
-        obs_t = log.obs[t, :rows]
-        actions = log.actions[t, :rows]
-        for j, r in groups_by_policy:
-            actions[r] = agents[j].act(obs_t[r])
-        track = np.array(tracked)
-        every = np.stack([tracker.act(obs_t[track]) for tracker in trackers])
-        actions[track] = every[row_policy[track], np.arange(len(track))]
-        for tracker in trackers:
-            tracker.took(actions[track])
+        every = np.stack([agent.act(log.obs[t, :rows]) for agent in agents])
+        actions = every[row_policy[:rows], np.arange(rows)]
+        log.actions[t, :rows] = actions
+        for agent in agents:
+            agent.took(actions)
         for seg_vec, seg_rows in segments:
             if t and (row_types[seg_rows, t] != row_types[seg_rows, t - 1]).any():
                 seg_vec.switch_opponents([names[x] for x in row_types[seg_rows, t]])
