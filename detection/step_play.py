@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import groupby
 
 import numpy as np
 
@@ -45,7 +46,6 @@ _STEP_FIELDS = {"moves": "move_log_likelihood", "ideal": "ideal_log_likelihood",
                 "sightings": "sighting_log_probs"}
 """The `StepSignals` field of each step signal."""
 
-_PLANNED = ("moves", "ideal")
 """The step signals read off the synced planning world."""
 
 
@@ -136,8 +136,9 @@ def play_shared_episode(
     obs, info = vec.reset(seed=list(seeds), options={"opponent": [names[x] for x in types[:, 0]]})
     start = vec.fork(fork_worlds) if len(fork_worlds) else None
     log = EpisodeLog(vec, obs, info["vision"], capacity=k + n)  # each detector forks once at most
-    # Row i of the log is world i: the K shared ones, then the forks in the order taken.
-    segments: list[tuple[VectorPredatorPrey, np.ndarray]] = [(vec, np.arange(k))]
+    # Row i of the log is world i: the K shared ones (`vec`), then the forks in the order
+    # taken (`forked`, row k + j its world j).
+    forked: VectorPredatorPrey | None = None
     row_policy = np.concatenate([policies, np.zeros(n, dtype=np.int64)])
     row_types = np.concatenate([types, np.zeros((n, steps), dtype=types.dtype)])
     planner_world = np.concatenate([np.arange(k), np.zeros(n, dtype=np.int64)])
@@ -146,8 +147,11 @@ def play_shared_episode(
     row_of = np.asarray(starts, dtype=np.int64).copy()
     for agent in agents:  # every agent reads every world, row i of the log
         agent.reset(k)
-    needs = [{s: s in d.needs for s in ("moves", "ideal", "sightings")} for d in detectors]
-    plans = np.array([nd["moves"] or nd["ideal"] for nd in needs], dtype=bool)
+    need = {s: np.array([s in d.needs for d in detectors]) for s in ("moves", "ideal",
+                                                                      "sightings")}
+    plans = need["moves"] | need["ideal"]
+    fields = [[(field, s) for s, field in _STEP_FIELDS.items()
+               if s.removesuffix("_none") in d.needs] for d in detectors]  # only what it needs
     planner = SyncedPlanner(world, obs) if plans.any() or len(planned) else None
     ep_candidates = np.full((steps, len(planned), 3, 5, 2), np.nan)
 
@@ -178,20 +182,24 @@ def play_shared_episode(
             log.fork(sources, new, t)
             for agent in agents:
                 agent.fork(sources)
-            for seg_vec, seg_rows in list(segments):
-                inside = np.isin(sources, seg_rows)
-                if inside.any():
-                    local = np.searchsorted(seg_rows, sources[inside])
-                    segments.append((seg_vec.fork(local), new[inside]))
+            for is_fork, run in groupby(sources.tolist(), key=lambda r: r >= k):
+                origin = forked if is_fork else vec
+                local = [r - k if is_fork else r for r in run]
+                if forked is None:
+                    forked = origin.fork(local)
+                else:
+                    forked.append_forks(origin, local)
         every = np.stack([agent.act(log.obs[t, :rows]) for agent in agents])
         actions = every[row_policy[:rows], np.arange(rows)]
         log.actions[t, :rows] = actions
         for agent in agents:
             agent.took(actions)
-        for seg_vec, seg_rows in segments:
-            if t and (row_types[seg_rows, t] != row_types[seg_rows, t - 1]).any():
-                seg_vec.switch_opponents([names[x] for x in row_types[seg_rows, t]])
-            log.step(seg_vec, t, seg_rows)
+        for part, part_rows in ((vec, np.arange(k)), (forked, np.arange(k, rows))):
+            if part is None:
+                continue
+            if t and (row_types[part_rows, t] != row_types[part_rows, t - 1]).any():
+                part.switch_opponents([names[x] for x in row_types[part_rows, t]])
+            log.step(part, t, part_rows)
         # The synced planning world, once per world: the followed worlds whose detectors plan,
         # and the shared worlds the episode-level detectors score.
         plan_rows = np.union1d(row_of[plans], planned).astype(np.int64)
@@ -202,13 +210,16 @@ def play_shared_episode(
                                          worlds=planner_world[plan_rows])
             ep_candidates[t] = candidates[np.searchsorted(plan_rows, planned)]
         followed = np.unique(row_of)
-        step = _step_signals(followed, row_of, needs, plan_rows, candidates, log, t, models,
-                             rho, library)
         at = np.searchsorted(followed, row_of)
-        signals = [StepSignals(t, int(choice[w]), float(log.rewards[t, row_of[w]]),
-                               **{_STEP_FIELDS[s]: v[at[w]] for s, v in step.items()
-                                  if needs[w][s.removesuffix("_none")]})
-                   for w in range(n)]
+        wants = {s: np.zeros(len(followed), dtype=bool) for s in need}
+        for s, rows_needing in need.items():
+            np.logical_or.at(wants[s], at, rows_needing)
+        step = _step_signals(followed, wants, plan_rows, candidates, log, t, models, rho,
+                             library)
+        rewards = log.rewards[t, row_of].tolist()
+        signals = [StepSignals(t, c, u, **{f: step[s][a] for f, s in given})
+                   for c, u, a, given in zip(choice.tolist(), rewards, at.tolist(), fields,
+                                             strict=True)]
         for cls, members in det_groups:
             group = [detectors[w] for w in members]
             cls.update_steps(group, [signals[w] for w in members])
@@ -249,8 +260,7 @@ def _choices(detectors: Sequence[StepDetector],
 
 def _step_signals(
     followed: np.ndarray,
-    row_of: np.ndarray,
-    needs: Sequence[dict[str, bool]],
+    wants: dict[str, np.ndarray],
     plan_rows: np.ndarray,
     candidates: np.ndarray,
     log: EpisodeLog,
@@ -260,32 +270,27 @@ def _step_signals(
     library: Library,
 ) -> dict[str, list]:
     """{step signal: one value per world of `followed`} of the signals that some detector in
-    that world needs (None where none does); `candidates` are the planning world's
+    that world `wants` (None where none does); `candidates` are the planning world's
     predictions of the worlds `plan_rows`."""
     world = library.world
-    wants = {s: np.zeros(len(followed), dtype=bool) for s in ("moves", "ideal", "sightings")}
-    at = np.searchsorted(followed, row_of)
-    for w, nd in enumerate(needs):
-        for s, needed in nd.items():
-            wants[s][at[w]] |= needed
     obs, next_obs = log.obs[t, followed], log.obs[t + 1, followed]
     out: dict[str, list] = {}
     planning = np.flatnonzero(wants["moves"] | wants["ideal"])
     if len(planning):
-        rows = followed[planning]
         pair = np.stack([obs[planning], next_obs[planning]])
         learned = (models.move_models.move_probabilities(obs[planning])[:, None]
                    if wants["moves"].any() else None)
         exact = (move_probabilities(obs[planning], library.names, world)[:, None]
                  if wants["ideal"].any() else None)
-        scored = scored_moves(candidates[np.searchsorted(plan_rows, rows)][None], pair,
-                              models.move_noise, world, learned=learned, exact=exact)
+        scored = scored_moves(candidates[np.searchsorted(plan_rows, followed[planning])][None],
+                              pair, models.move_noise, world, learned=learned, exact=exact)
         for signal, values in scored.items():
-            none = signal.endswith("_none")  # one float: "none of these"
+            # "none of these" is one float a world, the types' likelihoods (n_tau,)
+            per_world = (values[0, 0].tolist() if signal.endswith("_none")
+                         else list(values[:, 0].T))
             column: list = [None] * len(followed)
             for m, f in enumerate(planning.tolist()):
-                if wants[signal.removesuffix("_none")][f]:
-                    column[f] = float(values[0, 0, m]) if none else values[:, 0, m]
+                column[f] = per_world[m]
             out[signal] = column
     if wants["sightings"].any():
         owner, features, moves = sightings_in(np.stack([obs, next_obs]),
@@ -293,6 +298,6 @@ def _step_signals(
                                                         log.vision[t + 1, followed]]),
                                               world.predator_speed * world.dt)
         logp = rho.log_probs(features)[:, np.arange(len(moves)), moves].T  # (M, n_tau)
-        out["sightings"] = [logp[owner == f] if wants["sightings"][f] else None
-                            for f in range(len(followed))]
+        # The sightings come world by world (`sightings_in`): one slice per world.
+        out["sightings"] = np.split(logp, np.searchsorted(owner, np.arange(1, len(followed))))
     return out

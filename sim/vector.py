@@ -148,6 +148,22 @@ class VectorPredatorPrey(VectorEnv):
         other._started = True
         return other
 
+    def append_forks(self, source: VectorPredatorPrey, worlds: Sequence[int]) -> None:
+        """Add forks of `source`'s `worlds` (`fork`; `source` may be this vector) after this
+        vector's worlds; both must be at the same step of their episodes."""
+        if not (self._started and source._started):
+            raise RuntimeError("call reset() before append_forks()")
+        rows = [int(i) for i in worlds]
+        states = [source.batch.state(i) for i in rows]
+        self.batch.append(states)
+        self._rngs = self._rngs + [seeding.np_random()[0] for _ in rows]
+        for rng, i in zip(self._rngs[self.num_envs:], rows, strict=True):
+            rng.bit_generator.state = source._rngs[i].bit_generator.state
+        self._opponents = np.concatenate([self._opponents, source._opponents[rows]])
+        self.num_envs += len(rows)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+
     def __getstate__(self) -> dict[str, Any]:
         # As `fork`: each world's state with its Pymunk history, which `load` replays exactly.
         states = [self.batch.state(i) for i in range(self.num_envs)] if self._started else None

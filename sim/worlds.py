@@ -127,6 +127,21 @@ class WorldBatch:
         self._shared_opponent = None
         self.t = state.step
 
+    def append(self, states: Sequence[WorldState]) -> None:
+        """Add worlds in `states` (`load`ed) after the current ones; they must be at this
+        batch's step."""
+        if any(state.step != self.t for state in states):
+            raise ValueError(f"worlds appended to a batch at step {self.t} must be at it too")
+        m, n = len(states), self.n
+        self.worlds.extend([None] * m)
+        for name in ("agent_positions", "prey_velocity", "obstacle_positions", "noise",
+                     "opponent"):
+            a = getattr(self, name)
+            setattr(self, name, np.concatenate([a, np.zeros((m, *a.shape[1:]), a.dtype)]))
+        self.n = n + m
+        for j, state in enumerate(states):
+            self.load(n + j, state)
+
     def set_opponents(self, opponents: np.ndarray) -> None:
         """(N,) each world's predator policy from the next step on."""
         self.opponent[:] = opponents

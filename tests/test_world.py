@@ -332,6 +332,37 @@ def test_vector_fork_replaying_the_real_predator_actions_is_the_real_episode(rng
     assert vec.reset()[0].tobytes() == parallel.reset()[0].tobytes()
 
 
+def test_forks_appended_to_a_vector_step_as_the_worlds_they_fork(rng):
+    """`append_forks` adds forks mid-episode, mid-contact, from another vector and from the
+    vector itself: each steps bit for bit as its world, to the episode's end."""
+    vec = VectorPredatorPrey(4, opponent=list(OPPONENT_NAMES))
+    vec.reset(seed=5)
+    for a in rng.integers(5, size=(20, 4)):
+        vec.step(a)
+    forks = vec.fork([2])
+    vec.step(actions := rng.integers(5, size=4))
+    forks.step(actions[[2]])
+    forks.append_forks(vec, [0, 3])  # at step 21, as `forks`
+    forks.append_forks(forks, [0])  # world 2 of `vec` again
+    assert forks.num_envs == 4 and forks.action_space.shape == (4,)
+    with pytest.raises(ValueError, match="at step 21"):
+        forks.append_forks(_reset(), [0])  # at step 0
+    touched = False
+    for a in rng.integers(5, size=(79, 4)):
+        obs, reward, _, _, info = vec.step(a)
+        f_obs, f_reward, _, _, _ = forks.step(a[[2, 0, 3, 2]])
+        assert f_obs.tobytes() == obs[[2, 0, 3, 2]].tobytes()
+        assert np.array_equal(f_reward, reward[[2, 0, 3, 2]])
+        touched |= bool(info["collisions"].any())
+    assert touched
+
+
+def _reset() -> VectorPredatorPrey:
+    vec = VectorPredatorPrey(1)
+    vec.reset(seed=0)
+    return vec
+
+
 @pytest.mark.parametrize(("changes", "match"), [
     ({"half_size": 0.0}, "WorldConfig.half_size must be positive, got 0.0"),
     ({"agent_radius": -0.3}, "WorldConfig.agent_radius must be positive"),
