@@ -46,8 +46,6 @@ _STEP_FIELDS = {"moves": "move_log_likelihood", "ideal": "ideal_log_likelihood",
                 "sightings": "sighting_log_probs"}
 """The `StepSignals` field of each step signal."""
 
-"""The step signals read off the synced planning world."""
-
 
 @dataclass(frozen=True)
 class StepEpisode:
