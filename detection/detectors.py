@@ -545,11 +545,13 @@ class BayesOKR(StepDetector, _BPRFamily):
         self._queue: deque[np.ndarray] = deque(maxlen=self.queue)
         self._t = 0
 
-    def _normalise(self, weights: np.ndarray) -> np.ndarray:
-        n = len(weights)
-        p = (weights + self.eps) / (weights.sum() + n * self.eps)
-        p = np.maximum(p, self.floor)
-        return p / p.sum()
+    @classmethod
+    def _normalise_rows(cls, weights: np.ndarray) -> np.ndarray:
+        """(N, n_tau) rows of weights -> probabilities: eps added, floored, renormalised."""
+        n = weights.shape[1]
+        p = (weights + cls.eps) / (weights.sum(axis=1, keepdims=True) + n * cls.eps)
+        p = np.maximum(p, cls.floor)
+        return p / p.sum(axis=1, keepdims=True)
 
     def choose(self) -> int:
         return self.choose_step()  # `reset` or the last `update` started the episode
@@ -564,27 +566,45 @@ class BayesOKR(StepDetector, _BPRFamily):
                                                                           for i in asked]))
 
     def update_step(self, signals: StepSignals) -> None:
-        if signals.sighting_log_probs is None:
+        type(self).update_steps([self], [signals])
+
+    @classmethod
+    def update_steps(cls, detectors: Sequence[StepDetector],
+                     signals: Sequence[StepSignals]) -> None:
+        # All the worlds at once, each with the bits it gets alone: the queue's sum runs down
+        # its moves in order (zeros after the last add nothing), exp(-top) is math.exp's.
+        okr: Sequence[BayesOKR] = detectors  # type: ignore[assignment]  # all of this class
+        logps = [s.sighting_log_probs for s in signals]
+        if any(x is None for x in logps):
             raise ValueError("bayes-okr needs the sightings' log-probabilities")
-        self._t += 1
-        if len(signals.sighting_log_probs):
-            self._queue.extend(signals.sighting_log_probs)
+        seen = [i for i, x in enumerate(logps) if len(x)]
+        if seen:
+            n = okr[0].n_types
+            queues = np.zeros((len(seen), cls.queue, n))
+            for g, i in enumerate(seen):
+                okr[i]._queue.extend(logps[i])
+                queues[g, :len(okr[i]._queue)] = okr[i]._queue
             with np.errstate(over="ignore"):  # -1e308 + -1e308 -> -inf: a zero product
-                total = np.sum(self._queue, axis=0)
+                total = queues.sum(axis=1)
             # prod_Q rho_tau divided by its largest entry, so that it cannot underflow; eps is
             # divided by the same (capped where that overflows: still far above every weight,
             # so P(Q | tau) is as uniform as uncapped).
-            top = float(total.max())
-            if np.isfinite(top):
-                weights = np.exp(total - top)
-                eps = self.eps * math.exp(min(700.0, -top))
-                q = (weights + eps) / (weights.sum() + len(weights) * eps)
-            else:  # every product is 0: P(Q | tau) = eps / (n eps)
-                q = np.full(len(total), 1.0 / len(total))
-            self._xi = self._normalise(q * self._xi)
-        r = self.rho ** self._t
-        self._zeta = r * self._beta + (1.0 - r) * self._xi
-        self._xi = self._zeta.copy()
+            top = total.max(axis=1)
+            finite = np.isfinite(top)
+            q = np.full(total.shape, 1.0 / n)  # every product 0: P(Q | tau) = eps / (n eps)
+            weights = np.exp(total[finite] - top[finite, None])
+            eps = np.array([cls.eps * math.exp(min(700.0, -x)) for x in top[finite].tolist()])
+            q[finite] = ((weights + eps[:, None])
+                         / (weights.sum(axis=1, keepdims=True) + n * eps[:, None]))
+            xi = cls._normalise_rows(q * np.array([okr[i]._xi for i in seen]))
+            for g, i in enumerate(seen):
+                okr[i]._xi = xi[g]
+        for d in okr:
+            d._t += 1
+        r = np.array([cls.rho ** d._t for d in okr])[:, None]
+        zeta = r * np.array([d._beta for d in okr]) + (1.0 - r) * np.array([d._xi for d in okr])
+        for d, z in zip(okr, zeta, strict=True):
+            d._zeta, d._xi = z, z.copy()
 
     def update(self, signals: EpisodeSignals) -> None:
         self._log_belief = np.log(self._xi)

@@ -129,6 +129,8 @@ def test_detectors_of_a_class_stepped_together_get_the_bits_each_gets_alone(mode
             for _ in together:
                 values = rng.normal(0.0, 3.0, 4) * (rng.random() < 0.7)  # some steps see nothing
                 sightings = rng.normal(-1.0, 1.0, (int(rng.integers(3)), 4))
+                if rng.random() < 0.1:  # a product that underflows, or overflows to -inf
+                    sightings[:, rng.integers(4)] = rng.choice([-1e308, -np.inf, -800.0])
                 signals.append(StepSignals(t, 0, 0.1, move_log_likelihood=values,
                                            ideal_log_likelihood=values,
                                            sighting_log_probs=sightings,
