@@ -362,7 +362,7 @@ def play_runs(
                                        novel=flagged[st, e], step_novel=episode.novel)
                 for observer in observers:
                     observer(record)
-            del episode
+            del shared, episode
         del vec, played  # this episode's worlds, freed by the next line
         gc.collect()
 
