@@ -573,17 +573,16 @@ class BayesOKR(StepDetector, _BPRFamily):
                      signals: Sequence[StepSignals]) -> None:
         # All the worlds at once, each with the bits it gets alone: the queue's sum runs down
         # its moves in order (zeros after the last add nothing), exp(-top) is math.exp's.
-        okr: Sequence[BayesOKR] = detectors  # type: ignore[assignment]  # all of this class
         logps = [s.sighting_log_probs for s in signals]
         if any(x is None for x in logps):
             raise ValueError("bayes-okr needs the sightings' log-probabilities")
         seen = [i for i, x in enumerate(logps) if len(x)]
         if seen:
-            n = okr[0].n_types
+            n = detectors[0].n_types
             queues = np.zeros((len(seen), cls.queue, n))
             for g, i in enumerate(seen):
-                okr[i]._queue.extend(logps[i])
-                queues[g, :len(okr[i]._queue)] = okr[i]._queue
+                detectors[i]._queue.extend(logps[i])
+                queues[g, :len(detectors[i]._queue)] = detectors[i]._queue
             with np.errstate(over="ignore"):  # -1e308 + -1e308 -> -inf: a zero product
                 total = queues.sum(axis=1)
             # prod_Q rho_tau divided by its largest entry, so that it cannot underflow; eps is
@@ -596,14 +595,15 @@ class BayesOKR(StepDetector, _BPRFamily):
             eps = np.array([cls.eps * math.exp(min(700.0, -x)) for x in top[finite].tolist()])
             q[finite] = ((weights + eps[:, None])
                          / (weights.sum(axis=1, keepdims=True) + n * eps[:, None]))
-            xi = cls._normalise_rows(q * np.array([okr[i]._xi for i in seen]))
+            xi = cls._normalise_rows(q * np.array([detectors[i]._xi for i in seen]))
             for g, i in enumerate(seen):
-                okr[i]._xi = xi[g]
-        for d in okr:
+                detectors[i]._xi = xi[g]
+        for d in detectors:
             d._t += 1
-        r = np.array([cls.rho ** d._t for d in okr])[:, None]
-        zeta = r * np.array([d._beta for d in okr]) + (1.0 - r) * np.array([d._xi for d in okr])
-        for d, z in zip(okr, zeta, strict=True):
+        r = np.array([cls.rho ** d._t for d in detectors])[:, None]
+        beta, xi = np.array([d._beta for d in detectors]), np.array([d._xi for d in detectors])
+        zeta = r * beta + (1.0 - r) * xi
+        for d, z in zip(detectors, zeta, strict=True):
             d._zeta, d._xi = z, z.copy()
 
     def update(self, signals: EpisodeSignals) -> None:
