@@ -156,12 +156,13 @@ class EpisodeLog:
         self.positions[t + 1:, rows, 4:] = self.positions[t + 1:, sources, 4:]
 
     def played(self, start: VectorPredatorPrey | None = None,
-               start_worlds: np.ndarray | None = None, rows: int | None = None) -> PlayedEpisodes:
-        """The episodes of the first `rows` rows (all by default), with the fork of their start
-        if there is one."""
+               start_worlds: np.ndarray | None = None,
+               count: int | None = None) -> PlayedEpisodes:
+        """The episodes of the first `count` rows (all by default), with the fork of their
+        start if there is one."""
         arrays = (self.obs, self.actions, self.predator_actions, self.rewards, self.collisions,
                   self.vision, self.positions)
-        return PlayedEpisodes(*(a[:, :rows] for a in arrays), start,
+        return PlayedEpisodes(*(a[:, :count] for a in arrays), start,
                               np.zeros(0, np.int64) if start_worlds is None else start_worlds)
 
 

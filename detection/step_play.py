@@ -138,8 +138,8 @@ def play_shared_episode(
     # taken (`forked`, row k + j its world j).
     forked: VectorPredatorPrey | None = None
     row_policy = np.concatenate([policies, np.zeros(n, dtype=np.int64)])
-    row_types = np.concatenate([types, np.zeros((n, steps), dtype=types.dtype)])
-    planner_world = np.concatenate([np.arange(k), np.zeros(n, dtype=np.int64)])
+    # The shared world each row descends from: its run's predators and obstacles.
+    root = np.concatenate([np.arange(k), np.zeros(n, dtype=np.int64)])
     held = np.concatenate([held, np.zeros(n, dtype=bool)])  # a fork is held by no one
     rows = k
     row_of = np.asarray(starts, dtype=np.int64).copy()
@@ -170,8 +170,7 @@ def play_shared_episode(
                 row_policy[row] = wanted[0]  # one of them takes the world over
             for q in np.unique(wanted[wanted != row_policy[row]]).tolist():
                 row_of[members[wanted == q]] = rows
-                row_policy[rows], row_types[rows] = q, row_types[row]
-                planner_world[rows] = planner_world[row]
+                row_policy[rows], root[rows] = q, root[row]
                 forks.append((row, rows))
                 rows += 1
         if forks:
@@ -195,8 +194,9 @@ def play_shared_episode(
         for part, part_rows in ((vec, np.arange(k)), (forked, np.arange(k, rows))):
             if part is None:
                 continue
-            if t and (row_types[part_rows, t] != row_types[part_rows, t - 1]).any():
-                part.switch_opponents([names[x] for x in row_types[part_rows, t]])
+            now = types[root[part_rows], t]
+            if t and (now != types[root[part_rows], t - 1]).any():
+                part.switch_opponents([names[x] for x in now])
             log.step(part, t, part_rows)
         # The synced planning world, once per world: the followed worlds whose detectors plan,
         # and the shared worlds the episode-level detectors score.
@@ -205,7 +205,7 @@ def play_shared_episode(
         if planner is not None:
             candidates = planner.predict(log.obs[t, plan_rows], actions[plan_rows],
                                          log.obs[t + 1, plan_rows],
-                                         worlds=planner_world[plan_rows])
+                                         worlds=root[plan_rows])
             ep_candidates[t] = candidates[np.searchsorted(plan_rows, planned)]
         followed = np.unique(row_of)
         at = np.searchsorted(followed, row_of)
@@ -225,12 +225,12 @@ def play_shared_episode(
             novel[members, t] = [d.novel() for d in group]
         if synced is not None:
             synced[plans, t] = candidates[np.searchsorted(plan_rows, row_of[plans])]
-    played = log.played(rows=rows)
+    played = log.played(count=rows)
     u, caught = played.episodic_rewards, played.caught
     for w, d in enumerate(detectors):
         d.update(EpisodeSignals(policy=int(chosen[w, -1]), reward=float(u[row_of[w]]),
                                 caught=bool(caught[row_of[w]])))
-    shared = log.played(start, np.asarray(fork_worlds, dtype=np.int64), rows=k)
+    shared = log.played(start, np.asarray(fork_worlds, dtype=np.int64), count=k)
     mine = StepEpisode(u[row_of], beliefs.argmax(axis=2), chosen, beliefs, caught[row_of],
                        played.select(row_of), synced, novel)
     return SharedEpisode(shared, ep_candidates, mine)
