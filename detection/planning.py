@@ -42,7 +42,7 @@ import numpy as np
 
 from sim.actions import DIRECTIONS, N_ACTIONS, STANDBY
 from sim.config import WorldConfig
-from sim.physics import N_AGENTS, N_PREDATORS, PlanningWorld
+from sim.physics import N_AGENTS, N_PREDATORS, PlanningWorld, plan_steps
 from sim.scenario import PREY_POSITION, obstacle_positions, predator_positions, target_velocities
 
 PARKED = 30.0
@@ -82,7 +82,7 @@ once per move of the seen predators, each time afresh.
         self._obstacles = obstacle_positions(np.asarray(obs, dtype=np.float64))  # (N, 2, 2)
         self._worlds = [PlanningWorld(config, o) for o in self._obstacles]
         self._parked = np.array([[PARKED + 3.0 * k, PARKED] for k in range(3)])
-        self._velocities = (DIRECTIONS * config.predator_speed).tolist()  # per move (m/s)
+        self._move_velocities = DIRECTIONS * config.predator_speed  # (5, 2) per move (m/s)
         step = config.dt * config.predator_speed
         # Two bodies closer than this may touch during the step: two moves and a margin apart.
         self._reach = 2 * config.agent_radius + 2 * max(step, config.dt * config.prey_speed)
@@ -115,49 +115,12 @@ once per move of the seen predators, each time afresh.
         clear = clear_of_contact(place, self._obstacles[worlds], self.config)
         free = scored & (clear | ~seen).all(axis=1)  # every seen predator touches nothing
         out[free] = free_moves(predators[free], self.config)
-        for n in np.flatnonzero(scored & ~free).tolist():
-            out[n] = self._plan(self._worlds[worlds[n]], place[n], prey_targets[n, 0].tolist(),
-                                seen[n], seen_next[n], after[n])
+        planned = np.flatnonzero(scored & ~free)
+        if len(planned):
+            out[planned] = _Plans(self, planned, worlds, place, prey_targets[:, 0]).predict(
+                seen[planned], seen_next[planned], after[planned])
         out[~seen] = np.nan
         return out
-
-    def _plan(self, world: PlanningWorld, place: np.ndarray, prey: list[float], seen: np.ndarray,
-              seen_next: np.ndarray, after: np.ndarray) -> np.ndarray:
-        """(3, 5, 2) `predict` of one world stepped in `world`, from `place` (4, 2) (m), the
-        prey commanded `prey`, predators `seen` in o_t and `seen_next` in o_{t+1} at `after`
-        (3, 2) (m)."""
-        start, seen_now = place.reshape(-1).tolist(), seen.tolist()
-        planned: dict[tuple[int, ...], np.ndarray] = {}
-
-        def step(moves: list[int]) -> np.ndarray:
-            # Each prediction is a function of the moves alone (`PlanningWorld`): ask once.
-            key = tuple(m if s else STANDBY for m, s in zip(moves, seen_now, strict=True))
-            if key not in planned:
-                planned[key] = self._step(world, start, prey, key)
-            return planned[key]
-
-        out = np.stack([step([a] * N_PREDATORS) for a in range(N_ACTIONS)], axis=1)
-        joint = self._interacting(place, seen)
-        if not joint.any():
-            return out
-        for _ in range(JOINT_PASSES):
-            error = np.where(seen_next[:, None], ((out - after[:, None]) ** 2).sum(axis=-1),
-                             np.inf)
-            explained = np.where(seen_next, error.argmin(axis=1), -1)
-            for k in np.flatnonzero(joint).tolist():
-                for a in range(N_ACTIONS):
-                    moves = np.where(explained >= 0, explained, a)
-                    moves[k] = a
-                    out[k, a] = step(moves.tolist())[k]
-        return out
-
-    def _step(self, world: PlanningWorld, place: list[float], prey: list[float],
-              moves: tuple[int, ...]) -> np.ndarray:
-        """(3, 2) the predators' positions after one step of `world` from `place`, the prey
-        commanded `prey` and the predators `moves` (a parked one stands by)."""
-        velocities = self._velocities
-        targets = [prey] + [velocities[m] for m in moves]
-        return np.array(world.step_from(place, targets)[2:8]).reshape(3, 2)
 
     def _interacting(self, positions: np.ndarray, seen: np.ndarray) -> np.ndarray:
         """(3,) the seen predators whose move may change another seen predator's: within reach
@@ -166,6 +129,69 @@ once per move of the seen predators, each time afresh.
         near = d[1:, 1:] & seen[:, None] & seen[None] & ~np.eye(3, dtype=bool)
         at_prey = d[0, 1:] & seen
         return near.any(axis=1) | (at_prey & (at_prey.sum() > 1))
+
+
+class _Plans:
+    """The planning worlds' predictions for the rows of one `SyncedPlanner.predict` that need
+    stepping, asked round by round (the first pass, then each joint pass), each round's
+    predictions in one `plan_steps` call. A prediction is a function of its row's start and
+    the moves alone (`PlanningWorld`), so each is asked once per row, and the bits are those of
+    asking them one by one."""
+
+    def __init__(self, planner: SyncedPlanner, rows: np.ndarray, worlds: np.ndarray,
+                 place: np.ndarray, prey: np.ndarray) -> None:
+        self.planner = planner
+        self.rows = rows
+        self.worlds = [planner._worlds[w] for w in worlds[rows].tolist()]
+        self.place = place[rows]
+        self.start = self.place.reshape(len(rows), -1)
+        self.prey = prey[rows]
+        self.known: list[dict[tuple[int, ...], np.ndarray]] = [{} for _ in range(len(rows))]
+
+    def ask(self, asked: list[tuple[int, tuple[int, ...]]]) -> None:
+        """Predict the (row, moves) of `asked` not predicted yet."""
+        new = list(dict.fromkeys((m, key) for m, key in asked if key not in self.known[m]))
+        if not new:
+            return
+        index = np.array([m for m, _ in new])
+        velocities = self.planner._move_velocities[np.array([key for _, key in new])]
+        targets = np.concatenate([self.prey[index][:, None], velocities], axis=1)
+        after = plan_steps([self.worlds[m] for m in index.tolist()], self.start[index], targets)
+        for (m, key), positions in zip(new, after[:, 2:].reshape(-1, N_PREDATORS, 2),
+                                       strict=True):
+            self.known[m][key] = positions
+
+    def predict(self, seen: np.ndarray, seen_next: np.ndarray, after: np.ndarray) -> np.ndarray:
+        """(M, 3, 5, 2) `SyncedPlanner.predict` of the rows: every seen predator making each
+        move a in a first pass, then the interacting ones' moves planned again (`JOINT_PASSES`)
+        with the others making the move that best explains where `after` (M, 3, 2) shows them."""
+        def key(m: int, moves) -> tuple[int, ...]:
+            return tuple(a if s else STANDBY for a, s in zip(moves, seen[m].tolist(),
+                                                              strict=True))
+
+        count = len(self.rows)
+        first = [[key(m, [a] * N_PREDATORS) for a in range(N_ACTIONS)] for m in range(count)]
+        self.ask([(m, k) for m, keys in enumerate(first) for k in keys])
+        out = np.stack([np.stack([self.known[m][k] for k in keys], axis=1)
+                        for m, keys in enumerate(first)])
+        joint = {m: np.flatnonzero(self.planner._interacting(self.place[m], seen[m])).tolist()
+                 for m in range(count)}
+        joint = {m: ks for m, ks in joint.items() if ks}
+        for _ in range(JOINT_PASSES if joint else 0):
+            asked = []
+            for m, ks in joint.items():
+                error = np.where(seen_next[m][:, None],
+                                 ((out[m] - after[m][:, None]) ** 2).sum(axis=-1), np.inf)
+                explained = np.where(seen_next[m], error.argmin(axis=1), -1)
+                for k in ks:
+                    for a in range(N_ACTIONS):
+                        moves = np.where(explained >= 0, explained, a)
+                        moves[k] = a
+                        asked.append((m, k, a, key(m, moves.tolist())))
+            self.ask([(m, moves) for m, _, _, moves in asked])
+            for m, k, a, moves in asked:
+                out[m, k, a] = self.known[m][moves][k]
+        return out
 
 
 def clear_of_contact(place: np.ndarray, obstacles: np.ndarray,

@@ -15,6 +15,24 @@ from pymunk._chipmunk_cffi import ffi, lib
 
 from sim.config import WorldConfig
 
+_BOUND = ("cpSpaceNew", "cpBodyNew", "cpCircleShapeNew", "cpSpaceSetIterations",
+          "cpSpaceSetCollisionSlop", "cpBodySetPosition", "cpSpaceAddBody", "cpSpaceAddShape",
+          "cpBodySetVelocity", "cpSpaceStep", "cpBodyGetPosition", "cpBodyGetVelocity",
+          "cpSpaceRemoveShape", "cpSpaceRemoveBody", "cpSpaceFree", "cpShapeFree", "cpBodyFree")
+"""The Chipmunk functions the C loops call, in the order `_chipmunk_loops.bind` takes them."""
+
+
+def _address(pointer: object) -> int:
+    return int(ffi.cast("uintptr_t", pointer))
+
+
+try:  # the C loops (`sim/_chipmunk_loops.c`), built by `pip install` where a compiler is
+    from sim import _chipmunk_loops
+except ImportError:  # none: the Python loops, with the same calls and the same bits
+    _chipmunk_loops = None
+else:
+    _chipmunk_loops.bind(tuple(_address(ffi.addressof(lib, name)) for name in _BOUND))
+
 N_AGENTS = 4  # the prey, then predators 0-2
 N_PREDATORS = 3
 N_OBSTACLES = 2
@@ -129,6 +147,8 @@ class PhysicsWorld:
         # a step, which is all that `Space.step`'s extra bookkeeping handles.
         self._c_space = space._space
         self._c_bodies = [body._body for body in self._bodies]
+        self.addresses = (_address(self._c_space), *map(_address, self._c_bodies))
+        """The Chipmunk space's and the 4 bodies' addresses, for `step_worlds`."""
 
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, k: int) -> None:
         self.touching[k] = True
@@ -149,12 +169,18 @@ class PhysicsWorld:
             the prey's new velocity (m/s, capped at `max_speed`): 10 numbers.
         """
         self._commands.append(targets)
-        self._hits[:] = self.touching
         set_velocity = lib.cpBodySetVelocity
         for body, target in zip(self._c_bodies, targets, strict=True):
             set_velocity(body, target)
         flat = self._advance()
-        return list(self._hits), flat + list(self._capped_velocity(self._c_bodies[0]))
+        return self._step_hits(), flat + list(self._capped_velocity(self._c_bodies[0]))
+
+    def _step_hits(self) -> list[bool]:
+        """The contacts of the step just taken; the next step's start from the contacts now
+        (the handlers add every contact that begins)."""
+        hits = list(self._hits)
+        self._hits[:] = self.touching
+        return hits
 
     def _advance(self) -> list[float]:
         """The substeps of one step; the agents' new positions, flattened (m)."""
@@ -166,6 +192,7 @@ class PhysicsWorld:
             p = lib.cpBodyGetPosition(body)
             flat += (p.x, p.y)
         self._positions = flat  # only stepping moves the bodies: readers need no Pymunk calls
+        # (a list here, an (8,) row of `step_worlds`' output there)
         return flat
 
     def history(self) -> SolverHistory:
@@ -208,7 +235,9 @@ class PhysicsWorld:
 
     def agent_state(self) -> list[float]:
         """`agent_positions` and `agent_velocities` flattened, as Python floats (16 numbers)."""
-        return self._positions + [v for b in self._c_bodies for v in self._capped_velocity(b)]
+        positions = self._positions
+        positions = positions if isinstance(positions, list) else positions.tolist()
+        return positions + [v for b in self._c_bodies for v in self._capped_velocity(b)]
 
     def positions(self) -> np.ndarray:
         """(6, 2) float64 positions, rows prey, predators 0-2, obstacles 0-1 (m)."""
@@ -221,6 +250,48 @@ class PhysicsWorld:
     def radii(self) -> np.ndarray:
         """(6,) float64 radii, rows as in `positions` (m)."""
         return radii(self.config)
+
+
+def step_worlds(worlds: list[PhysicsWorld], targets: np.ndarray,
+                addresses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`PhysicsWorld.step` of every world, with the same bits: the Chipmunk calls of all worlds
+    in one C loop where `sim._chipmunk_loops` is built, else world after world.
+
+    Args:
+        worlds: N worlds of one config.
+        targets: (N, 4, 2) float64 target velocities (m/s).
+        addresses: (N, 5) uintp, each world's `addresses`.
+
+    Returns:
+        (N, 3) bool which predators touched the prey at any substep, and (N, 10) float64 rows
+        of `PhysicsWorld.step`'s numbers.
+    """
+    targets = np.array(targets, dtype=np.float64)  # the worlds' histories keep its rows
+    if targets.shape != (len(worlds), N_AGENTS, 2):
+        raise ValueError(f"step_worlds takes (N, 4, 2) targets for N = {len(worlds)} worlds, "
+                         f"got {targets.shape}")
+    if _chipmunk_loops is None or not worlds:
+        steps = [w.step(t) for w, t in zip(worlds, targets.tolist(), strict=True)]
+        return (np.array([h for h, _ in steps], dtype=bool).reshape(-1, N_PREDATORS),
+                np.array([f for _, f in steps]).reshape(-1, 2 * N_AGENTS + 2))
+    config = worlds[0].config
+    spaces = np.ascontiguousarray(addresses[:, 0], dtype=np.uintp)  # held until the call ends
+    bodies = np.ascontiguousarray(addresses[:, 1:], dtype=np.uintp)
+    out = np.empty((len(worlds), 2 * N_AGENTS + 2))
+    _chipmunk_loops.step_worlds(len(worlds), spaces.ctypes.data, bodies.ctypes.data,
+                                targets.ctypes.data, config.substeps, worlds[0]._substep_dt,
+                                out.ctypes.data)
+    hits = []
+    for world, target, positions in zip(worlds, targets, out[:, :2 * N_AGENTS], strict=True):
+        world._commands.append(target)
+        world._positions = positions
+        hits.append(world._step_hits())
+    v = out[:, 2 * N_AGENTS:]  # `_capped_velocity`, the same operations elementwise
+    speed2, cap2 = v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1], config.max_speed**2
+    over = speed2 > cap2
+    if over.any():
+        v[over] *= np.sqrt(cap2 / speed2[over])[:, None]
+    return np.array(hits, dtype=bool), out
 
 
 WALL_RADIUS = 1.0
@@ -265,6 +336,8 @@ class PlanningWorld:
         shapes += [lib.cpSegmentShapeNew(self._static, a, b, WALL_RADIUS)
                    for a, b in _wall_ends(config)]
         self._static_shapes = [ffi.gc(shape, lib.cpShapeFree) for shape in shapes]
+        self.statics = (_address(self._static), *map(_address, self._static_shapes))
+        """The static body's and shapes' addresses, for `plan_steps`."""
 
     def step_from(self, agent_positions: list[float], targets: list[list[float]]) -> list[float]:
         """The prey's and predators' positions (8 numbers, m) after one step with `targets`,
@@ -316,6 +389,40 @@ class PlanningWorld:
                 lib.cpShapeFree(shape)
             for body in bodies:
                 lib.cpBodyFree(body)
+
+
+def plan_steps(worlds: list[PlanningWorld], positions: np.ndarray,
+               targets: np.ndarray) -> np.ndarray:
+    """`worlds[i].step_from(positions[i], targets[i])` for every i, with the same bits: in one
+    C loop where `sim._chipmunk_loops` is built, else one after another.
+
+    Args:
+        worlds: M planning worlds of one config (one may come many times).
+        positions: (M, 8) float64 the prey's and predators' positions (m), at rest.
+        targets: (M, 4, 2) float64 target velocities (m/s).
+
+    Returns:
+        (M, 8) float64 the positions after the step (m).
+    """
+    if _chipmunk_loops is None or not worlds:
+        return np.array([w.step_from(p, t) for w, p, t in
+                         zip(worlds, positions.tolist(), targets.tolist(), strict=True)]
+                        ).reshape(-1, 2 * N_AGENTS)
+    config = worlds[0].config
+    statics = np.array([w.statics for w in worlds], dtype=np.uintp)  # held until the call ends
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    targets = np.ascontiguousarray(targets, dtype=np.float64)
+    if positions.shape != (len(worlds), 2 * N_AGENTS) or targets.shape != (len(worlds),
+                                                                            N_AGENTS, 2):
+        raise ValueError(f"plan_steps takes (M, 8) positions and (M, 4, 2) targets for M = "
+                         f"{len(worlds)} worlds, got {positions.shape} and {targets.shape}")
+    out = np.empty((len(worlds), 2 * N_AGENTS))
+    _chipmunk_loops.plan_steps(len(worlds), statics.ctypes.data, statics.shape[1] - 1,
+                               positions.ctypes.data, targets.ctypes.data,
+                               config.solver_iterations, config.collision_slop,
+                               config.agent_mass, config.agent_radius, config.substeps,
+                               worlds[0]._substep_dt, out.ctypes.data)
+    return out
 
 
 def radii(config: WorldConfig) -> np.ndarray:

@@ -15,10 +15,11 @@ from gymnasium.utils.env_checker import check_env
 from rerun.chunk import RrdReader
 
 import sim
+import sim.physics
 from sim import rendering, scenario
 from sim.actions import DIRECTIONS
 from sim.opponents import OPPONENT_NAMES, opponent_names, register_team
-from sim.physics import PhysicsWorld, PlanningWorld
+from sim.physics import PhysicsWorld, PlanningWorld, plan_steps
 from sim.scenario import (
     OBSTACLES,
     PREY_POSITION,
@@ -236,6 +237,9 @@ def test_a_planning_world_steps_as_a_world_built_afresh_whatever_came_before():
     backward = [world.step_from(p.reshape(-1).tolist(), t) for p, t in cases[::-1]][::-1]
     assert forward == fresh
     assert backward == fresh
+    together = plan_steps([world] * len(cases), np.array([p.reshape(-1) for p, _ in cases]),
+                          np.array([t for _, t in cases]))  # in one C loop, where it is built
+    assert together.tolist() == fresh
     moved_apart = sum(not np.allclose(np.array(f).reshape(4, 2), p + 0.1 * np.array(t))
                       for f, (p, t) in zip(fresh, cases, strict=True))
     assert moved_apart > 100  # most of these steps have contacts
@@ -330,6 +334,44 @@ def test_vector_fork_replaying_the_real_predator_actions_is_the_real_episode(rng
         diverged |= not np.array_equal(obs, w_obs)
     assert diverged
     assert vec.reset()[0].tobytes() == parallel.reset()[0].tobytes()
+
+
+@pytest.mark.skipif(sim.physics._chipmunk_loops is None,
+                    reason="sim._chipmunk_loops was not built (no C compiler at install)")
+def test_the_c_loops_step_with_the_bits_of_the_python_loops(rng, monkeypatch):
+    """`step_worlds` and `plan_steps` in C and in Python: the same bits, contacts and all; a
+    world stepped in C keeps the history of one stepped in Python, and forks mid-episode."""
+    opponents = [OPPONENT_NAMES[i % 4] for i in range(64)]
+    actions = rng.integers(5, size=(100, 64))
+    world = PlanningWorld(sim.DEFAULT_CONFIG, np.array([[1.0, 0.5], [-1.5, -1.0]]))
+    positions = np.clip(rng.normal(0.0, 0.4, (200, 8)) + rng.uniform(-3, 3, (200, 1)),
+                        -3.69, 3.69)
+    targets = (DIRECTIONS * sim.DEFAULT_CONFIG.predator_speed)[rng.integers(5, size=(200, 4))]
+
+    def play(vec):
+        vec.reset(seed=7)
+        return [vec.step(a) for a in actions[:50]]
+
+    vec_c = VectorPredatorPrey(64, opponent=opponents)
+    in_c = play(vec_c)
+    with monkeypatch.context() as patch:
+        patch.setattr(sim.physics, "_chipmunk_loops", None)
+        vec_py = VectorPredatorPrey(64, opponent=opponents)
+        in_python = play(vec_py)
+        planned_python = plan_steps([world] * 200, positions, targets)
+        history_python = [w.history().targets for w in vec_py.batch.worlds]
+    assert plan_steps([world] * 200, positions, targets).tobytes() == planned_python.tobytes()
+    contacts = 0
+    for (o, r, _, _, info), (o_py, r_py, _, _, info_py) in zip(in_c, in_python, strict=True):
+        assert o.tobytes() == o_py.tobytes() and r.tobytes() == r_py.tobytes()
+        assert np.array_equal(info["collisions"], info_py["collisions"])
+        contacts += int(info["collisions"].sum())
+    assert contacts > 20
+    for w, history in zip(vec_c.batch.worlds, history_python, strict=True):
+        assert w.history().targets.tobytes() == history.tobytes()
+    forked = vec_c.fork([3, 9])  # replayed in Python, then stepped in C beside its world
+    for a in actions[50:]:
+        assert forked.step(a[[3, 9]])[0].tobytes() == vec_c.step(a)[0][[3, 9]].tobytes()
 
 
 def test_forks_appended_to_a_vector_step_as_the_worlds_they_fork(rng):
