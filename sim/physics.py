@@ -7,6 +7,7 @@ Nothing here knows about rewards, observations or policies (those are `sim.scena
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,7 +19,9 @@ from sim.config import WorldConfig
 _BOUND = ("cpSpaceNew", "cpBodyNew", "cpCircleShapeNew", "cpSpaceSetIterations",
           "cpSpaceSetCollisionSlop", "cpBodySetPosition", "cpSpaceAddBody", "cpSpaceAddShape",
           "cpBodySetVelocity", "cpSpaceStep", "cpBodyGetPosition", "cpBodyGetVelocity",
-          "cpSpaceRemoveShape", "cpSpaceRemoveBody", "cpSpaceFree", "cpShapeFree", "cpBodyFree")
+          "cpSpaceRemoveShape", "cpSpaceRemoveBody", "cpSpaceFree", "cpShapeFree", "cpBodyFree",
+          "cpBodyNewStatic", "cpSegmentShapeNew", "cpShapeSetFriction", "cpShapeSetElasticity",
+          "cpShapeSetCollisionType", "cpSpaceSetGravity", "cpSpaceAddCollisionHandler")
 """The Chipmunk functions the C loops call, in the order `_chipmunk_loops.bind` takes them."""
 
 
@@ -101,22 +104,32 @@ class PhysicsWorld:
     ) -> None:
         self.config = config
         self._substep_dt = config.dt / config.substeps
-        space = pymunk.Space()
-        space.gravity = (0.0, 0.0)
-        space.iterations = config.solver_iterations
-        space.collision_slop = config.collision_slop
-        self.space = space
-
         self._positions = np.asarray(agent_positions, dtype=np.float64).reshape(-1).tolist()
         self._built_from = (np.array(agent_positions, dtype=np.float64),
                             np.array(agent_velocities, dtype=np.float64),
                             np.array(touching, dtype=bool))
         self._commands: list[list[list[float]]] = []
+        self._obstacles = np.array(obstacle_positions, dtype=np.float64).reshape(N_OBSTACLES, 2)
+        touching = [bool(x) for x in np.asarray(touching).reshape(N_PREDATORS)]
+        if _chipmunk_loops is None:
+            self._build_in_pymunk(touching)
+        else:
+            self._build_in_c(touching)
+
+    def _build_in_pymunk(self, touching: list[bool]) -> None:
+        config, (positions, velocities, _) = self.config, self._built_from
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.iterations = config.solver_iterations
+        space.collision_slop = config.collision_slop
+        self.space = space
+        self.handle = None
+        """The world's handle in `sim._chipmunk_loops` (None: built in Pymunk)."""
         self._bodies: list[pymunk.Body] = []
         for i in range(N_AGENTS):
             body = pymunk.Body(config.agent_mass, math.inf)
-            body.position = (float(agent_positions[i, 0]), float(agent_positions[i, 1]))
-            body.velocity = (float(agent_velocities[i, 0]), float(agent_velocities[i, 1]))
+            body.position = (float(positions[i, 0]), float(positions[i, 1]))
+            body.velocity = (float(velocities[i, 0]), float(velocities[i, 1]))
             shape = pymunk.Circle(body, config.agent_radius)
             shape.friction = 0.0
             shape.elasticity = 0.0
@@ -124,7 +137,6 @@ class PhysicsWorld:
             space.add(body, shape)
             self._bodies.append(body)
 
-        self._obstacles = np.array(obstacle_positions, dtype=np.float64).reshape(N_OBSTACLES, 2)
         for x, y in self._obstacles:
             shape = pymunk.Circle(space.static_body, config.obstacle_radius, (float(x), float(y)))
             shape.friction = 0.0
@@ -137,8 +149,8 @@ class PhysicsWorld:
             wall.elasticity = 0.0
             space.add(wall)
 
-        self.touching = [bool(x) for x in np.asarray(touching).reshape(N_PREDATORS)]
-        self._hits = list(self.touching)
+        self._touching = touching
+        self._hits = list(touching)
         for k, predator_type in enumerate(_PREDATOR_TYPES):
             space.on_collision(_PREY_TYPE, predator_type, begin=self._begin,
                                separate=self._separate, data=k)
@@ -147,15 +159,36 @@ class PhysicsWorld:
         # a step, which is all that `Space.step`'s extra bookkeeping handles.
         self._c_space = space._space
         self._c_bodies = [body._body for body in self._bodies]
-        self.addresses = (_address(self._c_space), *map(_address, self._c_bodies))
-        """The Chipmunk space's and the 4 bodies' addresses, for `step_worlds`."""
+
+    def _build_in_c(self, touching: list[bool]) -> None:
+        """The Chipmunk calls of `_build_in_pymunk`, in its order, in `sim._chipmunk_loops`
+        (a tenth of the cost), the contact flags kept there by C collision handlers."""
+        config, (positions, velocities, _) = self.config, self._built_from
+        statics = np.array([*(v for x, y in self._obstacles.tolist()
+                              for v in (x, y, config.obstacle_radius)),
+                            *(v for a, b in _wall_ends(config) for v in (*a, *b, WALL_RADIUS))])
+        self.handle = _chipmunk_loops.build_world(
+            positions.ctypes.data, velocities.ctypes.data, statics.ctypes.data,
+            sum(1 << k for k, t in enumerate(touching) if t), config.agent_mass,
+            config.agent_radius, config.solver_iterations, config.collision_slop)
+        weakref.finalize(self, _chipmunk_loops.free_world, self.handle)
+        space, *bodies = _chipmunk_loops.pointers(self.handle)
+        self._c_space = ffi.cast("cpSpace *", space)
+        self._c_bodies = [ffi.cast("cpBody *", body) for body in bodies]
+
+    @property
+    def touching(self) -> list[bool]:
+        """Which of the 3 predators touch the prey now."""
+        if self.handle is None:
+            return list(self._touching)
+        return _chipmunk_loops.touching(self.handle)
 
     def _begin(self, arbiter: pymunk.Arbiter, space: pymunk.Space, k: int) -> None:
-        self.touching[k] = True
+        self._touching[k] = True
         self._hits[k] = True
 
     def _separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, k: int) -> None:
-        self.touching[k] = False
+        self._touching[k] = False
 
     def step(self, targets: list[list[float]]) -> tuple[list[bool], list[float]]:
         """Advance one environment step.
@@ -178,8 +211,10 @@ class PhysicsWorld:
     def _step_hits(self) -> list[bool]:
         """The contacts of the step just taken; the next step's start from the contacts now
         (the handlers add every contact that begins)."""
+        if self.handle is not None:
+            return _chipmunk_loops.take_hits(self.handle)
         hits = list(self._hits)
-        self._hits[:] = self.touching
+        self._hits[:] = self._touching
         return hits
 
     def _advance(self) -> list[float]:
@@ -253,14 +288,14 @@ class PhysicsWorld:
 
 
 def step_worlds(worlds: list[PhysicsWorld], targets: np.ndarray,
-                addresses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                handles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """`PhysicsWorld.step` of every world, with the same bits: the Chipmunk calls of all worlds
-    in one C loop where `sim._chipmunk_loops` is built, else world after world.
+    in one C loop where the worlds were built in `sim._chipmunk_loops`, else world after world.
 
     Args:
         worlds: N worlds of one config.
         targets: (N, 4, 2) float64 target velocities (m/s).
-        addresses: (N, 5) uintp, each world's `addresses`.
+        handles: (N,) uint64 each world's `handle` (0 for one built in Pymunk).
 
     Returns:
         (N, 3) bool which predators touched the prey at any substep, and (N, 10) float64 rows
@@ -270,28 +305,26 @@ def step_worlds(worlds: list[PhysicsWorld], targets: np.ndarray,
     if targets.shape != (len(worlds), N_AGENTS, 2):
         raise ValueError(f"step_worlds takes (N, 4, 2) targets for N = {len(worlds)} worlds, "
                          f"got {targets.shape}")
-    if _chipmunk_loops is None or not worlds:
+    handles = np.ascontiguousarray(handles, dtype=np.uint64)  # held until the call ends
+    if _chipmunk_loops is None or not worlds or not handles.all():
         steps = [w.step(t) for w, t in zip(worlds, targets.tolist(), strict=True)]
         return (np.array([h for h, _ in steps], dtype=bool).reshape(-1, N_PREDATORS),
                 np.array([f for _, f in steps]).reshape(-1, 2 * N_AGENTS + 2))
     config = worlds[0].config
-    spaces = np.ascontiguousarray(addresses[:, 0], dtype=np.uintp)  # held until the call ends
-    bodies = np.ascontiguousarray(addresses[:, 1:], dtype=np.uintp)
     out = np.empty((len(worlds), 2 * N_AGENTS + 2))
-    _chipmunk_loops.step_worlds(len(worlds), spaces.ctypes.data, bodies.ctypes.data,
-                                targets.ctypes.data, config.substeps, worlds[0]._substep_dt,
-                                out.ctypes.data)
-    hits = []
+    hits = np.empty((len(worlds), N_PREDATORS), dtype=bool)
+    _chipmunk_loops.step_worlds(len(worlds), handles.ctypes.data, targets.ctypes.data,
+                                config.substeps, worlds[0]._substep_dt, out.ctypes.data,
+                                hits.ctypes.data)
     for world, target, positions in zip(worlds, targets, out[:, :2 * N_AGENTS], strict=True):
         world._commands.append(target)
         world._positions = positions
-        hits.append(world._step_hits())
     v = out[:, 2 * N_AGENTS:]  # `_capped_velocity`, the same operations elementwise
     speed2, cap2 = v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1], config.max_speed**2
     over = speed2 > cap2
     if over.any():
         v[over] *= np.sqrt(cap2 / speed2[over])[:, None]
-    return np.array(hits, dtype=bool), out
+    return hits, out
 
 
 WALL_RADIUS = 1.0

@@ -103,8 +103,8 @@ class WorldBatch:
         self.obstacle_positions = np.zeros((n, 2, 2))
         self.noise = np.zeros((n, config.episode_steps, N_PREDATORS, NOISE_PER_PREDATOR))
         self.opponent = np.zeros(n, dtype=np.int64)
-        self._addresses = np.zeros((n, 1 + N_AGENTS), dtype=np.uintp)
-        """Each world's `PhysicsWorld.addresses`, kept as worlds are loaded."""
+        self._handles = np.zeros(n, dtype=np.uint64)
+        """Each world's `PhysicsWorld.handle` (0: none), kept as worlds are loaded."""
         self._shared_opponent: int | None = None
         self.t = 0
         """Steps taken in the current episode; all worlds of a batch share it."""
@@ -128,7 +128,7 @@ class WorldBatch:
         else:
             self.worlds[i] = PhysicsWorld.replay(self.config, state.obstacle_positions,
                                                  state.history)
-        self._addresses[i] = self.worlds[i].addresses
+        self._handles[i] = self.worlds[i].handle or 0
         self.agent_positions[i] = state.agent_positions
         self.prey_velocity[i] = state.agent_velocities[0]
         self.obstacle_positions[i] = state.obstacle_positions
@@ -145,7 +145,7 @@ class WorldBatch:
         m, n = len(states), self.n
         self.worlds.extend([None] * m)
         for name in ("agent_positions", "prey_velocity", "obstacle_positions", "noise",
-                     "opponent", "_addresses"):
+                     "opponent", "_handles"):
             a = getattr(self, name)
             setattr(self, name, np.concatenate([a, np.zeros((m, *a.shape[1:]), a.dtype)]))
         self.n = n + m
@@ -204,7 +204,7 @@ class WorldBatch:
             actions = predator_actions(opponent, view, self.noise[:, t], config)
         targets = scenario.target_velocities(prey_actions, actions, config)
 
-        collisions, flat = step_worlds(self.worlds, targets, self._addresses)
+        collisions, flat = step_worlds(self.worlds, targets, self._handles)
         self._moved(flat)
 
         obs, seen = self.observe()
