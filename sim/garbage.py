@@ -1,8 +1,9 @@
 """Collecting the worlds' garbage once an episode instead of by allocation counts.
 
 A Pymunk space is a web of reference cycles (a body holds its shapes and each shape its body; the
-collision handlers hold the world that owns the space), so a discarded world is freed only by
-Python's cyclic garbage collector. Loops that build thousands of worlds an episode (the online
+collision handlers hold the world that owns the space), so a discarded world built in Pymunk is
+freed only by Python's cyclic garbage collector (one built in `sim._chipmunk_loops` has none, but
+an episode leaves other cycles). Loops that build thousands of worlds an episode (the online
 experiment at the paper's scale: one per run and policy played, and the planning forks) make
 the collector run by allocation count hundreds of times an episode, each time walking every live
 object: 14% of the experiment's time at 150 runs, growing with the number of worlds. One

@@ -4,6 +4,7 @@ import weakref
 import numpy as np
 import pytest
 
+import sim.physics
 from sim.config import DEFAULT_CONFIG
 from sim.garbage import collect_when_told
 from sim.physics import PhysicsWorld
@@ -15,7 +16,8 @@ def _world() -> PhysicsWorld:
                         np.array([[-2.0, -2.0], [3.0, 0.0]]), np.zeros(3, dtype=bool))
 
 
-def test_a_dropped_world_is_garbage_only_the_collector_frees():
+def test_a_dropped_world_built_in_pymunk_is_garbage_only_the_collector_frees(monkeypatch):
+    monkeypatch.setattr(sim.physics, "_chipmunk_loops", None)
     with collect_when_told():
         world = _world()
         alive = weakref.ref(world)
@@ -23,6 +25,16 @@ def test_a_dropped_world_is_garbage_only_the_collector_frees():
         assert alive() is not None  # a reference cycle: dropping it does not free it
         gc.collect()
         assert alive() is None
+
+
+@pytest.mark.skipif(sim.physics._chipmunk_loops is None,
+                    reason="sim._chipmunk_loops was not built (no C compiler at install)")
+def test_a_dropped_world_built_in_c_is_freed_at_once():
+    with collect_when_told():
+        world = _world()
+        alive = weakref.ref(world)
+        del world
+        assert alive() is None  # no cycle: its Chipmunk objects went with it
 
 
 def test_automatic_collection_is_off_inside_and_restored_after():
