@@ -86,15 +86,20 @@ def update_log_belief(
     prior = _as_log_vector(log_belief, "log_belief")
     if prior.ndim != 1 or prior.size == 0:
         raise ValueError(f"log_belief must be a non-empty 1-D array, got shape {prior.shape}")
-    n = prior.size
+    total = summed_log_likelihoods(log_likelihoods, prior.size)
+    return update_log_beliefs(prior[np.newaxis], total[np.newaxis], floor)[0]
+
+
+def summed_log_likelihoods(log_likelihoods: ArrayLike | Sequence[ArrayLike], n: int) -> np.ndarray:
+    """(n,) the sum of m signals' log-likelihoods under each of n types, given as (n,), (m, n)
+    or a sequence of m (n,) arrays (what `update_log_belief` adds to the prior)."""
     lik = _as_log_vector(log_likelihoods, "log_likelihoods")
     if lik.ndim == 1:
         lik = lik[np.newaxis]
     if lik.ndim != 2 or lik.shape[1] != n:
         raise ValueError(f"log_likelihoods must have shape ({n},) or (m, {n}), got {lik.shape}")
     with np.errstate(over="ignore"):  # -1e308 + -1e308 -> -inf is the intended saturation
-        total = np.sum(lik, axis=0)
-    return update_log_beliefs(prior[np.newaxis], total[np.newaxis], floor)[0]
+        return np.sum(lik, axis=0)
 
 
 def update_log_beliefs(log_beliefs: ArrayLike, log_likelihoods: ArrayLike,

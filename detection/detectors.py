@@ -20,6 +20,7 @@ import numpy as np
 from detection.belief import (
     belief_probs,
     belief_probs_rows,
+    summed_log_likelihoods,
     uniform_log_belief,
     update_log_belief,
     update_log_beliefs,
@@ -160,6 +161,25 @@ class Detector(ABC):
     def belief(self) -> np.ndarray:
         """(n_tau,) current belief; its argmax is the detected type."""
 
+    # The experiment asks the detectors of one class and one `models` together (`groups`):
+    # one by one here; a class may do the work of all at once, with the same results.
+    @classmethod
+    def choose_all(cls, detectors: Sequence[Detector]) -> list[int]:
+        """`choose` of each of `detectors` (all of this class), in order."""
+        return [d.choose() for d in detectors]
+
+    @classmethod
+    def update_all(cls, detectors: Sequence[Detector],
+                   signals: Sequence[EpisodeSignals]) -> None:
+        """`update` of each of `detectors` (all of this class) with its signals."""
+        for detector, episode in zip(detectors, signals, strict=True):
+            detector.update(episode)
+
+    @classmethod
+    def beliefs(cls, detectors: Sequence[Detector]) -> np.ndarray:
+        """(N, n_types) `belief` of each of `detectors` (all of this class)."""
+        return np.array([d.belief() for d in detectors])
+
     def novel(self) -> bool:
         """The "none of these" flag: the detector holds that no library type plays now (after
         its last update). A detector that never decides so leaves it False."""
@@ -174,8 +194,7 @@ class StepDetector(Detector):
     step `choose_step` (the response that acts now) and, after the step, `update_step`; at the
     episode's end `update` with the episode's signals (policy: the last response played). It
     asks the detectors of one class (and one `models`) together, through the class methods
-    `choose_steps`, `update_steps` and `beliefs`: by default one by one, and a class of your own
-    may override them to do a step's work for all its worlds at once, with the same results.
+    `choose_steps`, `update_steps` and `beliefs`, as `Detector.choose_all` and `update_all`.
     """
 
     _last_choice: tuple[bytes, int] = (b"", -1)
@@ -221,11 +240,6 @@ class StepDetector(Detector):
         for detector, step in zip(detectors, signals, strict=True):
             detector.update_step(step)
 
-    @classmethod
-    def beliefs(cls, detectors: Sequence[StepDetector]) -> np.ndarray:
-        """(N, n_types) `belief` of each of `detectors` (all of this class)."""
-        return np.array([d.belief() for d in detectors])
-
 
 STEP_FLOOR = 1e-4
 """The belief floor of this project's step-level detectors, after every step's update: a
@@ -264,8 +278,48 @@ class _BPRFamily(Detector):
         """Evidence for the novelty test; a detector without one ignores it (`_MoveNovelty`)."""
 
     def update(self, signals: EpisodeSignals) -> None:
+        self._before_update(signals)
         self._log_belief = update_log_belief(self._log_belief, self._log_likelihoods(signals),
                                              BELIEF_FLOOR)
+        self._after_update(signals)
+
+    def _before_update(self, signals: EpisodeSignals) -> None:
+        """What a subclass reads of the signals before the belief's update."""
+
+    def _after_update(self, signals: EpisodeSignals) -> None:
+        """What a subclass reads of the signals after the belief's update."""
+
+    # The group forms, each row with the bits of its detector's own `choose` / `update` /
+    # `belief` (`bpr_pi_choices`, `update_log_beliefs`, `belief_probs_rows`); a subclass that
+    # overrides one of those is asked one by one.
+    @classmethod
+    def choose_all(cls, detectors: Sequence[Detector]) -> list[int]:
+        if cls.choose is not _BPRFamily.choose or cls.belief is not _BPRFamily.belief:
+            return super().choose_all(detectors)
+        models = detectors[0].models
+        p = models.performance
+        return bpr_pi_choices(cls.beliefs(detectors), p.mean, p.std, models.u_max).tolist()
+
+    @classmethod
+    def update_all(cls, detectors: Sequence[Detector],
+                   signals: Sequence[EpisodeSignals]) -> None:
+        if cls.update is not _BPRFamily.update:
+            return super().update_all(detectors, signals)
+        for detector, episode in zip(detectors, signals, strict=True):
+            detector._before_update(episode)
+        evidence = np.array([summed_log_likelihoods(d._log_likelihoods(episode), d.n_types)
+                             for d, episode in zip(detectors, signals, strict=True)])
+        posterior = update_log_beliefs(np.array([d._log_belief for d in detectors]), evidence,
+                                       BELIEF_FLOOR)
+        for detector, log_belief, episode in zip(detectors, posterior, signals, strict=True):
+            detector._log_belief = log_belief
+            detector._after_update(episode)
+
+    @classmethod
+    def beliefs(cls, detectors: Sequence[Detector]) -> np.ndarray:
+        if cls.belief is not _BPRFamily.belief:
+            return super().beliefs(detectors)
+        return belief_probs_rows(np.array([d._log_belief for d in detectors]))
 
 
 class BayesLab(_BPRFamily):
@@ -325,13 +379,12 @@ class _RewardNovelty(_BPRFamily):
         self.novelty_events = 0
         self._poorly_explained = 0
 
-    def update(self, signals: EpisodeSignals) -> None:
+    def _before_update(self, signals: EpisodeSignals) -> None:
         p = self.models.performance
         z = np.abs(signals.reward - p.mean[:, signals.policy]) / p.std[:, signals.policy]
         self._poorly_explained = self._poorly_explained + 1 if z.min() > self.novelty_z else 0
         if self._poorly_explained == self.novelty_window:
             self.novelty_events += 1
-        super().update(signals)
 
     def novel(self) -> bool:
         return self._poorly_explained >= self.novelty_window
@@ -370,8 +423,7 @@ class _MoveNovelty(_BPRFamily):
             return
         self._cusum = cusum_update(self._cusum, log_none, log_types, self.novelty_nats)
 
-    def update(self, signals: EpisodeSignals) -> None:
-        super().update(signals)
+    def _after_update(self, signals: EpisodeSignals) -> None:
         log_types = getattr(signals, self.novelty_signal)
         log_none = getattr(signals, _none_of(self.novelty_signal))
         unseen = self.models.unseen_probability
@@ -823,6 +875,16 @@ def register(cls: type[Detector]) -> type[Detector]:
                          f"{', '.join(SIGNALS)}")
     DETECTORS[name] = cls
     return cls
+
+
+def groups(detectors: Sequence[Detector]) -> list[tuple[type[Detector], list[int]]]:
+    """The detectors' indices by class and offline models, in order of first appearance: the
+    groups that the class methods (`Detector.choose_all`, `StepDetector.choose_steps`, ...)
+    take at once."""
+    by_key: dict[tuple[type, int], list[int]] = {}
+    for w, d in enumerate(detectors):
+        by_key.setdefault((type(d), id(d.models)), []).append(w)
+    return [(cls, rows) for (cls, _), rows in by_key.items()]
 
 
 def checked_policy(detector: Detector, policy: object) -> int:

@@ -35,6 +35,7 @@ from detection.detectors import (
     EpisodeSignals,
     StepDetector,
     checked_policy,
+    groups,
     make_detector,
 )
 from detection.ideal import move_probabilities
@@ -249,6 +250,7 @@ def play_runs(
     ep = np.flatnonzero(~stepwise)  # played by episodes, shared between detectors
     st = np.flatnonzero(stepwise)  # played step by step, forking the shared worlds to switch
     ep_detectors = [detectors[w] for w in ep]
+    ep_groups = groups(ep_detectors)
     st_detectors = [detectors[w] for w in st]
     ep_detector_of = [detector_of[w] for w in ep]
     ep_run_of = run_of[ep]
@@ -276,10 +278,12 @@ def play_runs(
             if type(det) in REFERENCES:  # told the truth: the library's references only
                 det.reveal(int(tau))
         if len(ep):
-            detected_steps[ep, e] = np.array([d.belief().argmax() for d in ep_detectors])[:, None]
+            detected_steps[ep, e] = _beliefs(ep_detectors, ep_groups).argmax(axis=1)[:, None]
             flagged_steps[ep, e] = np.array([d.novel() for d in ep_detectors])[:, None]
-        policies = np.array([checked_policy(det, det.choose()) for det in ep_detectors],
-                            dtype=np.int64)
+        policies = np.zeros(len(ep), dtype=np.int64)
+        for cls, members in ep_groups:
+            policies[members] = [checked_policy(ep_detectors[w], c) for w, c in zip(
+                members, cls.choose_all([ep_detectors[w] for w in members]), strict=True)]
         first = first_choices(st_detectors) if len(st) else np.zeros(0, np.int64)
         # An episode is a function of (run, episode, policy) alone: the layout, the schedule
         # and the predators' noise come from the run's seeds and the agents are
@@ -315,9 +319,8 @@ def play_runs(
             signals = _signals(played, agents, key_policy, key_wants, key_fork, models, rho,
                                library, candidates)
             signals = _per_world(signals, ep_key_of, key_fork, wants)
-            beliefs = np.empty((len(ep), n_types))
-            for w, det in enumerate(ep_detectors):
-                det.update(EpisodeSignals(
+            episode_signals = [
+                EpisodeSignals(
                     policy=int(policies[w]), reward=float(signals["reward"][w]),
                     caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
                     similarity=float(signals["similarity"][w]),
@@ -328,8 +331,12 @@ def play_runs(
                     move_none_log_likelihood=float(signals["moves_none"][w]),
                     ideal_none_log_likelihood=float(signals["ideal_none"][w]),
                     moves_seen=(None if math.isnan(signals["moves_seen"][w])
-                                else int(signals["moves_seen"][w]))))
-                beliefs[w] = det.belief()
+                                else int(signals["moves_seen"][w])))
+                for w in range(len(ep))]
+            for cls, members in ep_groups:
+                cls.update_all([ep_detectors[w] for w in members],
+                               [episode_signals[w] for w in members])
+            beliefs = _beliefs(ep_detectors, ep_groups)
             rewards[ep, e] = signals["reward"]
             flagged[ep, e] = [det.novel() for det in ep_detectors]
             detected[ep, e] = np.where(ep_true == UNKNOWN, flagged[ep, e],
@@ -437,6 +444,15 @@ def _true_types(config: ExperimentConfig, interval: int, names: Sequence[str],
             out.append(step_schedule(config.episodes, steps, config.switch_steps, n_types, rng,
                                      order))
     return np.stack(out)
+
+
+def _beliefs(detectors: Sequence[Detector],
+             by_class: list[tuple[type[Detector], list[int]]]) -> np.ndarray:
+    """(N, n_types) every detector's belief, asked class by class (`Detector.beliefs`)."""
+    out = np.empty((len(detectors), detectors[0].n_types))
+    for cls, members in by_class:
+        out[members] = cls.beliefs([detectors[w] for w in members])
+    return out
 
 
 def _signals(

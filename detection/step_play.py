@@ -30,7 +30,13 @@ from itertools import groupby
 
 import numpy as np
 
-from detection.detectors import EpisodeSignals, StepDetector, StepSignals, checked_policy
+from detection.detectors import (
+    EpisodeSignals,
+    StepDetector,
+    StepSignals,
+    checked_policy,
+    groups,
+)
 from detection.ideal import move_probabilities
 from detection.models import OfflineModels
 from detection.planning import SyncedPlanner, scored_moves
@@ -88,7 +94,7 @@ def first_choices(detectors: Sequence[StepDetector]) -> np.ndarray:
     episode-level choice, which starts its episode), then the first step's `choose_steps`."""
     for d in detectors:
         checked_policy(d, d.choose())
-    return _choices(detectors, _groups(detectors))
+    return _choices(detectors, groups(detectors))
 
 
 def play_shared_episode(
@@ -157,7 +163,7 @@ def play_shared_episode(
     beliefs = np.empty((n, steps, len(library.names)))
     novel = np.zeros((n, steps), dtype=bool)
     synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
-    det_groups = _groups(detectors)
+    det_groups = groups(detectors)
     for t in range(steps):
         choice = first if t == 0 else _choices(detectors, det_groups)
         chosen[:, t] = choice
@@ -236,20 +242,11 @@ def play_shared_episode(
     return SharedEpisode(shared, ep_candidates, mine)
 
 
-def _groups(detectors: Sequence[StepDetector]) -> list[tuple[type[StepDetector], list[int]]]:
-    """The detectors' indices by class and offline models, in order of first appearance: the
-    groups that `StepDetector.choose_steps` and `update_steps` take at once."""
-    groups: dict[tuple[type, int], list[int]] = {}
-    for w, d in enumerate(detectors):
-        groups.setdefault((type(d), id(d.models)), []).append(w)
-    return [(cls, rows) for (cls, _), rows in groups.items()]
-
-
 def _choices(detectors: Sequence[StepDetector],
-             groups: list[tuple[type[StepDetector], list[int]]]) -> np.ndarray:
+             by_class: list[tuple[type[StepDetector], list[int]]]) -> np.ndarray:
     """(N,) every detector's `choose_steps`, checked."""
     out = np.empty(len(detectors), dtype=np.int64)
-    for cls, members in groups:
+    for cls, members in by_class:
         chosen = cls.choose_steps([detectors[w] for w in members])
         out[members] = [checked_policy(detectors[w], c)
                         for w, c in zip(members, chosen, strict=True)]
