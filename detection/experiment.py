@@ -44,7 +44,6 @@ from detection.offline import load_offline
 from detection.planning import candidate_moves, scored_moves, seen_moves
 from detection.rollouts import (
     PlayedEpisodes,
-    library_accuracies,
     planning_similarity,
     play_episodes,
     reconstruction_accuracy,
@@ -479,19 +478,18 @@ def _signals(
         **{s: np.empty(n, dtype=object)
            for s in ("sightings", "library_accuracy", "moves", "ideal")}}
     own = wants["accuracy"] | wants["similarity"]  # read with x of the policy played
+    if own.any() or wants["library_accuracy"].any():
+        recon, library_accuracy = reconstructions(agents, played, np.where(own, policies, -1),
+                                                  wants["library_accuracy"])
     if own.any():
-        recon = reconstructions(agents, played, np.where(own, policies, -1))
         accuracy = reconstruction_accuracy(played, recon)
         signals["accuracy"] = np.where(wants["accuracy"], accuracy, math.nan)
         if len(similarity_rows):
             q, predicted = planning_similarity(played, recon)
             signals["similarity"][similarity_rows] = q
             signals["planning_prey_positions"] = predicted  # (T, len(similarity_rows), 2)
-    rows = np.flatnonzero(wants["library_accuracy"])
-    if len(rows):
-        for w, values in zip(rows, library_accuracies(agents, played.select(rows)),
-                             strict=True):
-            signals["library_accuracy"][w] = values
+    for w in np.flatnonzero(wants["library_accuracy"]).tolist():
+        signals["library_accuracy"][w] = library_accuracy[w]
     if wants["sightings"].any():
         world = library.world
         owner, features, actions = sightings(played, world.predator_speed * world.dt)

@@ -30,7 +30,6 @@ from detection.planning import (
     seen_moves,
 )
 from detection.rollouts import (
-    library_accuracies,
     planning_similarity,
     play_episodes,
     reconstruction_accuracy,
@@ -112,13 +111,14 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
         vec = VectorPredatorPrey(n * k, opponent=names[i], config=world)
         episodes = play_episodes(vec, agents, policies, seeds, [names[i]] * (n * k),
                                  fork_worlds=range(n * k))
-        recon = reconstructions(agents, episodes, policies)
+        recon, library_accuracy = reconstructions(agents, episodes, policies,
+                                                  np.ones(n * k, dtype=bool))
         signals = {"reward": episodes.episodic_rewards,
                    "accuracy": reconstruction_accuracy(episodes, recon),
                    "similarity": planning_similarity(episodes, recon)[0],
                    "caught": episodes.caught,
                    "unseen": ~seen_moves(episodes.obs, world).any(axis=(0, 2)),
-                   "library_accuracy": library_accuracies(agents, episodes)}
+                   "library_accuracy": library_accuracy}
         for name, values in signals.items():
             samples[name][i] = values.reshape(n, k, *values.shape[1:])
         _, features, actions = sightings(episodes, world.predator_speed * world.dt)

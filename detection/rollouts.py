@@ -193,30 +193,43 @@ def _action_logits(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -
 
 
 def reconstructions(
-    agents: Sequence[Agent], episodes: PlayedEpisodes, models_of: np.ndarray
-) -> np.ndarray:
-    """(T, N, 3) reconstructed predator actions of world i by the opponent model of
-    `agents[models_of[i]]`; a world with models_of[i] = -1 is not reconstructed (all -1)."""
-    out = np.full_like(episodes.predator_actions, -1)
-    for j in np.unique(models_of[models_of >= 0]).tolist():
-        rows = np.flatnonzero(models_of == j)
-        out[:, rows] = reconstruct_actions(agents[j].model, episodes.obs[:-1, rows],
-                                           episodes.actions[:, rows])
-    return out
+    agents: Sequence[Agent], episodes: PlayedEpisodes, models_of: np.ndarray,
+    every_model: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each world's reconstruction by its own opponent model, and every model's accuracy.
+
+    Each model x runs once, over the worlds that read it: a world's bits do not depend on the
+    worlds beside it in a batch (`learning.models.MIN_ROWS`).
+
+    Args:
+        models_of: (N,) the `agents` index of the model that reconstructs world i (-1: none).
+        every_model: (N,) bool the worlds that every model reconstructs (none by default).
+
+    Returns:
+        (T, N, 3) reconstructed predator actions by each world's own model (all -1 where
+        models_of is -1), and (N, n_x) the reconstruction accuracy w of every model x of the
+        library on the worlds `every_model` (NaN on the others).
+    """
+    n = episodes.actions.shape[1]
+    every = np.zeros(n, dtype=bool) if every_model is None else np.asarray(every_model, bool)
+    own_reconstruction = np.full_like(episodes.predator_actions, -1)
+    accuracies = np.full((n, len(agents)), np.nan)
+    for x, agent in enumerate(agents):
+        rows = np.flatnonzero((models_of == x) | every)
+        if not len(rows):
+            continue
+        recon = reconstruct_actions(agent.model, episodes.obs[:-1, rows],
+                                    episodes.actions[:, rows])
+        own, all_of = models_of[rows] == x, every[rows]
+        own_reconstruction[:, rows[own]] = recon[:, own]
+        accuracies[rows[all_of], x] = (recon[:, all_of] == episodes.predator_actions[
+            :, rows[all_of]]).mean(axis=(0, 2))
+    return own_reconstruction, accuracies
 
 
 def reconstruction_accuracy(episodes: PlayedEpisodes, reconstructed: np.ndarray) -> np.ndarray:
     """(N,) w: fraction of the predators' real actions the reconstruction recovered."""
     return (reconstructed == episodes.predator_actions).mean(axis=(0, 2))
-
-
-def library_accuracies(agents: Sequence[Agent], episodes: PlayedEpisodes) -> np.ndarray:
-    """(N, n_x) the reconstruction accuracy w of every opponent model x of the library on every
-    world's episode, whatever policy the world played."""
-    n = episodes.actions.shape[1]
-    return np.stack([reconstruction_accuracy(episodes,
-                                             reconstructions(agents, episodes, np.full(n, x)))
-                     for x in range(len(agents))], axis=1)
 
 
 def planning_similarity(

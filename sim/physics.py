@@ -104,7 +104,6 @@ class PhysicsWorld:
     ) -> None:
         self.config = config
         self._substep_dt = config.dt / config.substeps
-        self._positions = np.asarray(agent_positions, dtype=np.float64).reshape(-1).tolist()
         self._built_from = (np.array(agent_positions, dtype=np.float64),
                             np.array(agent_velocities, dtype=np.float64),
                             np.array(touching, dtype=bool))
@@ -222,12 +221,14 @@ class PhysicsWorld:
         space, h = self._c_space, self._substep_dt
         for _ in range(self.config.substeps):
             lib.cpSpaceStep(space, h)
+        return self._flat_positions()
+
+    def _flat_positions(self) -> list[float]:
+        """[x_prey, y_prey, x_0, y_0, ...] (m), read from Chipmunk."""
         flat: list[float] = []
         for body in self._c_bodies:
             p = lib.cpBodyGetPosition(body)
             flat += (p.x, p.y)
-        self._positions = flat  # only stepping moves the bodies: readers need no Pymunk calls
-        # (a list here, an (8,) row of `step_worlds`' output there)
         return flat
 
     def history(self) -> SolverHistory:
@@ -262,7 +263,7 @@ class PhysicsWorld:
 
     def agent_positions(self) -> np.ndarray:
         """(4, 2) float64 positions of the prey and predators (m), as the last step left them."""
-        return np.array(self._positions).reshape(N_AGENTS, 2)
+        return np.array(self._flat_positions()).reshape(N_AGENTS, 2)
 
     def agent_velocities(self) -> np.ndarray:
         """(4, 2) float64 velocities of the prey and predators (m/s, capped at `max_speed`)."""
@@ -270,9 +271,8 @@ class PhysicsWorld:
 
     def agent_state(self) -> list[float]:
         """`agent_positions` and `agent_velocities` flattened, as Python floats (16 numbers)."""
-        positions = self._positions
-        positions = positions if isinstance(positions, list) else positions.tolist()
-        return positions + [v for b in self._c_bodies for v in self._capped_velocity(b)]
+        return self._flat_positions() + [v for b in self._c_bodies
+                                         for v in self._capped_velocity(b)]
 
     def positions(self) -> np.ndarray:
         """(6, 2) float64 positions, rows prey, predators 0-2, obstacles 0-1 (m)."""
@@ -316,9 +316,8 @@ def step_worlds(worlds: list[PhysicsWorld], targets: np.ndarray,
     _chipmunk_loops.step_worlds(len(worlds), handles.ctypes.data, targets.ctypes.data,
                                 config.substeps, worlds[0]._substep_dt, out.ctypes.data,
                                 hits.ctypes.data)
-    for world, target, positions in zip(worlds, targets, out[:, :2 * N_AGENTS], strict=True):
+    for world, target in zip(worlds, targets, strict=True):
         world._commands.append(target)
-        world._positions = positions
     v = out[:, 2 * N_AGENTS:]  # `_capped_velocity`, the same operations elementwise
     speed2, cap2 = v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1], config.max_speed**2
     over = speed2 > cap2

@@ -141,7 +141,8 @@ class VectorPredatorPrey(VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before fork()")
         rows = list(range(self.num_envs)) if worlds is None else [int(i) for i in worlds]
-        other = VectorPredatorPrey(len(rows), [self.opponents[i] for i in rows], self.config)
+        names = self.opponents  # one list, not one per row
+        other = VectorPredatorPrey(len(rows), [names[i] for i in rows], self.config)
         for j, i in enumerate(rows):
             other.batch.load(j, self.batch.state(i))
             other._rngs[j].bit_generator.state = self._rngs[i].bit_generator.state
