@@ -6,6 +6,7 @@ Nothing here knows about rewards, observations or policies (those are `sim.scena
 
 from __future__ import annotations
 
+import functools
 import math
 import weakref
 from dataclasses import dataclass
@@ -163,9 +164,9 @@ class PhysicsWorld:
         """The Chipmunk calls of `_build_in_pymunk`, in its order, in `sim._chipmunk_loops`
         (a tenth of the cost), the contact flags kept there by C collision handlers."""
         config, (positions, velocities, _) = self.config, self._built_from
-        statics = np.array([*(v for x, y in self._obstacles.tolist()
-                              for v in (x, y, config.obstacle_radius)),
-                            *(v for a, b in _wall_ends(config) for v in (*a, *b, WALL_RADIUS))])
+        (x0, y0), (x1, y1) = self._obstacles.tolist()
+        statics = np.array([x0, y0, config.obstacle_radius, x1, y1, config.obstacle_radius,
+                            *_walls_flat(config)])
         self.handle = _chipmunk_loops.build_world(
             positions.ctypes.data, velocities.ctypes.data, statics.ctypes.data,
             sum(1 << k for k, t in enumerate(touching) if t), config.agent_mass,
@@ -329,6 +330,12 @@ def step_worlds(worlds: list[PhysicsWorld], targets: np.ndarray,
 WALL_RADIUS = 1.0
 """The radius of the walls' segments (m): walls 2 m thick whose inner faces lie at
 +-half_size."""
+
+
+@functools.cache
+def _walls_flat(config: WorldConfig) -> tuple[float, ...]:
+    """The walls as `_chipmunk_loops.build_world` takes them: ax, ay, bx, by, r each."""
+    return tuple(v for a, b in _wall_ends(config) for v in (*a, *b, WALL_RADIUS))
 
 
 def _wall_ends(config: WorldConfig) -> tuple[tuple[tuple[float, float], ...], ...]:

@@ -80,22 +80,22 @@ def sample_layout(rng: np.random.Generator, config: WorldConfig) -> tuple[np.nda
             too small for the radii, gaps and clearance).
     """
     radii = [config.obstacle_radius] * N_OBSTACLES + [config.agent_radius] * N_AGENTS
-    placed: list[np.ndarray] = []
+    # In Python floats: the same operations as NumPy's on 2-vectors (p - q, then d @ d as
+    # d0 * d0 + d1 * d1), at a fraction of the cost; the draws are the same calls.
+    placed: list[tuple[float, float]] = []
     for k, r in enumerate(radii):
         limit = config.half_size - r - config.spawn_gap
         for _ in range(PLACEMENT_TRIES):
-            p = rng.uniform(-limit, limit, size=2)
-            ok = True
-            for j, q in enumerate(placed):
+            x, y = rng.uniform(-limit, limit, size=2).tolist()
+            for j, (qx, qy) in enumerate(placed):
                 gap = config.spawn_gap
                 if j == N_OBSTACLES and k > N_OBSTACLES:  # a predator against the prey
                     gap = config.spawn_prey_clearance
-                d = p - q
-                if d @ d < (r + radii[j] + gap) ** 2:
-                    ok = False
+                dx, dy = x - qx, y - qy
+                if dx * dx + dy * dy < (r + radii[j] + gap) ** 2:
                     break
-            if ok:
-                placed.append(p)
+            else:
+                placed.append((x, y))
                 break
         else:
             raise ValueError(f"no room for {_BODY_NAMES[k]} after {PLACEMENT_TRIES} draws: the "
