@@ -109,6 +109,9 @@ class PhysicsWorld:
                             np.array(agent_velocities, dtype=np.float64),
                             np.array(touching, dtype=bool))
         self._commands: list[list[list[float]]] = []
+        self._logged: tuple[list[np.ndarray], int, int] | None = None
+        """(a batch's log, this world's row in it, the first step that is this world's): the
+        commands of the steps `step_worlds` took since, kept there (`attach`)."""
         self._obstacles = np.array(obstacle_positions, dtype=np.float64).reshape(N_OBSTACLES, 2)
         touching = [bool(x) for x in np.asarray(touching).reshape(N_PREDATORS)]
         if _chipmunk_loops is None:
@@ -201,6 +204,7 @@ class PhysicsWorld:
             agents' new positions flattened as [x_prey, y_prey, x_0, y_0, ...] (m) followed by
             the prey's new velocity (m/s, capped at `max_speed`): 10 numbers.
         """
+        self._take_logged()
         self._commands.append(targets)
         set_velocity = lib.cpBodySetVelocity
         for body, target in zip(self._c_bodies, targets, strict=True):
@@ -232,9 +236,23 @@ class PhysicsWorld:
             flat += (p.x, p.y)
         return flat
 
+    def attach(self, log: list[np.ndarray], row: int) -> None:
+        """The commands of this world's next `step_worlds` steps are row `row` of the (N, 4, 2)
+        arrays that they append to `log` (a batch's, shared by its worlds)."""
+        self._take_logged()
+        self._logged = (log, row, len(log))
+
+    def _take_logged(self) -> None:
+        """Move the commands kept in the log into `_commands`; stay attached from here on."""
+        if self._logged is not None:
+            log, row, first = self._logged
+            self._commands.extend(step[row] for step in log[first:])
+            self._logged = (log, row, len(log))
+
     def history(self) -> SolverHistory:
         """What this world was built from and every command since: enough to rebuild it exactly
         (`replay`), cached contacts included."""
+        self._take_logged()
         positions, velocities, touching = self._built_from
         return SolverHistory(positions, velocities, touching,
                              np.array(self._commands, dtype=np.float64).reshape(-1, N_AGENTS, 2))
@@ -288,8 +306,8 @@ class PhysicsWorld:
         return radii(self.config)
 
 
-def step_worlds(worlds: list[PhysicsWorld], targets: np.ndarray,
-                handles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def step_worlds(worlds: list[PhysicsWorld], targets: np.ndarray, handles: np.ndarray,
+                log: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """`PhysicsWorld.step` of every world, with the same bits: the Chipmunk calls of all worlds
     in one C loop where the worlds were built in `sim._chipmunk_loops`, else world after world.
 
@@ -297,6 +315,8 @@ def step_worlds(worlds: list[PhysicsWorld], targets: np.ndarray,
         worlds: N worlds of one config.
         targets: (N, 4, 2) float64 target velocities (m/s).
         handles: (N,) uint64 each world's `handle` (0 for one built in Pymunk).
+        log: the log the worlds are `attach`ed to, rows in order: the C loop appends the
+            targets to it instead of to each world's history.
 
     Returns:
         (N, 3) bool which predators touched the prey at any substep, and (N, 10) float64 rows
@@ -317,8 +337,7 @@ def step_worlds(worlds: list[PhysicsWorld], targets: np.ndarray,
     _chipmunk_loops.step_worlds(len(worlds), handles.ctypes.data, targets.ctypes.data,
                                 config.substeps, worlds[0]._substep_dt, out.ctypes.data,
                                 hits.ctypes.data)
-    for world, target in zip(worlds, targets, strict=True):
-        world._commands.append(target)
+    log.append(targets)
     v = out[:, 2 * N_AGENTS:]  # `_capped_velocity`, the same operations elementwise
     speed2, cap2 = v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1], config.max_speed**2
     over = speed2 > cap2

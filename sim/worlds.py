@@ -103,6 +103,8 @@ class WorldBatch:
         self.obstacle_positions = np.zeros((n, 2, 2))
         self.noise = np.zeros((n, config.episode_steps, N_PREDATORS, NOISE_PER_PREDATOR))
         self.opponent = np.zeros(n, dtype=np.int64)
+        self._log: list[np.ndarray] = []
+        """The target velocities of every step since the worlds were loaded (`attach`)."""
         self._handles = np.zeros(n, dtype=np.uint64)
         """Each world's `PhysicsWorld.handle` (0: none), kept as worlds are loaded."""
         self._shared_opponent: int | None = None
@@ -129,6 +131,9 @@ class WorldBatch:
             self.worlds[i] = PhysicsWorld.replay(self.config, state.obstacle_positions,
                                                  state.history)
         self._handles[i] = self.worlds[i].handle or 0
+        if state.step != self.t:  # the batch moves to another step (a new episode, a fork)
+            self._log = []  # every world is loaded anew at that step, attached to this one
+        self.worlds[i].attach(self._log, i)
         self.agent_positions[i] = state.agent_positions
         self.prey_velocity[i] = state.agent_velocities[0]
         self.obstacle_positions[i] = state.obstacle_positions
@@ -204,7 +209,7 @@ class WorldBatch:
             actions = predator_actions(opponent, view, self.noise[:, t], config)
         targets = scenario.target_velocities(prey_actions, actions, config)
 
-        collisions, flat = step_worlds(self.worlds, targets, self._handles)
+        collisions, flat = step_worlds(self.worlds, targets, self._handles, self._log)
         self._moved(flat)
 
         obs, seen = self.observe()
