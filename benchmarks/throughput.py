@@ -29,7 +29,7 @@ def _world(seed: int) -> tuple[PhysicsWorld, np.ndarray]:
     rng = np.random.default_rng(seed)
     agents, obstacles = sample_layout(rng, DEFAULT_CONFIG)
     world = PhysicsWorld(DEFAULT_CONFIG, agents, np.zeros_like(agents), obstacles,
-                         np.zeros(3, dtype=bool))
+                         np.zeros(3, dtype=bool), in_pymunk=True)  # the references' own API
     targets = DIRECTIONS[rng.integers(5, size=(1000, 4))] * DEFAULT_CONFIG.predator_speed
     return world, targets.tolist()
 

@@ -521,7 +521,8 @@ def _move_signals(
         return {}
     world = library.world
     obs, actions = played.obs[:, rows], played.actions[:, rows]
-    learned = (models.move_models.move_probabilities(obs[:-1])
+    moves = seen_moves(obs, world)  # (T, M, 3) the moves that are scored
+    learned = (models.move_models.move_probabilities(obs[:-1], moves)
                if wants["moves"][rows].any() else None)
     exact = (move_probabilities(obs[:-1], library.names, world)
              if wants["ideal"][rows].any() else None)
@@ -529,7 +530,7 @@ def _move_signals(
         candidates = candidate_moves(obs, actions, world)
     scored = scored_moves(candidates, obs, models.move_noise, world,
                           learned=learned, exact=exact)
-    seen = seen_moves(obs, world).sum(axis=(0, 2))
+    seen = moves.sum(axis=(0, 2))
     return {"moves_seen": {int(w): float(seen[m]) for m, w in enumerate(rows)},
             **{signal: {int(w): _over_steps(per_step[:, :, m])
                         for m, w in enumerate(rows) if wants[signal.removesuffix("_none")][w]}

@@ -59,13 +59,22 @@ class MoveModels(SightingModels):
                  seed: int = 0) -> None:
         super().__init__(n_types, scale, hidden, seed=seed)
 
-    def move_probabilities(self, obs: np.ndarray) -> np.ndarray:
+    def move_probabilities(self, obs: np.ndarray, where: np.ndarray | None = None) -> np.ndarray:
         """(n_types, ..., 3, 5) float64 P_tau(a | o) of every predator's move, from (..., 14)
-        observations (as `detection.ideal.move_probabilities` gives the scripted ones)."""
+        observations (as `detection.ideal.move_probabilities` gives the scripted ones); only
+        of the predators `where` (..., 3) says if given (the others' read 1/5: a move nobody
+        scores), each with the bits it has among all (a row's bits do not depend on its
+        batch, `learning.models.MIN_ROWS`)."""
         x = offsets(obs)
-        logp = self.log_probs(x.reshape(-1, 2).astype(np.float32))
-        return np.exp(logp.astype(np.float64)).reshape(len(self.networks), *x.shape[:-1],
-                                                       N_ACTIONS)
+        shape = (len(self.networks), *x.shape[:-1], N_ACTIONS)
+        if where is None:
+            logp = self.log_probs(x.reshape(-1, 2).astype(np.float32))
+            return np.exp(logp.astype(np.float64)).reshape(shape)
+        out = np.full(shape, 1.0 / N_ACTIONS)
+        asked = np.asarray(where, dtype=bool)
+        if asked.any():
+            out[:, asked] = np.exp(self.log_probs(x[asked].astype(np.float32)).astype(np.float64))
+        return out
 
 
 def fit_move_models(obs: list[np.ndarray], seen: list[np.ndarray], true_actions: list[np.ndarray],

@@ -39,7 +39,7 @@ from detection.detectors import (
 )
 from detection.ideal import move_probabilities
 from detection.models import OfflineModels
-from detection.planning import SyncedPlanner, scored_moves
+from detection.planning import SyncedPlanner, scored_moves, seen_in
 from detection.rollouts import EpisodeLog, PlayedEpisodes, sightings_in
 from detection.sighting_models import SightingModels
 from learning.agent import Agent
@@ -192,8 +192,10 @@ def play_shared_episode(
                     forked = origin.fork(local)
                 else:
                     forked.append_forks(origin, local)
-        every = np.stack([agent.act(log.obs[t, :rows]) for agent in agents])
-        actions = every[row_policy[:rows], np.arange(rows)]
+        actions = np.empty(rows, dtype=np.int64)
+        for j, agent in enumerate(agents):  # each reads every world, acts in its own
+            mine = np.flatnonzero(row_policy[:rows] == j)
+            actions[mine] = agent.act(log.obs[t, :rows], mine)
         log.actions[t, :rows] = actions
         for agent in agents:
             agent.took(actions)
@@ -273,8 +275,9 @@ def _step_signals(
     planning = np.flatnonzero(wants["moves"] | wants["ideal"])
     if len(planning):
         pair = np.stack([obs[planning], next_obs[planning]])
-        learned = (models.move_models.move_probabilities(obs[planning])[:, None]
-                   if wants["moves"].any() else None)
+        learned = (models.move_models.move_probabilities(
+            obs[planning], seen_in(obs[planning], world) & seen_in(next_obs[planning], world)
+        )[:, None] if wants["moves"].any() else None)  # only the moves that are scored
         exact = (move_probabilities(obs[planning], library.names, world)[:, None]
                  if wants["ideal"].any() else None)
         scored = scored_moves(candidates[np.searchsorted(plan_rows, followed[planning])][None],

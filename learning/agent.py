@@ -125,14 +125,18 @@ class Agent:
         self._prev = torch.full((n_worlds,), -1, dtype=torch.int64)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray) -> np.ndarray:
+    def act(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
         """Actions for one step of every world.
 
         Args:
             obs: (N, 14) the prey's observations, N as given to `reset`.
+            rows: the worlds whose actions are wanted (a greedy agent's policy then runs on
+                those alone, each with the bits it has among all; every world's memory is
+                updated, and `took` must give the actions taken in all of them). All by
+                default.
 
         Returns:
-            (N,) int64 actions in 0..4.
+            (N,) int64 actions in 0..4, or (len(rows),) those of `rows`.
         """
         if self._state is None or self._prev is None:
             raise RuntimeError("call reset(n_worlds) before act()")
@@ -146,14 +150,19 @@ class Agent:
                                                           pad_rows(self._state, 1),
                                                           logvar=not self.greedy)
         self._state = state[:, :n]
-        z = pad_rows(mean[:n] if self.greedy
-                     else self.model.sample(mean[:n], logvar[:n], self.generator))
-        logits = self.policy.logits_from(pad_rows(features), z)[:n]
         if self.greedy:
-            actions = logits.argmax(-1)
-        else:
+            picked = slice(None) if rows is None else torch.as_tensor(rows, dtype=torch.int64)
+            z, features = mean[:n][picked], features[picked]
+            actions = (self.policy.logits_from(pad_rows(features), pad_rows(z))[:len(z)]
+                       .argmax(-1) if len(z) else torch.zeros(0, dtype=torch.int64))
+        else:  # its draws depend on the worlds drawn for: all of them, then `rows`
+            z = self.model.sample(mean[:n], logvar[:n], self.generator)
+            logits = self.policy.logits_from(pad_rows(features), pad_rows(z))[:n]
             actions = torch.multinomial(F.softmax(logits, -1), 1, generator=self.generator)[:, 0]
-        self._prev = actions
+        if rows is None:
+            self._prev = actions
+        elif not self.greedy:
+            actions = actions[torch.as_tensor(rows, dtype=torch.int64)]
         return actions.numpy().astype(np.int64)
 
     def took(self, actions: np.ndarray) -> None:

@@ -93,6 +93,8 @@ class PhysicsWorld:
         obstacle_positions: (2, 2) centres of the obstacles (m).
         touching: (3,) which predators are in contact with the prey (the contact state that the
             collision handler carries from one step to the next).
+        in_pymunk: build it through Pymunk's own objects even where `sim._chipmunk_loops` is
+            built (a reference; it steps with the same bits, world by world).
     """
 
     def __init__(
@@ -102,6 +104,8 @@ class PhysicsWorld:
         agent_velocities: np.ndarray,
         obstacle_positions: np.ndarray,
         touching: np.ndarray,
+        *,
+        in_pymunk: bool = False,
     ) -> None:
         self.config = config
         self._substep_dt = config.dt / config.substeps
@@ -114,7 +118,7 @@ class PhysicsWorld:
         commands of the steps `step_worlds` took since, kept there (`attach`)."""
         self._obstacles = np.array(obstacle_positions, dtype=np.float64).reshape(N_OBSTACLES, 2)
         touching = [bool(x) for x in np.asarray(touching).reshape(N_PREDATORS)]
-        if _chipmunk_loops is None:
+        if in_pymunk or _chipmunk_loops is None:
             self._build_in_pymunk(touching)
         else:
             self._build_in_c(touching)

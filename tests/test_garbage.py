@@ -10,16 +10,16 @@ from sim.garbage import collect_when_told
 from sim.physics import PhysicsWorld
 
 
-def _world() -> PhysicsWorld:
+def _world(*, in_pymunk: bool = False) -> PhysicsWorld:
     agents = np.array([[0.0, 0.0], [2.0, 2.0], [-2.0, 2.0], [2.0, -2.0]])
     return PhysicsWorld(DEFAULT_CONFIG, agents, np.zeros((4, 2)),
-                        np.array([[-2.0, -2.0], [3.0, 0.0]]), np.zeros(3, dtype=bool))
+                        np.array([[-2.0, -2.0], [3.0, 0.0]]), np.zeros(3, dtype=bool),
+                        in_pymunk=in_pymunk)
 
 
-def test_a_dropped_world_built_in_pymunk_is_garbage_only_the_collector_frees(monkeypatch):
-    monkeypatch.setattr(sim.physics, "_chipmunk_loops", None)
+def test_a_dropped_world_built_in_pymunk_is_garbage_only_the_collector_frees():
     with collect_when_told():
-        world = _world()
+        world = _world(in_pymunk=True)
         alive = weakref.ref(world)
         del world
         assert alive() is not None  # a reference cycle: dropping it does not free it
