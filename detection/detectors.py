@@ -541,10 +541,6 @@ class _StepForm(StepDetector, _BPRFamily):
             detector._log_belief = log_belief
             detector._observe_novelty(evidence[i], getattr(signals[i], _none_of(cls.step_signal)))
 
-    @classmethod
-    def beliefs(cls, detectors: Sequence[StepDetector]) -> np.ndarray:
-        return belief_probs_rows(np.array([d._log_belief for d in detectors]))
-
     def update(self, signals: EpisodeSignals) -> None:
         pass
 
