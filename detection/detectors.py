@@ -883,6 +883,19 @@ def groups(detectors: Sequence[Detector]) -> list[tuple[type[Detector], list[int
     return [(cls, rows) for (cls, _), rows in by_key.items()]
 
 
+def checked_choices(detectors: Sequence[Detector],
+                    by_class: list[tuple[type[Detector], list[int]]], *,
+                    per_step: bool = False) -> np.ndarray:
+    """(N,) every detector's choice, asked group by group (`groups`): `Detector.choose_all`,
+    or `StepDetector.choose_steps` with `per_step`, each checked (`checked_policy`)."""
+    out = np.empty(len(detectors), dtype=np.int64)
+    for cls, members in by_class:
+        group = [detectors[w] for w in members]
+        chosen = cls.choose_steps(group) if per_step else cls.choose_all(group)
+        out[members] = [checked_policy(d, c) for d, c in zip(group, chosen, strict=True)]
+    return out
+
+
 def checked_policy(detector: Detector, policy: object) -> int:
     """`policy` as chosen by `detector`, or a one-line ValueError naming it when it is not one
     of the library's policies 0..n_types-1 (it would play another run's episode)."""

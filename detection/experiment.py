@@ -34,7 +34,7 @@ from detection.detectors import (
     Detector,
     EpisodeSignals,
     StepDetector,
-    checked_policy,
+    checked_choices,
     groups,
     make_detector,
 )
@@ -279,10 +279,7 @@ def play_runs(
         if len(ep):
             detected_steps[ep, e] = _beliefs(ep_detectors, ep_groups).argmax(axis=1)[:, None]
             flagged_steps[ep, e] = np.array([d.novel() for d in ep_detectors])[:, None]
-        policies = np.zeros(len(ep), dtype=np.int64)
-        for cls, members in ep_groups:
-            policies[members] = [checked_policy(ep_detectors[w], c) for w, c in zip(
-                members, cls.choose_all([ep_detectors[w] for w in members]), strict=True)]
+        policies = checked_choices(ep_detectors, ep_groups)
         first = first_choices(st_detectors) if len(st) else np.zeros(0, np.int64)
         # An episode is a function of (run, episode, policy) alone: the layout, the schedule
         # and the predators' noise come from the run's seeds and the agents are
@@ -478,9 +475,8 @@ def _signals(
         **{s: np.empty(n, dtype=object)
            for s in ("sightings", "library_accuracy", "moves", "ideal")}}
     own = wants["accuracy"] | wants["similarity"]  # read with x of the policy played
-    if own.any() or wants["library_accuracy"].any():
-        recon, library_accuracy = reconstructions(agents, played, np.where(own, policies, -1),
-                                                  wants["library_accuracy"])
+    recon, library_accuracy = reconstructions(agents, played, np.where(own, policies, -1),
+                                              wants["library_accuracy"])
     if own.any():
         accuracy = reconstruction_accuracy(played, recon)
         signals["accuracy"] = np.where(wants["accuracy"], accuracy, math.nan)

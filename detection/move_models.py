@@ -66,12 +66,9 @@ class MoveModels(SightingModels):
         scores), each with the bits it has among all (a row's bits do not depend on its
         batch, `learning.models.MIN_ROWS`)."""
         x = offsets(obs)
-        shape = (len(self.networks), *x.shape[:-1], N_ACTIONS)
-        if where is None:
-            logp = self.log_probs(x.reshape(-1, 2).astype(np.float32))
-            return np.exp(logp.astype(np.float64)).reshape(shape)
-        out = np.full(shape, 1.0 / N_ACTIONS)
-        asked = np.asarray(where, dtype=bool)
+        out = np.full((len(self.networks), *x.shape[:-1], N_ACTIONS), 1.0 / N_ACTIONS)
+        asked = (np.ones(x.shape[:-1], dtype=bool) if where is None
+                 else np.asarray(where, dtype=bool))
         if asked.any():
             out[:, asked] = np.exp(self.log_probs(x[asked].astype(np.float32)).astype(np.float64))
         return out

@@ -141,7 +141,6 @@ class _Plans:
     def __init__(self, planner: SyncedPlanner, rows: np.ndarray, worlds: np.ndarray,
                  place: np.ndarray, prey: np.ndarray) -> None:
         self.planner = planner
-        self.rows = rows
         self.worlds = [planner._worlds[w] for w in worlds[rows].tolist()]
         self.place = place[rows]
         self.start = self.place.reshape(len(rows), -1)
@@ -165,11 +164,12 @@ class _Plans:
         """(M, 3, 5, 2) `SyncedPlanner.predict` of the rows: every seen predator making each
         move a in a first pass, then the interacting ones' moves planned again (`JOINT_PASSES`)
         with the others making the move that best explains where `after` (M, 3, 2) shows them."""
-        def key(m: int, moves) -> tuple[int, ...]:
-            return tuple(a if s else STANDBY for a, s in zip(moves, seen[m].tolist(),
-                                                              strict=True))
+        seen_lists = seen.tolist()
 
-        count = len(self.rows)
+        def key(m: int, moves) -> tuple[int, ...]:
+            return tuple(a if s else STANDBY for a, s in zip(moves, seen_lists[m], strict=True))
+
+        count = len(self.worlds)
         first = [[key(m, [a] * N_PREDATORS) for a in range(N_ACTIONS)] for m in range(count)]
         self.ask([(m, k) for m, keys in enumerate(first) for k in keys])
         out = np.stack([np.stack([self.known[m][k] for k in keys], axis=1)

@@ -34,12 +34,13 @@ from detection.detectors import (
     EpisodeSignals,
     StepDetector,
     StepSignals,
+    checked_choices,
     checked_policy,
     groups,
 )
 from detection.ideal import move_probabilities
 from detection.models import OfflineModels
-from detection.planning import SyncedPlanner, scored_moves, seen_in
+from detection.planning import SyncedPlanner, scored_moves, seen_moves
 from detection.rollouts import EpisodeLog, PlayedEpisodes, sightings_in
 from detection.sighting_models import SightingModels
 from learning.agent import Agent
@@ -94,7 +95,7 @@ def first_choices(detectors: Sequence[StepDetector]) -> np.ndarray:
     episode-level choice, which starts its episode), then the first step's `choose_steps`."""
     for d in detectors:
         checked_policy(d, d.choose())
-    return _choices(detectors, groups(detectors))
+    return checked_choices(detectors, groups(detectors), per_step=True)
 
 
 def play_shared_episode(
@@ -165,7 +166,7 @@ def play_shared_episode(
     synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
     det_groups = groups(detectors)
     for t in range(steps):
-        choice = first if t == 0 else _choices(detectors, det_groups)
+        choice = first if t == 0 else checked_choices(detectors, det_groups, per_step=True)
         chosen[:, t] = choice
         # Forks: detectors whose choice is not their world's response leave it.
         forks: list[tuple[int, int]] = []  # (source row, new row)
@@ -244,17 +245,6 @@ def play_shared_episode(
     return SharedEpisode(shared, ep_candidates, mine)
 
 
-def _choices(detectors: Sequence[StepDetector],
-             by_class: list[tuple[type[StepDetector], list[int]]]) -> np.ndarray:
-    """(N,) every detector's `choose_steps`, checked."""
-    out = np.empty(len(detectors), dtype=np.int64)
-    for cls, members in by_class:
-        chosen = cls.choose_steps([detectors[w] for w in members])
-        out[members] = [checked_policy(detectors[w], c)
-                        for w, c in zip(members, chosen, strict=True)]
-    return out
-
-
 def _step_signals(
     followed: np.ndarray,
     wants: dict[str, np.ndarray],
@@ -275,9 +265,9 @@ def _step_signals(
     planning = np.flatnonzero(wants["moves"] | wants["ideal"])
     if len(planning):
         pair = np.stack([obs[planning], next_obs[planning]])
-        learned = (models.move_models.move_probabilities(
-            obs[planning], seen_in(obs[planning], world) & seen_in(next_obs[planning], world)
-        )[:, None] if wants["moves"].any() else None)  # only the moves that are scored
+        learned = (models.move_models.move_probabilities(obs[planning],
+                                                         seen_moves(pair, world)[0])[:, None]
+                   if wants["moves"].any() else None)  # only the moves that are scored
         exact = (move_probabilities(obs[planning], library.names, world)[:, None]
                  if wants["ideal"].any() else None)
         scored = scored_moves(candidates[np.searchsorted(plan_rows, followed[planning])][None],

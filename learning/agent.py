@@ -150,19 +150,18 @@ class Agent:
                                                           pad_rows(self._state, 1),
                                                           logvar=not self.greedy)
         self._state = state[:, :n]
+        picked = slice(None) if rows is None else torch.as_tensor(rows, dtype=torch.int64)
         if self.greedy:
-            picked = slice(None) if rows is None else torch.as_tensor(rows, dtype=torch.int64)
             z, features = mean[:n][picked], features[picked]
             actions = (self.policy.logits_from(pad_rows(features), pad_rows(z))[:len(z)]
                        .argmax(-1) if len(z) else torch.zeros(0, dtype=torch.int64))
         else:  # its draws depend on the worlds drawn for: all of them, then `rows`
             z = self.model.sample(mean[:n], logvar[:n], self.generator)
             logits = self.policy.logits_from(pad_rows(features), pad_rows(z))[:n]
-            actions = torch.multinomial(F.softmax(logits, -1), 1, generator=self.generator)[:, 0]
+            actions = torch.multinomial(F.softmax(logits, -1), 1,
+                                        generator=self.generator)[:, 0][picked]
         if rows is None:
             self._prev = actions
-        elif not self.greedy:
-            actions = actions[torch.as_tensor(rows, dtype=torch.int64)]
         return actions.numpy().astype(np.int64)
 
     def took(self, actions: np.ndarray) -> None:

@@ -92,6 +92,19 @@ static int check_bound(void) {
     return bound;
 }
 
+/* One step of a space: its 4 bodies' velocities set to t (4, 2), `substeps` steps of h, and
+ * their positions written to o (4, 2). */
+static void advance(void *space, void *const *bodies, const double *t, Py_ssize_t substeps,
+                    double h, double *o) {
+    for (int k = 0; k < N_AGENTS; k++) set_velocity(bodies[k], (cpVect){t[2 * k], t[2 * k + 1]});
+    for (Py_ssize_t s = 0; s < substeps; s++) space_step(space, h);
+    for (int k = 0; k < N_AGENTS; k++) {
+        cpVect p = get_position(bodies[k]);
+        o[2 * k] = p.x;
+        o[2 * k + 1] = p.y;
+    }
+}
+
 /* A world: `sim.physics.PhysicsWorld`'s Chipmunk objects, and its contact flags, which the
  * collision handlers of the prey and each predator keep (as `PhysicsWorld._begin` and
  * `_separate` do). */
@@ -215,13 +228,16 @@ static PyObject *pointers(PyObject *self, PyObject *args) {
                          (unsigned long long)(uintptr_t)w->bodies[3]);
 }
 
+static PyObject *flags(const char *f) {
+    return Py_BuildValue("[NNN]", PyBool_FromLong(f[0]), PyBool_FromLong(f[1]),
+                         PyBool_FromLong(f[2]));
+}
+
 /* touching(handle): which predators touch the prey now, as 3 bools. */
 static PyObject *touching(PyObject *self, PyObject *args) {
     unsigned long long handle;
     if (!PyArg_ParseTuple(args, "K", &handle)) return NULL;
-    World *w = as_world(handle);
-    return Py_BuildValue("[NNN]", PyBool_FromLong(w->touching[0]), PyBool_FromLong(w->touching[1]),
-                         PyBool_FromLong(w->touching[2]));
+    return flags(as_world(handle)->touching);
 }
 
 /* take_hits(handle): which predators touched the prey since the last take (a contact that
@@ -230,8 +246,7 @@ static PyObject *take_hits(PyObject *self, PyObject *args) {
     unsigned long long handle;
     if (!PyArg_ParseTuple(args, "K", &handle)) return NULL;
     World *w = as_world(handle);
-    PyObject *out = Py_BuildValue("[NNN]", PyBool_FromLong(w->hits[0]),
-                                  PyBool_FromLong(w->hits[1]), PyBool_FromLong(w->hits[2]));
+    PyObject *out = flags(w->hits);
     for (int k = 0; k < N_PREDATORS; k++) w->hits[k] = w->touching[k];
     return out;
 }
@@ -254,16 +269,8 @@ static PyObject *step_worlds(PyObject *self, PyObject *args) {
     char *hits = (char *)(uintptr_t)hits_at;
     for (Py_ssize_t i = 0; i < n; i++) {
         World *w = as_world(worlds[i]);
-        const double *t = targets + 2 * N_AGENTS * i;
-        for (int k = 0; k < N_AGENTS; k++)
-            set_velocity(w->bodies[k], (cpVect){t[2 * k], t[2 * k + 1]});
-        for (Py_ssize_t s = 0; s < substeps; s++) space_step(w->space, h);
         double *o = out + (2 * N_AGENTS + 2) * i;
-        for (int k = 0; k < N_AGENTS; k++) {
-            cpVect p = get_position(w->bodies[k]);
-            o[2 * k] = p.x;
-            o[2 * k + 1] = p.y;
-        }
+        advance(w->space, w->bodies, targets + 2 * N_AGENTS * i, substeps, h, o);
         cpVect v = get_velocity(w->bodies[0]);
         o[2 * N_AGENTS] = v.x;
         o[2 * N_AGENTS + 1] = v.y;
@@ -297,7 +304,6 @@ static PyObject *plan_steps(PyObject *self, PyObject *args) {
     for (Py_ssize_t i = 0; i < n; i++) {
         void *const *st = statics + (1 + n_static) * i;
         const double *p = positions + 2 * N_AGENTS * i;
-        const double *t = targets + 2 * N_AGENTS * i;
         void *space = space_new();
         void *bodies[N_AGENTS], *shapes[N_AGENTS];
         for (int k = 0; k < N_AGENTS; k++) bodies[k] = body_new(mass, INFINITY);
@@ -311,14 +317,7 @@ static PyObject *plan_steps(PyObject *self, PyObject *args) {
         }
         add_body(space, st[0]);
         for (Py_ssize_t j = 0; j < n_static; j++) add_shape(space, st[1 + j]);
-        for (int k = 0; k < N_AGENTS; k++) set_velocity(bodies[k], (cpVect){t[2 * k], t[2 * k + 1]});
-        for (Py_ssize_t s = 0; s < substeps; s++) space_step(space, h);
-        double *o = out + 2 * N_AGENTS * i;
-        for (int k = 0; k < N_AGENTS; k++) {
-            cpVect q = get_position(bodies[k]);
-            o[2 * k] = q.x;
-            o[2 * k + 1] = q.y;
-        }
+        advance(space, bodies, targets + 2 * N_AGENTS * i, substeps, h, out + 2 * N_AGENTS * i);
         for (Py_ssize_t j = 0; j < n_static; j++) remove_shape(space, st[1 + j]);
         remove_body(space, st[0]);
         space_free(space);
