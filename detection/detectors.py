@@ -185,6 +185,11 @@ class Detector(ABC):
         its last update). A detector that never decides so leaves it False."""
         return False
 
+    @classmethod
+    def novel_all(cls, detectors: Sequence[Detector]) -> np.ndarray:
+        """(N,) `novel` of each of `detectors` (all of this class)."""
+        return np.array([d.novel() for d in detectors], dtype=bool)
+
 
 class StepDetector(Detector):
     """A detector that also updates its belief and may switch the response at every step.
@@ -274,8 +279,11 @@ class _BPRFamily(Detector):
         return [self.models.reward_log_likelihood(signals.reward, signals.caught, signals.policy,
                                                   self.reward_likelihood)]
 
-    def _observe_novelty(self, log_types: np.ndarray, log_none: float | None) -> None:
-        """Evidence for the novelty test; a detector without one ignores it (`_MoveNovelty`)."""
+    @classmethod
+    def _observe_novelty(cls, detectors: Sequence[_BPRFamily], log_types: np.ndarray,
+                         log_none: Sequence[float | None]) -> None:
+        """Evidence for the novelty test of each of `detectors`, (N, n_tau) and (N,); a
+        detector without one ignores it (`_MoveNovelty`)."""
 
     def update(self, signals: EpisodeSignals) -> None:
         self._before_update(signals)
@@ -418,10 +426,17 @@ class _MoveNovelty(_BPRFamily):
         super().reset()
         self._cusum = np.zeros(self.n_types)
 
-    def _observe_novelty(self, log_types: np.ndarray, log_none: float | None) -> None:
-        if log_none is None or math.isnan(log_none):  # no alternative given: no test
-            return
-        self._cusum = cusum_update(self._cusum, log_none, log_types, self.novelty_nats)
+    @classmethod
+    def _observe_novelty(cls, detectors: Sequence[_BPRFamily], log_types: np.ndarray,
+                         log_none: Sequence[float | None]) -> None:
+        none = np.array([np.nan if x is None else x for x in log_none], dtype=np.float64)
+        tested = np.flatnonzero(~np.isnan(none))  # no alternative given: no test
+        if len(tested):
+            statistics = cusum_update(np.array([detectors[i]._cusum for i in tested]),
+                                      none[tested, np.newaxis], log_types[tested],
+                                      cls.novelty_nats)
+            for i, statistic in zip(tested.tolist(), statistics, strict=True):
+                detectors[i]._cusum = statistic
 
     def _after_update(self, signals: EpisodeSignals) -> None:
         log_types = getattr(signals, self.novelty_signal)
@@ -431,10 +446,17 @@ class _MoveNovelty(_BPRFamily):
             saw_types, saw_none = saw_any_log_likelihoods(unseen[:, signals.policy],
                                                           signals.moves_seen == 0)
             log_types, log_none = log_types + saw_types, log_none + saw_none
-        self._observe_novelty(log_types, log_none)
+        if log_types is not None:
+            self._observe_novelty([self], np.asarray(log_types)[np.newaxis], [log_none])
 
     def novel(self) -> bool:
-        return novelty_flag(self._cusum, self.novelty_nats)
+        return bool(novelty_flag(self._cusum, self.novelty_nats))
+
+    @classmethod
+    def novel_all(cls, detectors: Sequence[Detector]) -> np.ndarray:
+        if cls.novel is not _MoveNovelty.novel:
+            return super().novel_all(detectors)
+        return novelty_flag(np.array([d._cusum for d in detectors]), cls.novelty_nats)
 
 
 class DeepBPRPlus(_RewardNovelty):
@@ -537,9 +559,10 @@ class _StepForm(StepDetector, _BPRFamily):
         updated = [detectors[i] for i in rows.tolist()]
         posterior = update_log_beliefs(np.array([d._log_belief for d in updated]),
                                        evidence[rows], cls.step_floor)
-        for i, detector, log_belief in zip(rows.tolist(), updated, posterior, strict=True):
+        for detector, log_belief in zip(updated, posterior, strict=True):
             detector._log_belief = log_belief
-            detector._observe_novelty(evidence[i], getattr(signals[i], _none_of(cls.step_signal)))
+        none = _none_of(cls.step_signal)
+        cls._observe_novelty(updated, evidence[rows], [getattr(signals[i], none) for i in rows])
 
     def update(self, signals: EpisodeSignals) -> None:
         pass

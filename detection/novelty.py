@@ -26,17 +26,18 @@ import math
 import numpy as np
 
 
-def cusum_update(statistic: np.ndarray, log_none: float, log_types: np.ndarray,
+def cusum_update(statistic: np.ndarray, log_none: float | np.ndarray, log_types: np.ndarray,
                  threshold: float) -> np.ndarray:
-    """(n_tau,) min(2h, max(0, S + log p(y | none) - log p(y | tau))) for every type, with
-    h = `threshold`."""
+    """(..., n_tau) min(2h, max(0, S + log p(y | none) - log p(y | tau))) for every type, with
+    h = `threshold`; rows of statistics take (..., 1) `log_none`."""
     s = statistic + log_none - np.asarray(log_types, dtype=np.float64)
     return np.clip(s, 0.0, 2.0 * threshold)
 
 
-def novelty_flag(statistic: np.ndarray, threshold: float) -> bool:
-    """Whether every type's statistic exceeds `threshold` nats: "none of these"."""
-    return bool(np.min(statistic) > threshold)
+def novelty_flag(statistic: np.ndarray, threshold: float) -> np.ndarray:
+    """(...) whether every type's statistic (..., n_tau) exceeds `threshold` nats: "none of
+    these"."""
+    return np.min(statistic, axis=-1) > threshold
 
 
 def saw_any_log_likelihoods(unseen: np.ndarray, saw_none: bool) -> tuple[np.ndarray, float]:

@@ -10,10 +10,12 @@ a fork of the one it was in, taken there (`VectorPredatorPrey.fork`, bit for bit
 agent's memory of it (`learning.agent.Agent.fork`). Detectors in one world that choose alike
 stay together; a world no episode-level detector plays switches in place for one of them.
 
-Every agent of the library reads every world's trajectory at every step (its encoder fed the
-actions really taken), so that any of them can take over mid-episode; the one the world's
-response names acts (in the worlds that only episode-level detectors play, too: one call per
-agent and step costs less than one per agent and group of worlds). The step's signals are
+Any agent of the library can take over a world mid-episode with a memory of its whole
+trajectory (its encoder fed the actions really taken): an agent's memory of a world is brought
+up to date from the episode's log when it is about to act there (`learning.agent.Agent.act_in`,
+each world with the bits it has among all), so the agents that never act in a world never read
+it. The one the world's response names acts (in the worlds that only episode-level detectors
+play, too). The step's signals are
 computed once per world and given to each detector there (only those it `needs`): the seen
 moves scored in the synced planning world (`detection.planning`) under every type's move
 model (`detection.move_models`) or every scripted policy, and Deep BPR+'s models'
@@ -150,8 +152,10 @@ def play_shared_episode(
     held = np.concatenate([held, np.zeros(n, dtype=bool)])  # a fork is held by no one
     rows = k
     row_of = np.asarray(starts, dtype=np.int64).copy()
-    for agent in agents:  # every agent reads every world, row i of the log
+    for agent in agents:  # every agent may act in every world, row i of the log
         agent.reset(k)
+    # read[j, i]: the step whose observation agent j's memory of row i reads next.
+    read = np.zeros((len(agents), k + n), dtype=np.int64)
     need = {s: np.array([s in d.needs for d in detectors]) for s in ("moves", "ideal",
                                                                       "sightings")}
     plans = need["moves"] | need["ideal"]
@@ -186,6 +190,7 @@ def play_shared_episode(
             log.fork(sources, new, t)
             for agent in agents:
                 agent.fork(sources)
+            read[:, new] = read[:, sources]
             for is_fork, run in groupby(sources.tolist(), key=lambda r: r >= k):
                 origin = forked if is_fork else vec
                 local = [r - k if is_fork else r for r in run]
@@ -194,12 +199,11 @@ def play_shared_episode(
                 else:
                     forked.append_forks(origin, local)
         actions = np.empty(rows, dtype=np.int64)
-        for j, agent in enumerate(agents):  # each reads every world, acts in its own
+        for j, agent in enumerate(agents):
             mine = np.flatnonzero(row_policy[:rows] == j)
-            actions[mine] = agent.act(log.obs[t, :rows], mine)
+            if len(mine):
+                actions[mine] = _act_in(agent, read[j], mine, log, t)
         log.actions[t, :rows] = actions
-        for agent in agents:
-            agent.took(actions)
         for part, part_rows in ((vec, np.arange(k)), (forked, np.arange(k, rows))):
             if part is None:
                 continue
@@ -231,7 +235,7 @@ def play_shared_episode(
             group = [detectors[w] for w in members]
             cls.update_steps(group, [signals[w] for w in members])
             beliefs[members, t] = cls.beliefs(group)
-            novel[members, t] = [d.novel() for d in group]
+            novel[members, t] = cls.novel_all(group)
         if synced is not None:
             synced[plans, t] = candidates[np.searchsorted(plan_rows, row_of[plans])]
     played = log.played(count=rows)
@@ -243,6 +247,26 @@ def play_shared_episode(
     mine = StepEpisode(u[row_of], beliefs.argmax(axis=2), chosen, beliefs, caught[row_of],
                        played.select(row_of), synced, novel)
     return SharedEpisode(shared, ep_candidates, mine)
+
+
+def _act_in(agent: Agent, read: np.ndarray, rows: np.ndarray, log: EpisodeLog,
+            t: int) -> np.ndarray:
+    """`agent`'s actions at step t in the worlds `rows`, its memory of each first brought up
+    to step t from `log` (the observations, and the actions really taken) from the step it
+    reads next there (`read`, updated)."""
+    behind = rows[read[rows] < t]
+    for start in np.unique(read[behind]).tolist():
+        caught = behind[read[behind] == start]
+        agent.remember(caught, log.obs[start:t, caught], _previous(log, start, t, caught))
+    read[rows] = t + 1
+    return agent.act_in(rows, log.obs[t, rows], _previous(log, t, t + 1, rows)[0])
+
+
+def _previous(log: EpisodeLog, start: int, stop: int, rows: np.ndarray) -> np.ndarray:
+    """(stop - start, R) the prey's previous action at steps start..stop - 1 of `rows` (-1 at
+    the episode's first)."""
+    prev = log.actions[max(start - 1, 0):stop - 1, rows]
+    return prev if start else np.concatenate([np.full((1, len(rows)), -1), prev])
 
 
 def _step_signals(

@@ -59,14 +59,21 @@ class _RecentInputs(threading.local):
                 else policy.features.numpy(obs))
             self.obs, self.constants, self.prev = bits.copy(), constants, self.prev[:0]
         if self.prev.shape != prev.shape or not np.array_equal(self.prev, prev):
-            # a torch allocation, as the modules' own inputs are: a BLAS may round by alignment
-            self.embed = torch.zeros((1, len(obs), FEATURE_DIM + N_ACTIONS))
-            embed = self.embed.numpy()[0]
-            embed[:, :FEATURE_DIM] = self.features
-            acted = np.flatnonzero(prev >= 0)
-            embed[acted, FEATURE_DIM + prev[acted]] = 1.0  # one-hot; none before the first
+            self.embed = _embed_inputs(self.features[np.newaxis], prev[np.newaxis])
             self.prev = prev.copy()
         return self.embed, self.policy_features
+
+
+def _embed_inputs(features: np.ndarray, prev: np.ndarray) -> torch.Tensor:
+    """`OpponentModel.embed_inputs` of (..., FEATURE_DIM) numpy features and (...) previous
+    actions, bit for bit."""
+    # a torch allocation, as the modules' own inputs are: a BLAS may round by alignment
+    embed = torch.zeros((*prev.shape, FEATURE_DIM + N_ACTIONS))
+    view = embed.numpy()
+    view[..., :FEATURE_DIM] = features
+    acted = np.nonzero(prev >= 0)
+    view[(*acted, FEATURE_DIM + prev[acted])] = 1.0  # one-hot; none before the first
+    return embed
 
 
 _RECENT = _RecentInputs()
@@ -163,6 +170,43 @@ class Agent:
         if rows is None:
             self._prev = actions
         return actions.numpy().astype(np.int64)
+
+    @torch.no_grad()
+    def act_in(self, rows: np.ndarray, obs: np.ndarray, prev: np.ndarray) -> np.ndarray:
+        """A greedy agent's actions (R,) in the worlds `rows` alone, their encoder memory
+        reading obs (R, 14) with the previous actions prev (R,) (-1 at an episode's start).
+        The other worlds' memory stays where it was, so that a caller may bring a world's
+        memory up to date (`remember`) only when this agent is about to act in it
+        (`detection.step_play`); each row has the bits it has in `act` among all worlds."""
+        if not self.greedy:  # a sampling agent's draws depend on every world drawn for
+            raise ValueError("act_in needs a greedy agent")
+        inputs, features = _RECENT.inputs(self.model, self.policy,
+                                          np.asarray(obs, dtype=np.float32),
+                                          np.asarray(prev, dtype=np.int64))
+        mean, _, state = self.model.encode_step_from(pad_rows(inputs, 1),
+                                                     pad_rows(self._rows(rows), 1),
+                                                     logvar=False)
+        r = len(rows)
+        self._state[:, rows] = state[:, :r]
+        return (self.policy.logits_from(pad_rows(features), pad_rows(mean[:r]))[:r]
+                .argmax(-1).numpy().astype(np.int64))
+
+    @torch.no_grad()
+    def remember(self, rows: np.ndarray, obs: np.ndarray, prev: np.ndarray) -> None:
+        """The encoder memory of the worlds `rows` reads S steps, obs (S, R, 14) with the
+        previous actions prev (S, R), in one GRU call: the bits of S steps of `act` (a GRU run
+        over a sequence rounds as it does step by step, on MIN_ROWS rows or more)."""
+        s, r = np.shape(prev)
+        features = self.model.features.numpy(
+            np.asarray(obs, dtype=np.float32).reshape(s * r, OBS_DIM))
+        inputs = _embed_inputs(features.reshape(s, r, FEATURE_DIM), np.asarray(prev))
+        state = self.model.encoder_state(pad_rows(inputs, 1), pad_rows(self._rows(rows), 1))
+        self._state[:, rows] = state[:, :r]
+
+    def _rows(self, rows: np.ndarray) -> torch.Tensor:
+        if self._state is None:
+            raise RuntimeError("call reset(n_worlds) before acting")
+        return self._state[:, rows]
 
     def took(self, actions: np.ndarray) -> None:
         """The actions really taken at the last step, when another policy acted in some worlds:

@@ -370,15 +370,23 @@ class OpponentModel(nn.Module):
             mean (N, L), log-variance (N, L) (None when `logvar` is false: greedy acting does
             not read it) and the GRU state after the step.
         """
-        gru = self.gru
-        out, state = torch.gru(run_layers(self.embed, inputs), state, gru._flat_weights,
-                               gru.bias, gru.num_layers, float(gru.dropout), gru.training,
-                               gru.bidirectional, gru.batch_first)
+        out, state = self._gru(inputs, state)
         mean = F.linear(out, self.mean.weight, self.mean.bias)[0]
         if not logvar:
             return mean, None, state
         log_var = F.linear(out, self.logvar.weight, self.logvar.bias).clamp(*LOGVAR_RANGE)
         return mean, log_var[0], state
+
+    def encoder_state(self, inputs: Tensor, state: Tensor) -> Tensor:
+        """The GRU state (1, N, H) after the S steps of (S, N, FEATURE_DIM + 5) `embed_inputs`
+        from `state`, with the kernels of `encode_step_from`."""
+        return self._gru(inputs, state)[1]
+
+    def _gru(self, inputs: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        gru = self.gru
+        return torch.gru(run_layers(self.embed, inputs), state, gru._flat_weights, gru.bias,
+                         gru.num_layers, float(gru.dropout), gru.training, gru.bidirectional,
+                         gru.batch_first)
 
     @staticmethod
     def sample(mean: Tensor, logvar: Tensor, generator: torch.Generator) -> Tensor:

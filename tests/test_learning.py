@@ -486,6 +486,41 @@ def test_agent_act_is_the_plain_module_step_bit_for_bit(greedy, step_level, conf
         assert new[1].numpy().tobytes() == old[1].numpy().tobytes()
 
 
+def test_an_agent_brought_up_to_date_late_acts_and_remembers_as_one_that_read_every_step():
+    # `act_in` and `remember` as the step-level player uses them: an agent's memory of a world
+    # caught up (one GRU call over the missed steps) only when it is about to act there.
+    every, late = (Agent(*build_models(ModelConfig(), seed=1)) for _ in range(2))
+    rng = np.random.default_rng(11)
+    n, steps = 9, 30
+    obs = np.stack([_awkward_observations(rng, n) for _ in range(steps)])
+    taken = rng.integers(5, size=(steps, n))  # what the policies acting there did
+    prev = np.concatenate([np.full((1, n), -1), taken])  # prev[t]: the action before step t
+    every.reset(n)
+    late.reset(n)
+    read = np.zeros(n, dtype=np.int64)  # the step each world's memory reads next in `late`
+
+    def catch_up(rows: np.ndarray, t: int) -> None:
+        for start in np.unique(read[rows]).tolist():
+            behind = rows[read[rows] == start]
+            if start < t:
+                late.remember(behind, obs[start:t, behind], prev[start:t, behind])
+        read[rows] = t
+
+    for t in range(steps):
+        mine = np.flatnonzero(rng.random(n) < 0.3)
+        expected = every.act(obs[t], mine)
+        every.took(taken[t])
+        if len(mine):
+            catch_up(mine, t)
+            assert np.array_equal(late.act_in(mine, obs[t, mine], prev[t, mine]), expected)
+            read[mine] = t + 1
+    assert read.min() < steps - 1  # some worlds are far behind
+    catch_up(np.arange(n), steps)
+    assert late._state.numpy().tobytes() == every._state.numpy().tobytes()
+    with pytest.raises(ValueError, match="greedy"):
+        Agent(*build_models(TINY_MODEL), greedy=False).act_in(mine, obs[0, mine], prev[0, mine])
+
+
 def test_agent_act_reads_the_observations_anew_when_an_array_is_rewritten():
     agents = [Agent(*build_models(TINY_MODEL, seed=s)) for s in range(2)]
     twins = [Agent(*build_models(TINY_MODEL, seed=s)) for s in range(2)]
