@@ -22,6 +22,7 @@ from detection.selection import (
     bpr_ei,
     bpr_ei_scores,
     bpr_pi,
+    bpr_pi_choices,
     bpr_pi_scores,
     optimal_estimated_utility,
     select,
@@ -333,6 +334,22 @@ def test_zero_stds_pi_and_ei_disagree_by_hand():
     np.testing.assert_allclose(pi_scores, [0.5, 0.5], rtol=1e-15)
     np.testing.assert_allclose(ei_scores, [0.25, 0.75], rtol=1e-12)
     assert (pi_index, ei_index) == (0, 1)
+
+
+def test_bpr_pi_choices_of_rows_are_each_rows_own_bpr_pi():
+    # Each row's choice with the bits `bpr_pi` gives it alone: rows near a tie (two policies
+    # with one performance model) would tell a sum over tau rounded otherwise.
+    rng = np.random.default_rng(4)
+    means = rng.normal(5.0, 3.0, (4, 4))
+    means[:, 3] = means[:, 2]
+    stds = rng.uniform(0.5, 3.0, (4, 4))
+    stds[:, 3] = stds[:, 2]
+    beliefs = rng.dirichlet(np.full(4, 0.3), size=3000)
+    beliefs[::3] = np.where(rng.random((1000, 4)) < 0.4, 1e-4, beliefs[::3])
+    for u_max in (math.inf, float(means.max() + 1.0)):
+        alone = [bpr_pi(b, means, stds, u_max)[0] for b in beliefs]
+        assert bpr_pi_choices(beliefs, means, stds, u_max).tolist() == alone
+        assert bpr_pi_choices(beliefs[:1], means, stds, u_max).tolist() == alone[:1]
 
 
 def test_ties_go_to_the_lowest_index():
