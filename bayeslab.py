@@ -7,6 +7,7 @@ import json
 import os
 import shutil
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 from typing import NoReturn
 
@@ -292,6 +293,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from detection.shards import ShardStore, auto_shard_runs, digest
     from learning.cluster import check_ray
     from learning.files import atomic_write, check_output_folder, publish_outputs
+    from learning.processes import worker_pool
     from learning.provenance import provenance
     from sim.plugins import load_plugins
     from viz import figures
@@ -327,34 +329,36 @@ def _evaluate(args: argparse.Namespace) -> int:
     store = None if args.record else ShardStore(
         out / "shards", digest(library, config), fresh=args.fresh,
         say=lambda line: print(line, file=sys.stderr))
-    start = time.perf_counter()
-    try:
-        results = run_experiment(library, config, workers=workers, observers=observers,
-                                 progress=_progress(args), shard_runs=shard_runs,
-                                 store=store, ray=args.ray)
-    except BaseException:
+    # The shards' processes then draw the figures side by side.
+    with (worker_pool(workers) if workers > 1 and args.ray is None else nullcontext()) as pool:
+        start = time.perf_counter()
+        try:
+            results = run_experiment(library, config, workers=workers, observers=observers,
+                                     progress=_progress(args), shard_runs=shard_runs,
+                                     store=store, ray=args.ray, pool=pool)
+        except BaseException:
+            for observer in observers:
+                observer.abort()
+            raise
+        wall = time.perf_counter() - start
+        made = provenance(library=where, wall_s=wall, processes=workers, argv=args.argv)
+        made["ray"] = args.ray  # None: local processes; "": a local Ray instance
+        made["shards"] = {"runs": shard_runs, "reused": 0 if store is None else store.reused}
         for observer in observers:
-            observer.abort()
-        raise
-    wall = time.perf_counter() - start
-    made = provenance(library=where, wall_s=wall, processes=workers, argv=args.argv)
-    made["ray"] = args.ray  # None: local processes; "": a local Ray instance
-    made["shards"] = {"runs": shard_runs, "reused": 0 if store is None else store.reused}
-    for observer in observers:
-        observer.send_provenance(made)
-        print(f"recorded the first {args.record_runs} run(s) of every detector to "
-              f"{observer.close()}")
-    runs = results.pop("runs")  # one row per run: runs.csv, not results.json
-    table = table1(results)
+            observer.send_provenance(made)
+            print(f"recorded the first {args.record_runs} run(s) of every detector to "
+                  f"{observer.close()}")
+        runs = results.pop("runs")  # one row per run: runs.csv, not results.json
+        table = table1(results)
 
-    def write(folder: Path) -> list[Path]:
-        return [atomic_write(folder / "results.json", json.dumps(results, indent=1)),
-                atomic_write(folder / "table1.md", table),
-                atomic_write(folder / "runs.csv", run_rows(runs)),
-                atomic_write(folder / "provenance.json", json.dumps(made, indent=2)),
-                *figures.online_figures(results, folder, runs=runs)]
+        def write(folder: Path) -> list[Path]:
+            return [atomic_write(folder / "results.json", json.dumps(results, indent=1)),
+                    atomic_write(folder / "table1.md", table),
+                    atomic_write(folder / "runs.csv", run_rows(runs)),
+                    atomic_write(folder / "provenance.json", json.dumps(made, indent=2)),
+                    *figures.online_figures(results, folder, runs=runs, pool=pool)]
 
-    written = publish_outputs(out, EVALUATE_OUTPUTS, write)
+        written = publish_outputs(out, EVALUATE_OUTPUTS, write)
     if store is not None:  # the run is whole: nothing left to resume
         shutil.rmtree(store.folder, ignore_errors=True)
         if store.reused:

@@ -20,7 +20,8 @@ from __future__ import annotations
 import gc
 import math
 from collections.abc import Callable, Sequence
-from concurrent.futures import as_completed
+from concurrent.futures import Executor, as_completed
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -609,6 +610,7 @@ def run_experiment(
     shard_runs: int | None = None,
     store: ShardStore | None = None,
     ray: str | None = None,
+    pool: Executor | None = None,
 ) -> dict:
     """All blocks, JSON-ready: the config, the episode measures ("results") and the step
     measures ("steps"), which make results.json, and every run's measures ("runs", for
@@ -618,10 +620,12 @@ def run_experiment(
     default `auto_shard_runs` for `workers`), played
     in this process (`workers=1`), in `workers` local processes, or as Ray tasks (`ray`: a
     cluster's address, or "" for a local Ray instance of `workers` CPUs); every way gives the
-    same results, bit for bit (`play_runs`). With a `store`, the shards it holds for this
-    config and library are reused and every shard played is saved into it as it finishes, so
-    that a killed run resumes. Observers (recording) need this process: each block is then
-    played as one shard, and the store is not read.
+    same results, bit for bit (`play_runs`). A `pool` of `workers` processes (the caller's
+    `learning.processes.worker_pool`, to use it after) serves instead of one made here. With
+    a `store`, the shards it holds for this config and library are reused and every shard
+    played is saved into it as it finishes, so that a killed run resumes. Observers
+    (recording) need this process: each block is then played as one shard, and the store is
+    not read.
     """
     if (workers > 1 or ray is not None) and observers:
         raise ValueError("observers (recording) need workers=1 and no Ray")
@@ -663,8 +667,8 @@ def run_experiment(
                 finished(s, play_runs(library, config, s.interval, s.runs, observers=observers,
                                       progress=progress))
         else:
-            with worker_pool(workers) as pool:
-                futures = {pool.submit(_shard_worker, library, config, s): s for s in todo}
+            with nullcontext(pool) if pool is not None else worker_pool(workers) as processes:
+                futures = {processes.submit(_shard_worker, library, config, s): s for s in todo}
                 for future in as_completed(futures):
                     finished(futures[future], future.result())
     return {"config": asdict(config), "opponents": library.names,

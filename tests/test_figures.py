@@ -8,6 +8,7 @@ from matplotlib.colors import to_rgba
 
 from detection.detectors import DETECTORS
 from detection.report import confidence_interval
+from learning.processes import worker_pool
 from viz import figures
 
 NAMES = ("oracle", "deep-bpr-plus", "bayes-lab-a-all", "bpr-plus", "ideal-observer")
@@ -51,6 +52,25 @@ def test_every_block_gets_its_per_episode_figures_and_all_are_returned(tmp_path)
     assert sorted(written) == sorted(tmp_path.glob("figure*.png"))  # bayeslab's output glob
     for path in written:
         assert path.read_bytes()[:8] == PNG
+
+
+def test_figures_drawn_in_worker_processes_are_the_same_files(tmp_path):
+    # `bayeslab evaluate --workers N` draws them in its shards' processes; a plugin detector
+    # the workers have not registered keeps the colour this process gives it.
+    results = _results(("10",))
+    for block in results["results"].values():
+        block["zz-plugin"], block["aa-plugin"] = block.pop("oracle"), block.pop("bpr-plus")
+    here = figures.online_figures(results, tmp_path / "here")  # both unknown: aa, then zz
+    with worker_pool(1) as pool:
+        DETECTORS["zz-plugin"] = DETECTORS["oracle"]  # registered in this process only
+        try:
+            there = figures.online_figures(results, tmp_path / "there", pool=pool)
+            registered = figures.online_figures(results, tmp_path / "registered")
+        finally:
+            del DETECTORS["zz-plugin"]
+    assert [p.name for p in there] == [p.name for p in here]
+    assert [p.read_bytes() for p in there] == [p.read_bytes() for p in registered]
+    assert [p.read_bytes() for p in there] != [p.read_bytes() for p in here]
 
 
 def test_a_single_interval_gets_figures_8_to_10_too(tmp_path):

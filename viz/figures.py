@@ -7,7 +7,8 @@ figure not yet saved, for a test to inspect.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
 from pathlib import Path
 from statistics import NormalDist
 
@@ -128,15 +129,17 @@ _Z95 = NormalDist().inv_cdf(0.975)
 _SWITCH = "0.88"  # the vertical lines where the predators switch
 
 
-def detector_styles(names: Sequence[str]) -> dict[str, tuple[tuple[float, ...], str]]:
+def detector_styles(names: Sequence[str], known: Sequence[str] | None = None
+                    ) -> dict[str, tuple[tuple[float, ...], str]]:
     """(colour, line style) of every detector named, distinct for up to 36 detectors and the
-    same whichever others a figure draws: by its place in `DETECTORS`, detectors unknown there
-    (a plugin not loaded) after them in name order."""
-    known = list(DETECTORS)
-    unknown = sorted(n for n in set(names) if n not in DETECTORS)
+    same whichever others a figure draws: by its place in `known` (`DETECTORS` by default: a
+    process drawing for another passes that one's), detectors unknown there (a plugin not
+    loaded) after them in name order."""
+    known = list(DETECTORS if known is None else known)
+    unknown = sorted(n for n in set(names) if n not in known)
     styles = {}
     for name in names:
-        k = known.index(name) if name in DETECTORS else len(known) + unknown.index(name)
+        k = known.index(name) if name in known else len(known) + unknown.index(name)
         styles[name] = (_COLOURS[k % len(_COLOURS)],
                         _LINESTYLES[k // len(_COLOURS) % len(_LINESTYLES)])
     return styles
@@ -181,7 +184,8 @@ _EPISODE_FIGURES = {  # number: (results key, cumulative, what, y label)
 
 
 def build_episode_figure(number: int, per_detector: dict, block: str,
-                         runs: int | None, per_run: dict | None = None) -> plt.Figure:
+                         runs: int | None, per_run: dict | None = None, *,
+                         known: Sequence[str] | None = None) -> plt.Figure:
     """Figure 8, 9 or 10 of one block: small multiples, one panel per detector (its mean over
     `runs` runs by episode, in its colour) with every other detector faint grey behind it.
 
@@ -191,11 +195,12 @@ def build_episode_figure(number: int, per_detector: dict, block: str,
     results.json alone keeps per-episode means only: then Figures 8 and 9 draw no band by
     episode (their caption says so) and Figure 9 draws, at the last episode, the interval of
     the mean accumulated reward from its stored mean and std. Figure 10's band is the Wilson
-    95% interval of a fraction of `runs` runs (no band without `runs`).
+    95% interval of a fraction of `runs` runs (no band without `runs`). `known`: as
+    `detector_styles`'.
     """
     key, cumulative, what, ylabel = _EPISODE_FIGURES[number]
     names = list(per_detector)
-    styles = detector_styles(names)
+    styles = detector_styles(names, known)
     curves = {d: np.cumsum(r[key]) if cumulative else np.asarray(r[key], dtype=float)
               for d, r in per_detector.items()}
     episodes = np.arange(1, len(curves[names[0]]) + 1)
@@ -265,9 +270,10 @@ def build_episode_figure(number: int, per_detector: dict, block: str,
 
 
 def online_figures(results: dict, out: Path, interval: str = "10", *,
-                   runs: dict | None = None) -> list[Path]:
+                   runs: dict | None = None, pool: Executor | None = None) -> list[Path]:
     """Every figure of the online experiment's results.json; the paths written. With every
     run's measures (`runs`, `run_experiment(...)["runs"]`), Figures 8 and 9 get their bands.
+    With a `pool` of processes, the figures are drawn there, side by side.
 
     Figures 8, 9 and 10 (`build_episode_figure`) for every block evaluated: figure8.png,
     figure9.png and figure10.png for the block `interval`, figure8_interval4.png (an interval
@@ -275,7 +281,8 @@ def online_figures(results: dict, out: Path, interval: str = "10", *,
     others; Figure 11 over all intervals (figure11.png) and Figure 12, detection by step after
     a switch, at `interval` or the first block measured by step (figure12.png).
     """
-    written = []
+    known = list(DETECTORS)  # every figure's colours as this process knows the detectors
+    jobs: list[tuple[Callable[..., plt.Figure], tuple, Path]] = []
     n_runs = results.get("config", {}).get("runs")
     blocks = sorted(results["results"], key=block_order)
     for block in blocks:
@@ -283,26 +290,35 @@ def online_figures(results: dict, out: Path, interval: str = "10", *,
         if not per_detector or "episodic_reward" not in next(iter(per_detector.values())):
             continue
         for number in _EPISODE_FIGURES:
-            figure = build_episode_figure(number, per_detector, block, n_runs,
-                                          None if runs is None else runs.get(block))
-            written.append(_save(figure, out / f"figure{number}{_suffix(block, interval)}.png"))
+            jobs.append((build_episode_figure,
+                         (number, per_detector, block, n_runs,
+                          None if runs is None else runs.get(block)),
+                         out / f"figure{number}{_suffix(block, interval)}.png"))
     intervals = [block for block in blocks if block.isdigit()]
     if intervals:
-        written.append(_save(build_interval_figure(results, intervals), out / "figure11.png"))
+        jobs.append((build_interval_figure, (results, intervals), out / "figure11.png"))
     block = interval if interval in results.get("steps", {}) else next(iter(results.get(
         "steps", {})), None)
     if block is not None:
-        written.append(_save(build_switch_figure(results["steps"][block], block),
-                             out / "figure12.png"))
-    return written
+        jobs.append((build_switch_figure, (results["steps"][block], block),
+                     out / "figure12.png"))
+    if pool is None:
+        return [_draw(build, args, path, known) for build, args, path in jobs]
+    return list(pool.map(_draw, *zip(*jobs, strict=True), [known] * len(jobs)))
 
 
-def build_switch_figure(per_detector: dict, block: str) -> plt.Figure:
+def _draw(build: Callable[..., plt.Figure], args: tuple, path: Path,
+          known: Sequence[str]) -> Path:
+    return _save(build(*args, known=known), path)
+
+
+def build_switch_figure(per_detector: dict, block: str, *,
+                        known: Sequence[str] | None = None) -> plt.Figure:
     """Figure 12 (this project's): the fraction of switches whose new type each detector
     names, by step after the switch; every detector on one plot in its own colour and line
     style (`detector_styles`). No band: its number of switches by step is not stored."""
     fig, ax = plt.subplots(figsize=(11, 4.5))
-    styles = detector_styles(list(per_detector))
+    styles = detector_styles(list(per_detector), known)
     for detector, r in per_detector.items():
         y = np.array([np.nan if v is None else v for v in r["detection_after_switch"]])
         colour, linestyle = styles[detector]
@@ -316,14 +332,15 @@ def build_switch_figure(per_detector: dict, block: str) -> plt.Figure:
     return fig
 
 
-def build_interval_figure(results: dict, intervals: list[str]) -> plt.Figure:
+def build_interval_figure(results: dict, intervals: list[str], *,
+                          known: Sequence[str] | None = None) -> plt.Figure:
     """Figure 11: detection accuracy and accumulated reward by switching interval, every
     detector in its own colour and line style and shifted a little sideways so that none
     hides another; bars: the 95% confidence interval (t) of the mean over the runs, from the
     stored mean and std (none for fewer than 3 runs)."""
     runs = results.get("config", {}).get("runs") or 0
     detectors = list(results["results"][intervals[0]])
-    styles = detector_styles(detectors)
+    styles = detector_styles(detectors, known)
     x = np.array([int(i) for i in intervals], dtype=float)
     spread = min(0.6 * np.diff(x).min(), 1.2) if len(x) > 1 else 0.6  # episodes, all dodged
     offsets = (np.arange(len(detectors)) - (len(detectors) - 1) / 2) * spread / len(detectors)
