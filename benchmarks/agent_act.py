@@ -3,11 +3,8 @@
 The reference is the straightforward step (`tests.test_learning.reference_act`, the code as it
 was): the encoder's `encode_step` and the policy's `logits` through nn.Module calls, each
 computing the observation features itself.
-Both are timed on the shipped library in the two patterns the experiment uses:
-
-* step-level (`detection.step_play`): every agent of the library acts on the same N worlds at
-  every step and is then told the actions taken;
-* grouped (`detection.rollouts.play_episodes`): each agent acts on its own worlds.
+Both are timed on the shipped library as `detection.rollouts.play_episodes` plays: each agent
+acts on its own worlds (N worlds in all).
 
 The actions of the two are checked to be equal before anything is timed.
 
@@ -45,21 +42,6 @@ def observations(n: int, steps: int, seed: int = 0) -> np.ndarray:
     return np.stack(out).astype(np.float32)
 
 
-def step_level(agents: list[Agent], obs: np.ndarray, act) -> np.ndarray:
-    """Every agent on every world; world w takes agent w % len(agents)'s action."""
-    n = obs.shape[1]
-    for agent in agents:
-        agent.reset(n)
-    taken = []
-    for o in obs:
-        actions = np.stack([act(agent, o) for agent in agents])[np.arange(n) % len(agents),
-                                                                 np.arange(n)]
-        for agent in agents:
-            agent.took(actions)
-        taken.append(actions)
-    return np.array(taken)
-
-
 def grouped(agents: list[Agent], obs: np.ndarray, act) -> np.ndarray:
     """World w played by agent w % len(agents) alone."""
     n = obs.shape[1]
@@ -95,17 +77,15 @@ def main() -> None:
     library = load_library(args.library)
     agents = [library[name].agent() for name in library.names]
     new = Agent.act
-    for pattern in (step_level, grouped):
-        for n in args.worlds:
-            obs = observations(n, args.steps)
-            old_s, old_a = timed(pattern, agents, obs, reference_act, args.repeat)
-            new_s, new_a = timed(pattern, agents, obs, new, args.repeat)
-            if not np.array_equal(old_a, new_a):
-                raise SystemExit(f"{pattern.__name__}, {n} worlds: the actions differ")
-            acting = min(n, len(agents)) if pattern is grouped else len(agents)
-            print(f"{pattern.__name__:10s} {n:4d} worlds, {acting} agents: reference "
-                  f"{old_s * 1e3:6.3f} ms a step, Agent.act {new_s * 1e3:6.3f} ms; "
-                  f"speedup {old_s / new_s:4.2f}x (same actions)")
+    for n in args.worlds:
+        obs = observations(n, args.steps)
+        old_s, old_a = timed(grouped, agents, obs, reference_act, args.repeat)
+        new_s, new_a = timed(grouped, agents, obs, new, args.repeat)
+        if not np.array_equal(old_a, new_a):
+            raise SystemExit(f"{n} worlds: the actions differ")
+        print(f"{n:4d} worlds, {min(n, len(agents))} agents: reference "
+              f"{old_s * 1e3:6.3f} ms a step, Agent.act {new_s * 1e3:6.3f} ms; "
+              f"speedup {old_s / new_s:4.2f}x (same actions)")
 
 
 if __name__ == "__main__":

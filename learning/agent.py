@@ -132,18 +132,14 @@ class Agent:
         self._prev = torch.full((n_worlds,), -1, dtype=torch.int64)
 
     @torch.no_grad()
-    def act(self, obs: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+    def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions for one step of every world.
 
         Args:
             obs: (N, 14) the prey's observations, N as given to `reset`.
-            rows: the worlds whose actions are wanted (a greedy agent's policy then runs on
-                those alone, each with the bits it has among all; every world's memory is
-                updated, and `took` must give the actions taken in all of them). All by
-                default.
 
         Returns:
-            (N,) int64 actions in 0..4, or (len(rows),) those of `rows`.
+            (N,) int64 actions in 0..4.
         """
         if self._state is None or self._prev is None:
             raise RuntimeError("call reset(n_worlds) before act()")
@@ -157,19 +153,11 @@ class Agent:
                                                           pad_rows(self._state, 1),
                                                           logvar=not self.greedy)
         self._state = state[:, :n]
-        picked = slice(None) if rows is None else torch.as_tensor(rows, dtype=torch.int64)
-        if self.greedy:
-            z, features = mean[:n][picked], features[picked]
-            actions = (self.policy.logits_from(pad_rows(features), pad_rows(z))[:len(z)]
-                       .argmax(-1) if len(z) else torch.zeros(0, dtype=torch.int64))
-        else:  # its draws depend on the worlds drawn for: all of them, then `rows`
-            z = self.model.sample(mean[:n], logvar[:n], self.generator)
-            logits = self.policy.logits_from(pad_rows(features), pad_rows(z))[:n]
-            actions = torch.multinomial(F.softmax(logits, -1), 1,
-                                        generator=self.generator)[:, 0][picked]
-        if rows is None:
-            self._prev = actions
-        return actions.numpy().astype(np.int64)
+        z = mean[:n] if self.greedy else self.model.sample(mean[:n], logvar[:n], self.generator)
+        logits = self.policy.logits_from(pad_rows(features), pad_rows(z))[:n]
+        self._prev = (logits.argmax(-1) if self.greedy else torch.multinomial(
+            F.softmax(logits, -1), 1, generator=self.generator)[:, 0])
+        return self._prev.numpy().astype(np.int64)
 
     @torch.no_grad()
     def act_in(self, rows: np.ndarray, obs: np.ndarray, prev: np.ndarray) -> np.ndarray:
@@ -207,12 +195,6 @@ class Agent:
         if self._state is None:
             raise RuntimeError("call reset(n_worlds) before acting")
         return self._state[:, rows]
-
-    def took(self, actions: np.ndarray) -> None:
-        """The actions really taken at the last step, when another policy acted in some worlds:
-        the encoder reads them as the previous actions, so that this agent can take over
-        mid-episode with a memory of what the prey really did."""
-        self._prev = torch.as_tensor(np.asarray(actions, dtype=np.int64))
 
     def fork(self, worlds: np.ndarray) -> None:
         """Add copies of `worlds` after the current ones, as if they had been played there

@@ -444,44 +444,32 @@ def reference_act(agent: Agent, obs: np.ndarray) -> np.ndarray:
     return actions.numpy().astype(np.int64)
 
 
-def _play_both_ways(agents: list[Agent], obs: np.ndarray, act, step_level: bool):
-    """Actions, GRU states and logits' inputs of `agents` on (T, N, 14) observations, as the
-    step-level player uses them (every agent on every world, then told the actions taken) or as
-    `play_episodes` does (agent j on the worlds j, j + len(agents), ...)."""
+def _play_both_ways(agents: list[Agent], obs: np.ndarray, act):
+    """Actions and GRU states of `agents` on (T, N, 14) observations, as `play_episodes` plays
+    them (agent j on the worlds j, j + len(agents), ...)."""
     n = obs.shape[1]
-    if not step_level:
-        agents = agents[:n]
-    rows = [np.arange(n)] * len(agents) if step_level else [
-        np.arange(j, n, len(agents)) for j in range(len(agents))]
+    agents = agents[:n]
+    rows = [np.arange(j, n, len(agents)) for j in range(len(agents))]
     for agent, r in zip(agents, rows, strict=True):
         agent.reset(len(r), seed=3)
     taken = np.zeros(obs.shape[:2], dtype=np.int64)
     states = []
     for o in obs:
-        every = [act(agent, o[r]) for agent, r in zip(agents, rows, strict=True)]
-        if step_level:
-            taken_now = np.stack(every)[np.arange(n) % len(agents), np.arange(n)]
-            for agent in agents:
-                agent.took(taken_now)
-        else:
-            taken_now = np.empty(n, dtype=np.int64)
-            for a, r in zip(every, rows, strict=True):
-                taken_now[r] = a
-        taken[len(states)] = taken_now
+        for agent, r in zip(agents, rows, strict=True):
+            taken[len(states), r] = act(agent, o[r])
         states.append(torch.cat([agent._state for agent in agents], dim=1).clone())
     return taken, torch.stack(states)
 
 
 @pytest.mark.parametrize("greedy", [True, False])
-@pytest.mark.parametrize("step_level", [True, False])
 @pytest.mark.parametrize("config", [TINY_MODEL, ModelConfig()], ids=["tiny", "shipped-size"])
-def test_agent_act_is_the_plain_module_step_bit_for_bit(greedy, step_level, config):
+def test_agent_act_is_the_plain_module_step_bit_for_bit(greedy, config):
     agents = [Agent(*build_models(config, seed=s), greedy=greedy, seed=s) for s in range(3)]
     rng = np.random.default_rng(8)
     for n in (1, 4, 7):
         obs = np.stack([_awkward_observations(rng, n) for _ in range(12)])
-        new = _play_both_ways(agents, obs, Agent.act, step_level)
-        old = _play_both_ways(agents, obs, reference_act, step_level)
+        new = _play_both_ways(agents, obs, Agent.act)
+        old = _play_both_ways(agents, obs, reference_act)
         assert np.array_equal(new[0], old[0])
         assert new[1].numpy().tobytes() == old[1].numpy().tobytes()
 
@@ -493,10 +481,9 @@ def test_an_agent_brought_up_to_date_late_acts_and_remembers_as_one_that_read_ev
     rng = np.random.default_rng(11)
     n, steps = 9, 30
     obs = np.stack([_awkward_observations(rng, n) for _ in range(steps)])
-    taken = rng.integers(5, size=(steps, n))  # what the policies acting there did
-    prev = np.concatenate([np.full((1, n), -1), taken])  # prev[t]: the action before step t
     every.reset(n)
     late.reset(n)
+    prev = np.full((steps + 1, n), -1)  # prev[t]: the action taken before step t
     read = np.zeros(n, dtype=np.int64)  # the step each world's memory reads next in `late`
 
     def catch_up(rows: np.ndarray, t: int) -> None:
@@ -507,12 +494,12 @@ def test_an_agent_brought_up_to_date_late_acts_and_remembers_as_one_that_read_ev
         read[rows] = t
 
     for t in range(steps):
+        prev[t + 1] = every.act(obs[t])
         mine = np.flatnonzero(rng.random(n) < 0.3)
-        expected = every.act(obs[t], mine)
-        every.took(taken[t])
         if len(mine):
             catch_up(mine, t)
-            assert np.array_equal(late.act_in(mine, obs[t, mine], prev[t, mine]), expected)
+            acted = late.act_in(mine, obs[t, mine], prev[t, mine])
+            assert np.array_equal(acted, prev[t + 1, mine])
             read[mine] = t + 1
     assert read.min() < steps - 1  # some worlds are far behind
     catch_up(np.arange(n), steps)

@@ -232,9 +232,9 @@ def test_a_forked_agent_acts_as_the_world_it_was_forked_from(untrained_library):
     rng = np.random.default_rng(0)
     obs = rng.normal(size=(6, 3, 14)).astype(np.float32)
     agent.reset(3)
-    agent.act(obs[0])
-    agent.took(np.array([4, 0, 2]))
+    agent.act_in(np.arange(3), obs[0], np.full(3, -1))
     agent.fork(np.array([2, 0]))  # worlds 3 and 4 are copies of worlds 2 and 0
+    prev = np.array([4, 0, 2, 2, 4])  # the actions another policy took in them
     for t in range(1, 6):
-        actions = agent.act(np.concatenate([obs[t], obs[t][[2, 0]]]))
-        assert np.array_equal(actions[3:], actions[[2, 0]])
+        prev = agent.act_in(np.arange(5), np.concatenate([obs[t], obs[t][[2, 0]]]), prev)
+        assert np.array_equal(prev[3:], prev[[2, 0]])
