@@ -8,11 +8,13 @@ machine's timings vary by about 10% from run to run.
 
 Usage:
     .venv/bin/python benchmarks/detector_cost.py [--runs 20] [--episodes 20] [--detectors ...]
+        [--repeat 1]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -39,6 +41,8 @@ def main() -> None:
                                  "bayes-lab-sync-step", "ideal-observer-step", "bayes-okr"])
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="time each detector alone this many times, interleaved")
     args = parser.parse_args()
     torch.set_num_threads(1)
     library = load_library(args.library)
@@ -51,12 +55,18 @@ def main() -> None:
         return time.perf_counter() - start
 
     timed(("bayes-lab",))  # warm-up: imports, first allocations
-    alone = {d: timed((d,)) for d in args.detectors}
-    reference = alone.get("bayes-lab") or timed(("bayes-lab",))
+    asked = list(dict.fromkeys(["bayes-lab", *args.detectors]))
+    times: dict[str, list[float]] = {d: [] for d in asked}
+    for _ in range(args.repeat):  # interleaved, so that a slow spell slows every detector
+        for d in asked:
+            times[d].append(timed((d,)))
+    alone = {d: statistics.median(t) for d, t in times.items()}
+    reference = alone["bayes-lab"]
     print(f"one interval ({args.interval}), {args.runs} runs x {args.episodes} episodes, "
-          f"each detector alone; ratio to bayes-lab's {reference:.1f} s:")
-    for d, seconds in alone.items():
-        print(f"  {d:22s} {seconds:7.1f} s  {seconds / reference:5.2f}")
+          f"each detector alone (median of {args.repeat}); ratio to bayes-lab's "
+          f"{reference:.1f} s:")
+    for d in args.detectors:
+        print(f"  {d:22s} {alone[d]:7.1f} s  {alone[d] / reference:5.2f}")
     eight, every = timed(PAPER_EIGHT), timed(tuple(DETECTORS))
     print(f"the paper's eight together: {eight:.1f} s; all {len(DETECTORS)} together: "
           f"{every:.1f} s; ratio {every / eight:.2f}")
