@@ -12,16 +12,15 @@ stay together; a world no episode-level detector plays switches in place for one
 
 Any agent of the library can take over a world mid-episode with a memory of its whole
 trajectory (its encoder fed the actions really taken): an agent's memory of a world is brought
-up to date from the episode's log when it is about to act there (`learning.agent.Agent.act_in`,
-each world with the bits it has among all), so the agents that never act in a world never read
-it. The one the world's response names acts (in the worlds that only episode-level detectors
-play, too). The step's signals are
-computed once per world and given to each detector there (only those it `needs`): the seen
-moves scored in the synced planning world (`detection.planning`) under every type's move
-model (`detection.move_models`) or every scripted policy, and Deep BPR+'s models'
-log-probabilities of the moves read off the displacements. The synced planning world's
-predictions of the shared worlds that episode-level detectors score (`bayes-lab-sync`,
-`ideal-observer`) come from the same step-by-step prediction.
+up to date from the episode's log when it is about to act there (`learning.agent.Agent.
+remember`, then `act_in`; each world with the bits it has among all), so an agent that never
+acts in a world never reads it. The one the world's response names acts (in the worlds that
+only episode-level detectors play, too). The step's signals are computed once per world and
+given to each detector there (only those it `needs`): the seen moves scored in the synced
+planning world (`detection.planning`) under every type's move model (`detection.move_models`)
+or every scripted policy, and Deep BPR+'s models' log-probabilities of the moves read off the
+displacements. The synced planning world's predictions of the shared worlds that episode-level
+detectors score (`bayes-lab-sync`, `ideal-observer`) come from the same step-by-step prediction.
 """
 
 from __future__ import annotations

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,37 +30,16 @@ class Reconstruction:
     `sim.scenario.predator_observations`)."""
 
 
-class _RecentInputs(threading.local):
-    """The networks' inputs for the last observations and previous actions an agent of this
-    thread acted on. In the step-level player every agent of the library reads the same
-    observations and previous actions at every step, so only the first computes them; a hit
-    needs the same bits and world constants, so it returns exactly what recomputing would."""
-
-    def __init__(self) -> None:
-        self.obs: np.ndarray | None = None
-        self.constants: tuple[float, ...] = ()
-        self.prev = np.empty(0, dtype=np.int64)
-        self.features = np.empty((0, FEATURE_DIM), dtype=np.float32)
-        self.policy_features = self.embed = torch.empty(0)
-
-    def inputs(self, model: OpponentModel, policy: ActorCritic, obs: np.ndarray,
-               prev: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-        """(N, 14) float32 observations and (N,) previous actions -> (the encoder's
-        (1, N, FEATURE_DIM + 5) `embed_inputs`, the policy's (N, 52) `PolicyFeatures`)."""
-        half, reach = policy.features.half_size, policy.features.reach
-        constants = (model.features.half_size, half, reach)
-        bits = obs.view(np.uint32)  # bits, not values: -0.0 and NaN are themselves
-        if (self.obs is None or constants != self.constants or self.obs.shape != bits.shape
-                or not np.array_equal(self.obs, bits)):
-            self.features = model.features.numpy(obs)
-            self.policy_features = torch.from_numpy(
-                policy.features.extend_numpy(self.features) if half == constants[0]
-                else policy.features.numpy(obs))
-            self.obs, self.constants, self.prev = bits.copy(), constants, self.prev[:0]
-        if self.prev.shape != prev.shape or not np.array_equal(self.prev, prev):
-            self.embed = _embed_inputs(self.features[np.newaxis], prev[np.newaxis])
-            self.prev = prev.copy()
-        return self.embed, self.policy_features
+def _inputs(model: OpponentModel, policy: ActorCritic, obs: np.ndarray,
+            prev: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N, 14) float32 observations and (N,) previous actions -> (the encoder's
+    (1, N, FEATURE_DIM + 5) `embed_inputs`, the policy's (N, 52) `PolicyFeatures`), in numpy
+    (`ObservationFeatures.numpy`) with the modules' bits."""
+    features = model.features.numpy(obs)
+    policy_features = (policy.features.extend_numpy(features)
+                       if policy.features.half_size == model.features.half_size
+                       else policy.features.numpy(obs))
+    return _embed_inputs(features[np.newaxis], prev[np.newaxis]), torch.from_numpy(policy_features)
 
 
 def _embed_inputs(features: np.ndarray, prev: np.ndarray) -> torch.Tensor:
@@ -76,16 +54,15 @@ def _embed_inputs(features: np.ndarray, prev: np.ndarray) -> torch.Tensor:
     return embed
 
 
-_RECENT = _RecentInputs()
-
 
 class Agent:
     """The prey playing response policy pi_i with opponent model x_i in N worlds at once.
 
     At every step the encoder of x_i takes the observation and the agent's own previous action,
     updates its GRU state, and gives q(z | phi); the policy acts on (o, z). The networks'
-    inputs are computed once per step and thread for every agent that reads the same
-    observations (`_RecentInputs`), in numpy (`ObservationFeatures.numpy`), with the same bits.
+    inputs are computed in numpy (`ObservationFeatures.numpy`), with the same bits. A greedy
+    agent may also act in some of its worlds only (`act_in`), its memory of the others brought
+    up to date later (`remember`), as the step-level player needs.
 
     Two modes, fixed at construction:
 
@@ -147,7 +124,7 @@ class Agent:
         if o.shape != (self.n_worlds, OBS_DIM):
             raise ValueError(f"expected observations of shape ({self.n_worlds}, {OBS_DIM}), "
                              f"got {tuple(o.shape)}")
-        inputs, features = _RECENT.inputs(self.model, self.policy, o, self._prev.numpy())
+        inputs, features = _inputs(self.model, self.policy, o, self._prev.numpy())
         n = len(o)  # the networks run on MIN_ROWS rows at least: see learning.models.MIN_ROWS
         mean, logvar, state = self.model.encode_step_from(pad_rows(inputs, 1),
                                                           pad_rows(self._state, 1),
@@ -168,9 +145,8 @@ class Agent:
         (`detection.step_play`); each row has the bits it has in `act` among all worlds."""
         if not self.greedy:  # a sampling agent's draws depend on every world drawn for
             raise ValueError("act_in needs a greedy agent")
-        inputs, features = _RECENT.inputs(self.model, self.policy,
-                                          np.asarray(obs, dtype=np.float32),
-                                          np.asarray(prev, dtype=np.int64))
+        inputs, features = _inputs(self.model, self.policy, np.asarray(obs, dtype=np.float32),
+                                   np.asarray(prev, dtype=np.int64))
         mean, _, state = self.model.encode_step_from(pad_rows(inputs, 1),
                                                      pad_rows(self._rows(rows), 1),
                                                      logvar=False)
