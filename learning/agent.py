@@ -124,14 +124,10 @@ class Agent:
         if o.shape != (self.n_worlds, OBS_DIM):
             raise ValueError(f"expected observations of shape ({self.n_worlds}, {OBS_DIM}), "
                              f"got {tuple(o.shape)}")
-        inputs, features = _inputs(self.model, self.policy, o, self._prev.numpy())
-        n = len(o)  # the networks run on MIN_ROWS rows at least: see learning.models.MIN_ROWS
-        mean, logvar, state = self.model.encode_step_from(pad_rows(inputs, 1),
-                                                          pad_rows(self._state, 1),
-                                                          logvar=not self.greedy)
-        self._state = state[:, :n]
-        z = mean[:n] if self.greedy else self.model.sample(mean[:n], logvar[:n], self.generator)
-        logits = self.policy.logits_from(pad_rows(features), pad_rows(z))[:n]
+        mean, logvar, features = self._encode(slice(None), o, self._prev.numpy(),
+                                              logvar=not self.greedy)
+        z = mean if self.greedy else self.model.sample(mean, logvar, self.generator)
+        logits = self.policy.logits_from(pad_rows(features), pad_rows(z))[:len(o)]
         self._prev = (logits.argmax(-1) if self.greedy else torch.multinomial(
             F.softmax(logits, -1), 1, generator=self.generator)[:, 0])
         return self._prev.numpy().astype(np.int64)
@@ -145,14 +141,11 @@ class Agent:
         (`detection.step_play`); each row has the bits it has in `act` among all worlds."""
         if not self.greedy:  # a sampling agent's draws depend on every world drawn for
             raise ValueError("act_in needs a greedy agent")
-        inputs, features = _inputs(self.model, self.policy, np.asarray(obs, dtype=np.float32),
-                                   np.asarray(prev, dtype=np.int64))
-        mean, _, state = self.model.encode_step_from(pad_rows(inputs, 1),
-                                                     pad_rows(self._rows(rows), 1),
-                                                     logvar=False)
-        r = len(rows)
-        self._state[:, rows] = state[:, :r]
-        return (self.policy.logits_from(pad_rows(features), pad_rows(mean[:r]))[:r]
+        if self._state is None:
+            raise RuntimeError("call reset(n_worlds) before act_in()")
+        mean, _, features = self._encode(rows, np.asarray(obs, dtype=np.float32),
+                                         np.asarray(prev, dtype=np.int64), logvar=False)
+        return (self.policy.logits_from(pad_rows(features), pad_rows(mean))[:len(rows)]
                 .argmax(-1).numpy().astype(np.int64))
 
     @torch.no_grad()
@@ -160,17 +153,27 @@ class Agent:
         """The encoder memory of the worlds `rows` reads S steps, obs (S, R, 14) with the
         previous actions prev (S, R), in one GRU call: the bits of S steps of `act` (a GRU run
         over a sequence rounds as it does step by step, on MIN_ROWS rows or more)."""
+        if self._state is None:
+            raise RuntimeError("call reset(n_worlds) before remember()")
         s, r = np.shape(prev)
         features = self.model.features.numpy(
             np.asarray(obs, dtype=np.float32).reshape(s * r, OBS_DIM))
         inputs = _embed_inputs(features.reshape(s, r, FEATURE_DIM), np.asarray(prev))
-        state = self.model.encoder_state(pad_rows(inputs, 1), pad_rows(self._rows(rows), 1))
+        state = self.model.encoder_state(pad_rows(inputs, 1), pad_rows(self._state[:, rows], 1))
         self._state[:, rows] = state[:, :r]
 
-    def _rows(self, rows: np.ndarray) -> torch.Tensor:
-        if self._state is None:
-            raise RuntimeError("call reset(n_worlds) before acting")
-        return self._state[:, rows]
+    def _encode(self, rows: np.ndarray | slice, obs: np.ndarray, prev: np.ndarray, *,
+                logvar: bool) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]:
+        """One encoder step of the worlds `rows` (R of them) on obs (R, 14) and prev (R,),
+        their memory updated: mean (R, L), log-variance (R, L) (None without `logvar`) and
+        the policy's features (R, 52). The networks run on MIN_ROWS rows at least
+        (`learning.models.MIN_ROWS`)."""
+        inputs, features = _inputs(self.model, self.policy, obs, prev)
+        mean, log_var, state = self.model.encode_step_from(
+            pad_rows(inputs, 1), pad_rows(self._state[:, rows], 1), logvar=logvar)
+        r = len(obs)
+        self._state[:, rows] = state[:, :r]
+        return mean[:r], None if log_var is None else log_var[:r], features
 
     def fork(self, worlds: np.ndarray) -> None:
         """Add copies of `worlds` after the current ones, as if they had been played there
