@@ -278,8 +278,9 @@ def play_runs(
             if type(det) in REFERENCES:  # told the truth: the library's references only
                 det.reveal(int(tau))
         if len(ep):
-            detected_steps[ep, e] = _beliefs(ep_detectors, ep_groups).argmax(axis=1)[:, None]
-            flagged_steps[ep, e] = np.array([d.novel() for d in ep_detectors])[:, None]
+            held = _asked(ep_detectors, ep_groups, "beliefs")  # through the episode
+            detected_steps[ep, e] = held.argmax(axis=1)[:, None]
+            flagged_steps[ep, e] = _asked(ep_detectors, ep_groups, "novel_all")[:, None]
         policies = checked_choices(ep_detectors, ep_groups)
         first = first_choices(st_detectors) if len(st) else np.zeros(0, np.int64)
         # An episode is a function of (run, episode, policy) alone: the layout, the schedule
@@ -333,9 +334,9 @@ def play_runs(
             for cls, members in ep_groups:
                 cls.update_all([ep_detectors[w] for w in members],
                                [episode_signals[w] for w in members])
-            beliefs = _beliefs(ep_detectors, ep_groups)
+            beliefs = _asked(ep_detectors, ep_groups, "beliefs")
             rewards[ep, e] = signals["reward"]
-            flagged[ep, e] = [det.novel() for det in ep_detectors]
+            flagged[ep, e] = _asked(ep_detectors, ep_groups, "novel_all")
             detected[ep, e] = np.where(ep_true == UNKNOWN, flagged[ep, e],
                                        beliefs.argmax(axis=1) == ep_true)
             right_policy[ep, e] = (policies[:, None] == types[ep_run_of, e]).mean(axis=1)
@@ -443,12 +444,15 @@ def _true_types(config: ExperimentConfig, interval: int, names: Sequence[str],
     return np.stack(out)
 
 
-def _beliefs(detectors: Sequence[Detector],
-             by_class: list[tuple[type[Detector], list[int]]]) -> np.ndarray:
-    """(N, n_types) every detector's belief, asked class by class (`Detector.beliefs`)."""
-    out = np.empty((len(detectors), detectors[0].n_types))
-    for cls, members in by_class:
-        out[members] = cls.beliefs([detectors[w] for w in members])
+def _asked(detectors: Sequence[Detector], by_class: list[tuple[type[Detector], list[int]]],
+           question: str) -> np.ndarray:
+    """(N, ...) every detector's answer to a group form of `Detector` (`question`: "beliefs"
+    or "novel_all"), asked class by class (`groups`)."""
+    answers = [(members, getattr(cls, question)([detectors[w] for w in members]))
+               for cls, members in by_class]
+    out = np.empty((len(detectors), *answers[0][1].shape[1:]), dtype=answers[0][1].dtype)
+    for members, values in answers:
+        out[members] = values
     return out
 
 
