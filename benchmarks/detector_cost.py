@@ -23,12 +23,10 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
+from benchmarks.paper_scale import EIGHT  # one list of the paper's eight
 from detection.detectors import DETECTORS
 from detection.experiment import ExperimentConfig, run_interval
 from learning.library import DEFAULT_LIBRARY, load_library
-
-PAPER_EIGHT = ("bayes-lab", "bayes-lab-a", "bayes-lab-a-all", "bpr-plus", "deep-bpr-plus",
-               "bayes-tomop", "oracle", "lag1-oracle")
 
 
 def main() -> None:
@@ -67,7 +65,7 @@ def main() -> None:
           f"{reference:.1f} s:")
     for d in args.detectors:
         print(f"  {d:22s} {alone[d]:7.1f} s  {alone[d] / reference:5.2f}")
-    eight, every = timed(PAPER_EIGHT), timed(tuple(DETECTORS))
+    eight, every = timed(EIGHT), timed(tuple(DETECTORS))
     print(f"the paper's eight together: {eight:.1f} s; all {len(DETECTORS)} together: "
           f"{every:.1f} s; ratio {every / eight:.2f}")
 

@@ -33,13 +33,10 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
 import detection.experiment as experiment
+from benchmarks.paper_scale import EIGHT  # one list of the paper's eight
 from detection.detectors import DETECTORS
 from learning.library import DEFAULT_LIBRARY, load_library
 from sim.vector import VectorPredatorPrey
-
-EIGHT = ("bayes-lab", "bayes-lab-a", "bayes-lab-a-all", "bpr-plus", "deep-bpr-plus",
-         "bayes-tomop", "oracle", "lag1-oracle")
-"""The paper's detectors and the references before the planning, step-level and ideal ones."""
 
 
 def main() -> None:
