@@ -44,6 +44,11 @@ class PlayedEpisodes:
     """A fork of the worlds `start_worlds` at the episode's start (env_p of the planning
     method), if asked for."""
     start_worlds: np.ndarray
+    means: np.ndarray | None = None
+    """(T, N, latent) float32 the mean of q(z | o_0..o_t, a_<t) that the agent of world i read
+    when it acted at step t (its own opponent model's; `means_of`), if the play kept it."""
+    means_of: np.ndarray | None = None
+    """(N,) the agents index of the model whose `means` row i holds (-1: none)."""
 
     @property
     def episodic_rewards(self) -> np.ndarray:
@@ -64,7 +69,9 @@ class PlayedEpisodes:
         return PlayedEpisodes(self.obs[:, rows], self.actions[:, rows],
                               self.predator_actions[:, rows], self.rewards[:, rows],
                               self.collisions[:, rows], self.vision[:, rows],
-                              self.positions[:, rows], None, start_worlds)
+                              self.positions[:, rows], None, start_worlds,
+                              None if self.means is None else self.means[:, rows],
+                              None if self.means_of is None else self.means_of[rows])
 
 
 def play_episodes(
@@ -96,14 +103,21 @@ def play_episodes(
     groups = [(j, rows) for j, rows in groups if len(rows)]
     for j, rows in groups:
         agents[j].reset(len(rows))
-    log = EpisodeLog(vec, obs, info["vision"])
+    latent = {a.model.config.latent_dim if isinstance(a, Agent) else None for a in agents}
+    log = EpisodeLog(vec, obs, info["vision"], latent_dim=latent.pop() if len(latent) == 1
+                     else None)  # kept for the reconstructions, where every agent has them
     by_step = None if step_opponents is None else np.array(step_opponents).T  # (T, N)
     for t in range(vec.config.episode_steps):
         if by_step is not None and t and (by_step[t] != by_step[t - 1]).any():
             vec.switch_opponents(list(by_step[t]))
         for j, rows in groups:
             log.actions[t, rows] = agents[j].act(log.obs[t, rows])
+            if log.means is not None:
+                log.means[t, rows] = agents[j].latest_mean
         log.step(vec, t)
+    if log.means is not None:
+        for j, rows in groups:
+            log.means_of[rows] = j
     return log.played(start, fork_rows)
 
 
@@ -116,12 +130,17 @@ class EpisodeLog:
         obs: (N, 14) and vision: (N, 3), what the reset returned.
         capacity: rows to hold (N by default): worlds forked from these mid-episode take the
             rows after them (`fork`).
+        latent_dim: if given, the log also holds the agents' means of q (`means`, filled by
+            the player, and `means_of`), which spare the reconstructions their encoder.
     """
 
     def __init__(self, vec: VectorPredatorPrey, obs: np.ndarray, vision: np.ndarray,
-                 capacity: int | None = None) -> None:
+                 capacity: int | None = None, latent_dim: int | None = None) -> None:
         steps, n = vec.config.episode_steps, vec.num_envs
         size = n if capacity is None else capacity
+        self.means = (None if latent_dim is None
+                      else np.empty((steps, size, latent_dim), dtype=np.float32))
+        self.means_of = None if latent_dim is None else np.full(size, -1, dtype=np.int64)
         self.obs = np.empty((steps + 1, size, obs.shape[1]), dtype=np.float32)
         self.actions = np.empty((steps, size), dtype=np.int64)
         """The prey's actions: step t's row is written before `step(vec, t)`."""
@@ -163,33 +182,41 @@ class EpisodeLog:
         arrays = (self.obs, self.actions, self.predator_actions, self.rewards, self.collisions,
                   self.vision, self.positions)
         return PlayedEpisodes(*(a[:, :count] for a in arrays), start,
-                              np.zeros(0, np.int64) if start_worlds is None else start_worlds)
+                              np.zeros(0, np.int64) if start_worlds is None else start_worlds,
+                              None if self.means is None else self.means[:, :count],
+                              None if self.means_of is None else self.means_of[:count])
 
 
 @torch.no_grad()
-def reconstruct_actions(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+def reconstruct_actions(model: OpponentModel, obs: np.ndarray, actions: np.ndarray,
+                        means: np.ndarray | None = None) -> np.ndarray:
     """x's most probable predator actions at every step of N episodes, from the prey's own
     trajectory only (as `learning.agent.Agent.reconstruct`, batched).
 
     Args:
         obs: (T, N, 14) the prey's observations o_0..o_{T-1}.
         actions: (T, N) the prey's actions.
+        means: (T, N, latent) x's means of q(z | phi) on these episodes, if known (the bits
+            `encoded_means` gives them); decoded alone then.
 
     Returns:
         (T, N, 3) int64 reconstructed predator actions a*_{-1,recon}.
     """
-    return _action_logits(model, obs, actions).argmax(-1).numpy().astype(np.int64)
+    z = encoded_means(model, obs, actions) if means is None else torch.from_numpy(means)
+    n = z.shape[1]  # the networks run on MIN_ROWS worlds at least (learning.models.MIN_ROWS)
+    return (model.decode_actions(pad_rows(z, 1))[:, :n].argmax(-1).numpy()
+            .astype(np.int64))
 
 
-def _action_logits(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> torch.Tensor:
-    """(T, N, 3, 5) x's decoded action logits, the encoder run over each episode from its start
-    (o_t with the previous action a_{t-1}) and decoded from the mean of q(z | phi)."""
-    n = obs.shape[1]  # the networks run on MIN_ROWS worlds at least (learning.models.MIN_ROWS)
+@torch.no_grad()
+def encoded_means(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> torch.Tensor:
+    """(T, N, latent) the means of x's q(z | phi), the encoder run over each episode from its
+    start (o_t with the previous action a_{t-1})."""
+    n = obs.shape[1]
     o = pad_rows(torch.as_tensor(obs, dtype=torch.float32), 1)
     a = pad_rows(torch.as_tensor(actions, dtype=torch.int64), 1)
     prev = torch.cat([torch.full_like(a[:1], -1), a[:-1]])
-    mean, _, _ = model.encode(o, prev, model.initial_state(o.shape[1]))
-    return model.decode(mean)[1][:, :n]
+    return model.encode(o, prev, model.initial_state(o.shape[1]))[0][:, :n]
 
 
 def reconstructions(
@@ -199,7 +226,9 @@ def reconstructions(
     """Each world's reconstruction by its own opponent model, and every model's accuracy.
 
     Each model x runs once, over the worlds that read it: a world's bits do not depend on the
-    worlds beside it in a batch (`learning.models.MIN_ROWS`).
+    worlds beside it in a batch (`learning.models.MIN_ROWS`). Where the play kept x's means
+    (`PlayedEpisodes.means`: the model of the agent that played), x only decodes them: a GRU
+    run over an episode rounds as the same steps one by one.
 
     Args:
         models_of: (N,) the `agents` index of the model that reconstructs world i (-1: none).
@@ -212,14 +241,23 @@ def reconstructions(
     """
     n = episodes.actions.shape[1]
     every = np.zeros(n, dtype=bool) if every_model is None else np.asarray(every_model, bool)
+    kept = np.full(n, -1) if episodes.means_of is None else episodes.means_of
     own_reconstruction = np.full_like(episodes.predator_actions, -1)
     accuracies = np.full((n, len(agents)), np.nan)
     for x, agent in enumerate(agents):
         rows = np.flatnonzero((models_of == x) | every)
         if not len(rows):
             continue
-        recon = reconstruct_actions(agent.model, episodes.obs[:-1, rows],
-                                    episodes.actions[:, rows])
+        obs, actions = episodes.obs[:-1, rows], episodes.actions[:, rows]
+        known = kept[rows] == x
+        means = None
+        if known.any():
+            means = np.empty((*actions.shape, agent.model.config.latent_dim), np.float32)
+            means[:, known] = episodes.means[:, rows[known]]
+            if not known.all():
+                means[:, ~known] = encoded_means(agent.model, obs[:, ~known],
+                                                 actions[:, ~known]).numpy()
+        recon = reconstruct_actions(agent.model, obs, actions, means)
         own, all_of = models_of[rows] == x, every[rows]
         own_reconstruction[:, rows[own]] = recon[:, own]
         accuracies[rows[all_of], x] = (recon[:, all_of] == episodes.predator_actions[

@@ -88,6 +88,8 @@ class Agent:
         self.generator = torch.Generator().manual_seed(seed)
         self._state: torch.Tensor | None = None
         self._prev: torch.Tensor | None = None
+        self.latest_mean: np.ndarray | None = None
+        """(N, latent) the mean of q(z | phi) in every world at the last `act`."""
 
     @property
     def n_worlds(self) -> int:
@@ -126,6 +128,7 @@ class Agent:
                              f"got {tuple(o.shape)}")
         mean, logvar, features = self._encode(slice(None), o, self._prev.numpy(),
                                               logvar=not self.greedy)
+        self.latest_mean = mean.numpy()
         z = mean if self.greedy else self.model.sample(mean, logvar, self.generator)
         logits = self.policy.logits_from(pad_rows(features), pad_rows(z))[:len(o)]
         self._prev = (logits.argmax(-1) if self.greedy else torch.multinomial(

@@ -402,6 +402,13 @@ class OpponentModel(nn.Module):
         logits = self.action_head(h).unflatten(-1, (N_PREDATORS, N_ACTIONS))
         return obs, logits
 
+    def decode_actions(self, z: Tensor) -> Tensor:
+        """`decode(z)[1]`, bit for bit, without the observation head (a fifth of the
+        decoder's work), which detection does not read."""
+        h = run_layers(self.decoder, z)
+        return F.linear(h, self.action_head.weight, self.action_head.bias).unflatten(
+            -1, (N_PREDATORS, N_ACTIONS))
+
 
 def build_models(
     config: ModelConfig, world: WorldConfig = DEFAULT_CONFIG, *, seed: int = 0

@@ -288,6 +288,15 @@ def test_a2c_loss_never_reaches_the_vae_weights():
     assert all(p.grad is None for p in policy.parameters())
 
 
+def test_decoding_the_actions_alone_gives_the_bits_of_the_whole_decoder():
+    _, model = build_models(ModelConfig(), seed=3)  # the library's sizes
+    z = torch.randn(200, 40, ModelConfig().latent_dim, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        whole, alone = model.decode(z)[1], model.decode_actions(z)
+    assert alone.shape == (200, 40, 3, 5)
+    assert torch.equal(alone, whole)
+
+
 def test_encoder_step_by_step_matches_sequence():
     _, model = build_models(TINY_MODEL, seed=1)
     g = torch.Generator().manual_seed(1)

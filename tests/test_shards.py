@@ -1,5 +1,6 @@
 """Results that do not depend on how the experiment's work is cut, and a killed run that resumes."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -19,7 +20,7 @@ from detection.experiment import (
     play_runs,
     run_experiment,
 )
-from detection.rollouts import _action_logits
+from detection.rollouts import encoded_means, play_episodes, reconstructions
 from detection.shards import (
     Shard,
     ShardStore,
@@ -30,6 +31,7 @@ from detection.shards import (
 )
 from learning.library import load_library
 from learning.models import MIN_ROWS, pad_rows
+from sim.vector import VectorPredatorPrey
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = dict(runs=4, episodes=3, intervals=(2,), seed=77)
@@ -63,6 +65,12 @@ def test_pad_rows_appends_zero_rows_up_to_the_minimum_and_leaves_wider_batches_a
     wide = torch.ones(MIN_ROWS + 1, 3)
     assert pad_rows(wide) is wide
     assert pad_rows(torch.ones(1, 2, 3), 1).shape == (1, MIN_ROWS, 3)
+
+
+def _action_logits(model, obs, actions):
+    """The decoded action logits of `detection.rollouts.reconstruct_actions`."""
+    z = encoded_means(model, obs, actions)
+    return model.decode_actions(pad_rows(z, 1))[:, :z.shape[1]]
 
 
 @torch.no_grad()
@@ -207,3 +215,25 @@ def test_a_shard_of_another_config_is_said_and_played_again_and_fresh_ignores_al
     assert run.returncode == 0, stderr
     assert "resumed" not in stdout and "computed again" not in stderr
     assert (tmp_path / "fresh" / "results.json").read_text() == uninterrupted
+
+
+def test_the_means_kept_in_play_are_the_encoders_bits_and_spare_it_nothing_else(shipped, rng):
+    """The reconstructions decode the means the agents read while playing: the same bits as
+    the encoder run over each episode afterwards, so the same reconstructions."""
+    names = list(shipped.names)
+    agents = [shipped[name].agent() for name in names]
+    n = 13
+    policies = rng.integers(0, len(agents), n)
+    vec = VectorPredatorPrey(n, opponent=names[1], config=shipped.world)
+    played = play_episodes(vec, agents, policies, list(range(n)), [names[1]] * n)
+    assert (played.means_of == policies).all()
+    for j, agent in enumerate(agents):
+        rows = np.flatnonzero(policies == j)
+        if len(rows):
+            encoded = encoded_means(agent.model, played.obs[:-1, rows], played.actions[:, rows])
+            assert played.means[:, rows].tobytes() == encoded.contiguous().numpy().tobytes()
+    without = dataclasses.replace(played, means=None, means_of=None)
+    every = rng.random(n) < 0.5
+    for kept, encoded in zip(reconstructions(agents, played, policies, every),
+                             reconstructions(agents, without, policies, every), strict=True):
+        assert kept.tobytes() == encoded.tobytes()
