@@ -8,9 +8,21 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from learning.models import FEATURE_DIM, ActorCritic, OpponentModel, pad_rows
+from learning.models import (
+    FEATURE_DIM,
+    POLICY_FEATURE_DIM,
+    ActorCritic,
+    OpponentModel,
+    pad_rows,
+)
 from sim.actions import N_ACTIONS
+from sim.physics import N_OBSTACLES, N_PREDATORS
 from sim.scenario import OBS_DIM
+
+try:  # the C loops of the features (`learning/_feature_loops.c`), where `pip install` built them
+    from learning import _feature_loops
+except ImportError:  # the same bits in numpy
+    _feature_loops = None
 
 
 @dataclass(frozen=True)
@@ -33,13 +45,44 @@ class Reconstruction:
 def _inputs(model: OpponentModel, policy: ActorCritic, obs: np.ndarray,
             prev: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
     """(N, 14) float32 observations and (N,) previous actions -> (the encoder's
-    (1, N, FEATURE_DIM + 5) `embed_inputs`, the policy's (N, 52) `PolicyFeatures`), in numpy
-    (`ObservationFeatures.numpy`) with the modules' bits."""
+    (1, N, FEATURE_DIM + 5) `embed_inputs`, the policy's (N, 52) `PolicyFeatures`), in C
+    (`learning/_feature_loops.c`) or numpy (`ObservationFeatures.numpy`), with the modules'
+    bits."""
+    if _feature_loops is not None and policy.features.half_size == model.features.half_size:
+        return _inputs_in_c(model.features.half_size, policy.features.reach, obs, prev)
     features = model.features.numpy(obs)
     policy_features = (policy.features.extend_numpy(features)
                        if policy.features.half_size == model.features.half_size
                        else policy.features.numpy(obs))
     return _embed_inputs(features[np.newaxis], prev[np.newaxis]), torch.from_numpy(policy_features)
+
+
+def _inputs_in_c(half_size: float, reach: float, obs: np.ndarray,
+                 prev: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """`_inputs` by the C loops: the bodies' distances between their two calls are torch's
+    own, as in `PolicyFeatures.extend_numpy`."""
+    n = len(obs)
+    embed, bodies = _embedding_in_c(half_size, obs, prev)
+    distance = torch.linalg.vector_norm(torch.from_numpy(bodies), 2, [-1]).numpy()
+    out = np.empty((n, POLICY_FEATURE_DIM), dtype=np.float32)
+    _feature_loops.extend(n, embed.numpy().ctypes.data, FEATURE_DIM + N_ACTIONS,
+                          distance.ctypes.data, reach, out.ctypes.data)
+    return embed.unsqueeze(0), torch.from_numpy(out)
+
+
+def _embedding_in_c(half_size: float, obs: np.ndarray,
+                    prev: np.ndarray) -> tuple[torch.Tensor, np.ndarray]:
+    """`_embed_inputs` of the `ObservationFeatures` of (M, 14) observations and (M,) previous
+    actions by the C loops, (M, FEATURE_DIM + 5), and the (M, 5, 2) offsets of the bodies
+    from the prey that `PolicyFeatures` reads."""
+    m = len(obs)
+    obs = np.ascontiguousarray(obs, dtype=np.float32)
+    prev = np.ascontiguousarray(prev, dtype=np.int64)
+    embed = torch.zeros((m, FEATURE_DIM + N_ACTIONS))  # a torch allocation: `_embed_inputs`
+    bodies = np.empty((m, N_PREDATORS + N_OBSTACLES, 2), dtype=np.float32)
+    _feature_loops.features(m, obs.ctypes.data, prev.ctypes.data, half_size,
+                            embed.numpy().ctypes.data, bodies.ctypes.data)
+    return embed, bodies
 
 
 def _embed_inputs(features: np.ndarray, prev: np.ndarray) -> torch.Tensor:
@@ -159,9 +202,13 @@ class Agent:
         if self._state is None:
             raise RuntimeError("call reset(n_worlds) before remember()")
         s, r = np.shape(prev)
-        features = self.model.features.numpy(
-            np.asarray(obs, dtype=np.float32).reshape(s * r, OBS_DIM))
-        inputs = _embed_inputs(features.reshape(s, r, FEATURE_DIM), np.asarray(prev))
+        obs = np.asarray(obs, dtype=np.float32).reshape(s * r, OBS_DIM)
+        if _feature_loops is not None:
+            inputs = _embedding_in_c(self.model.features.half_size, obs,
+                                     np.reshape(prev, -1))[0].reshape(s, r, -1)
+        else:
+            inputs = _embed_inputs(self.model.features.numpy(obs).reshape(s, r, FEATURE_DIM),
+                                   np.asarray(prev))
         state = self.model.encoder_state(pad_rows(inputs, 1), pad_rows(self._state[:, rows], 1))
         self._state[:, rows] = state[:, :r]
 

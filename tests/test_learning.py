@@ -14,6 +14,7 @@ import pytest
 import torch
 
 import bayeslab
+from learning import agent as agent_module
 from learning.agent import Agent
 from learning.config import TrainConfig
 from learning.evaluate import episode_returns, evaluation_seeds, random_prey
@@ -30,6 +31,7 @@ from learning.models import (
     pad_rows,
 )
 from learning.train import Trainer, derive_seed, train, train_library, world_seeds
+from sim.actions import N_ACTIONS
 from sim.config import DEFAULT_CONFIG
 from sim.opponents import OPPONENT_NAMES
 from sim.vector import VectorPredatorPrey
@@ -241,6 +243,33 @@ def test_numpy_features_are_the_modules_features_bit_for_bit(half_size):
             assert base.numpy(obs).tobytes() == expected[:, :FEATURE_DIM].tobytes()
             assert policy.numpy(obs).tobytes() == expected.tobytes()
             assert policy.extend_numpy(base.numpy(obs)).tobytes() == expected.tobytes()
+
+
+@pytest.mark.parametrize("half_size", [DEFAULT_CONFIG.half_size, 3.0])
+def test_the_c_features_are_the_modules_features_bit_for_bit(half_size, monkeypatch):
+    """And so are the agent's inputs without the C loops (an install without a compiler)."""
+    pytest.importorskip("learning._feature_loops", reason="built by pip install with a compiler")
+    world = replace(DEFAULT_CONFIG, half_size=half_size, mask_value=-half_size - 1)
+    rng = np.random.default_rng(5)
+    policy, model = build_models(TINY_MODEL, world, seed=0)
+    for n in (1, 2, 3, 5, 6, 17, 64, 300):
+        for _ in range(20 if n < 100 else 2):
+            obs = _awkward_observations(rng, n, world)
+            prev = rng.integers(-1, N_ACTIONS, n)
+            with torch.no_grad():
+                embed = model.embed_inputs(model.features(torch.from_numpy(obs)),
+                                           torch.from_numpy(prev))
+                expected = policy.features(torch.from_numpy(obs))
+            inputs, features = agent_module._inputs_in_c(half_size, policy.features.reach, obs,
+                                                         prev)
+            assert inputs.shape == (1, n, FEATURE_DIM + N_ACTIONS)
+            assert inputs[0].numpy().tobytes() == embed.numpy().tobytes()
+            assert features.numpy().tobytes() == expected.numpy().tobytes()
+            with monkeypatch.context() as patch:
+                patch.setattr(agent_module, "_feature_loops", None)
+                plain = agent_module._inputs(model, policy, obs, prev)
+            assert plain[0].numpy().tobytes() == inputs.numpy().tobytes()
+            assert plain[1].numpy().tobytes() == features.numpy().tobytes()
 
 
 def test_build_models_is_seeded_and_leaves_global_rng_alone():
