@@ -16,8 +16,12 @@ per-call overhead on small batches (10 runs cost 3.8 s a run on the format 1 lib
 the paper's scale itself with `bayeslab evaluate --runs 500`. Most of a run's time is the physics
 of the worlds it plays.
 
+`--split` also times, within the experiment, the networks' own kernels (every `torch.gru`,
+linear layer, tanh and relu call) and Chipmunk's (the C loops' `step_worlds`, `build_world`
+and `free_world`), and prints what the ratio would be if everything else cost nothing.
+
 Usage:
-    .venv/bin/python benchmarks/experiment_scale.py [--runs 25] [--library PATH]
+    .venv/bin/python benchmarks/experiment_scale.py [--runs 25] [--library PATH] [--split]
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.nn import functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
@@ -36,7 +41,35 @@ import detection.experiment as experiment
 from benchmarks.paper_scale import EIGHT  # one list of the paper's eight
 from detection.detectors import DETECTORS
 from learning.library import DEFAULT_LIBRARY, load_library
+from sim import physics
 from sim.vector import VectorPredatorPrey
+
+
+def kernels() -> dict[str, list[tuple[object, str]]]:
+    """The calls `--split` times, by part: (where the callers look them up, name)."""
+    loops = physics._chipmunk_loops
+    return {"networks": [(torch, "gru"), (torch._VF, "gru"), (F, "linear"), (torch, "tanh"),
+                         (torch, "relu")],
+            "Chipmunk": [] if loops is None else [(loops, name) for name in
+                                                  ("step_worlds", "build_world", "free_world")]}
+
+
+def timed(parts: dict[str, list[tuple[object, str]]], spent: dict[str, float]) -> list:
+    """Wrap every call of `parts` to add its time to spent[part]; the originals, to restore."""
+    originals = []
+    for part, calls in parts.items():
+        for owner, name in calls:
+            plain = getattr(owner, name)
+            originals.append((owner, name, plain))
+
+            def call(*args, _plain=plain, _part=part, **kwargs):
+                start = time.perf_counter()
+                try:
+                    return _plain(*args, **kwargs)
+                finally:
+                    spent[_part] += time.perf_counter() - start
+            setattr(owner, name, call)
+    return originals
 
 
 def main() -> None:
@@ -46,6 +79,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--detectors", nargs="+", default=list(EIGHT), choices=list(DETECTORS),
                         help="default: the eight of issue 14's targets")
+    parser.add_argument("--split", action="store_true",
+                        help="also time the networks' and Chipmunk's calls in the experiment")
     args = parser.parse_args()
     torch.set_num_threads(1)
     library = load_library(args.library)
@@ -64,9 +99,13 @@ def main() -> None:
     VectorPredatorPrey.step, VectorPredatorPrey.step_joint = map(counting, plain)
     config = experiment.ExperimentConfig(runs=args.runs, intervals=(10,), seed=args.seed,
                                          detectors=tuple(args.detectors))
+    spent = {"networks": 0.0, "Chipmunk": 0.0}
+    originals = timed(kernels(), spent) if args.split else []
     start = time.perf_counter()
     experiment.run_interval(library, config, 10, progress=False)
     elapsed = time.perf_counter() - start
+    for owner, name, original in originals:
+        setattr(owner, name, original)
     VectorPredatorPrey.step, VectorPredatorPrey.step_joint = plain
 
     world_steps = counted["world_steps"]
@@ -87,6 +126,11 @@ def main() -> None:
           f"({world_steps / every:.2f} of one episode per detector and run, planning included)")
     print(f"reference: the same world-steps in a bare vector of {mean_size} worlds: "
           f"{reference:.1f} s; ratio experiment / reference = {elapsed / reference:.2f}")
+    if args.split:
+        rest = elapsed - sum(spent.values())
+        print(f"of the experiment: the networks' kernels {spent['networks']:.1f} s, Chipmunk "
+              f"{spent['Chipmunk']:.1f} s, everything else {rest:.1f} s; the ratio if everything "
+              f"else cost nothing: {(spent['networks'] + spent['Chipmunk']) / reference:.2f}")
 
 
 if __name__ == "__main__":
