@@ -13,6 +13,9 @@ reward of 9 and the mean reward of its last 20 batches of 64 episodes.
               the opponent model the old pair's
     critic    a fresh actor; the old pair's critic and opponent model
     model     a fresh actor-critic; the old pair's opponent model
+    head      the old pair's weights, but the actor's output layer the seeded initialisation's
+              (a near-uniform first policy on the old hidden features: the last-layer reset of
+              Nikishin et al. 2022, "The Primacy Bias in Deep Reinforcement Learning")
 
 Usage (the README's runs: training seed 1, 1,408,000 steps of the 8M-step schedule):
     .venv/bin/python examples/warm_start_screen.py sp50 --seed 1 --batches 220
@@ -51,6 +54,8 @@ def trainer(variant: str, config, library, start: str) -> Trainer:
         policy = {k: weights[k] if k.startswith("critic") else fresh[k] for k in fresh}
     elif variant == "model":
         policy = fresh
+    elif variant == "head":
+        policy = {k: fresh[k] if k.startswith("actor.4.") else weights[k] for k in fresh}
     else:
         raise SystemExit(f"unknown variant {variant!r}")
     new.policy.load_state_dict(policy)
