@@ -63,7 +63,8 @@ def _inputs_in_c(half_size: float, reach: float, obs: np.ndarray,
     own, as in `PolicyFeatures.extend_numpy`."""
     n = len(obs)
     embed, bodies = _embedding_in_c(half_size, obs, prev)
-    distance = torch.linalg.vector_norm(torch.from_numpy(bodies), 2, [-1]).numpy()
+    distance = np.ascontiguousarray(
+        torch.linalg.vector_norm(torch.from_numpy(bodies), 2, [-1]).numpy())
     out = np.empty((n, POLICY_FEATURE_DIM), dtype=np.float32)
     _feature_loops.extend(n, embed.numpy().ctypes.data, FEATURE_DIM + N_ACTIONS,
                           distance.ctypes.data, reach, out.ctypes.data)
@@ -78,6 +79,9 @@ def _embedding_in_c(half_size: float, obs: np.ndarray,
     m = len(obs)
     obs = np.ascontiguousarray(obs, dtype=np.float32)
     prev = np.ascontiguousarray(prev, dtype=np.int64)
+    if obs.shape != (m, OBS_DIM) or prev.shape != (m,):  # C reads exactly these
+        raise ValueError(f"expected ({m}, {OBS_DIM}) observations and ({m},) previous actions, "
+                         f"got {obs.shape} and {prev.shape}")
     embed = torch.zeros((m, FEATURE_DIM + N_ACTIONS))  # a torch allocation: `_embed_inputs`
     bodies = np.empty((m, N_PREDATORS + N_OBSTACLES, 2), dtype=np.float32)
     _feature_loops.features(m, obs.ctypes.data, prev.ctypes.data, half_size,

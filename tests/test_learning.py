@@ -270,6 +270,8 @@ def test_the_c_features_are_the_modules_features_bit_for_bit(half_size, monkeypa
                 plain = agent_module._inputs(model, policy, obs, prev)
             assert plain[0].numpy().tobytes() == inputs.numpy().tobytes()
             assert plain[1].numpy().tobytes() == features.numpy().tobytes()
+    with pytest.raises(ValueError, match="observations"):  # never a read past the rows
+        agent_module._inputs_in_c(half_size, policy.features.reach, obs[:, :13], prev)
 
 
 def test_build_models_is_seeded_and_leaves_global_rng_alone():
