@@ -106,6 +106,9 @@ def play_episodes(
     latent = {a.model.config.latent_dim if isinstance(a, Agent) else None for a in agents}
     log = EpisodeLog(vec, obs, info["vision"], latent_dim=latent.pop() if len(latent) == 1
                      else None)  # kept for the reconstructions, where every agent has them
+    if log.means is not None:
+        for j, rows in groups:
+            log.means_of[rows] = j
     by_step = None if step_opponents is None else np.array(step_opponents).T  # (T, N)
     for t in range(vec.config.episode_steps):
         if by_step is not None and t and (by_step[t] != by_step[t - 1]).any():
@@ -115,9 +118,6 @@ def play_episodes(
             if log.means is not None:
                 log.means[t, rows] = agents[j].latest_mean
         log.step(vec, t)
-    if log.means is not None:
-        for j, rows in groups:
-            log.means_of[rows] = j
     return log.played(start, fork_rows)
 
 
@@ -188,21 +188,25 @@ class EpisodeLog:
 
 
 @torch.no_grad()
-def reconstruct_actions(model: OpponentModel, obs: np.ndarray, actions: np.ndarray,
-                        means: np.ndarray | None = None) -> np.ndarray:
+def reconstruct_actions(model: OpponentModel, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
     """x's most probable predator actions at every step of N episodes, from the prey's own
     trajectory only (as `learning.agent.Agent.reconstruct`, batched).
 
     Args:
         obs: (T, N, 14) the prey's observations o_0..o_{T-1}.
         actions: (T, N) the prey's actions.
-        means: (T, N, latent) x's means of q(z | phi) on these episodes, if known (the bits
-            `encoded_means` gives them); decoded alone then.
 
     Returns:
         (T, N, 3) int64 reconstructed predator actions a*_{-1,recon}.
     """
-    z = encoded_means(model, obs, actions) if means is None else torch.from_numpy(means)
+    return decoded_actions(model, encoded_means(model, obs, actions))
+
+
+@torch.no_grad()
+def decoded_actions(model: OpponentModel, means: torch.Tensor | np.ndarray) -> np.ndarray:
+    """(T, N, 3) int64 x's most probable predator actions decoded from (T, N, latent) means
+    of its q(z | phi)."""
+    z = torch.as_tensor(means)
     n = z.shape[1]  # the networks run on MIN_ROWS worlds at least (learning.models.MIN_ROWS)
     return (model.decode_actions(pad_rows(z, 1))[:, :n].argmax(-1).numpy()
             .astype(np.int64))
@@ -248,16 +252,16 @@ def reconstructions(
         rows = np.flatnonzero((models_of == x) | every)
         if not len(rows):
             continue
-        obs, actions = episodes.obs[:-1, rows], episodes.actions[:, rows]
         known = kept[rows] == x
-        means = None
+        means = torch.empty((len(episodes.actions), len(rows),  # a torch allocation, as
+                             agent.model.config.latent_dim)).numpy()  # the encoder's output
         if known.any():
-            means = np.empty((*actions.shape, agent.model.config.latent_dim), np.float32)
             means[:, known] = episodes.means[:, rows[known]]
-            if not known.all():
-                means[:, ~known] = encoded_means(agent.model, obs[:, ~known],
-                                                 actions[:, ~known]).numpy()
-        recon = reconstruct_actions(agent.model, obs, actions, means)
+        if not known.all():
+            mine = rows[~known]
+            means[:, ~known] = encoded_means(agent.model, episodes.obs[:-1, mine],
+                                             episodes.actions[:, mine]).numpy()
+        recon = decoded_actions(agent.model, means)
         own, all_of = models_of[rows] == x, every[rows]
         own_reconstruction[:, rows[own]] = recon[:, own]
         accuracies[rows[all_of], x] = (recon[:, all_of] == episodes.predator_actions[

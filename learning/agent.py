@@ -107,7 +107,8 @@ class Agent:
 
     At every step the encoder of x_i takes the observation and the agent's own previous action,
     updates its GRU state, and gives q(z | phi); the policy acts on (o, z). The networks'
-    inputs are computed in numpy (`ObservationFeatures.numpy`), with the same bits. A greedy
+    inputs are computed in C (`learning/_feature_loops.c`) or numpy
+    (`ObservationFeatures.numpy`), with the modules' bits. A greedy
     agent may also act in some of its worlds only (`act_in`), its memory of the others brought
     up to date later (`remember`), as the step-level player needs.
 
