@@ -41,14 +41,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 
 from learning.library import DEFAULT_LIBRARY, load_library
 from learning.models import build_models
-from learning.train import Trainer, WarmStart, _Rollout, steps_to_reach
+from learning.train import Trainer, WarmStart, steps_to_reach
 from sim.actions import N_ACTIONS
 from sim.plugins import load_plugins
 
 
 class Advised(Trainer):
     """The "advice" variant: the policy's z is followed by every library policy's action
-    probabilities (`_collect` is `Trainer._collect` with them appended)."""
+    probabilities (`Trainer._policy_z`), each adviser's GRU carried through the episode."""
 
     def __init__(self, config, library) -> None:
         super().__init__(config, world=library.world)
@@ -62,46 +62,19 @@ class Advised(Trainer):
                                            eps=config.adam_eps)
         self._states = None
 
-    def _advice(self, o, prev, *, keep: bool = True) -> torch.Tensor:
+    def _run_batch(self):
+        self._states = [model.initial_state(self.config.num_envs) for _, model in self.advisers]
+        return super()._run_batch()
+
+    def _policy_z(self, z, obs, prev, *, last=False):
         probs, states = [], []
         for (policy, model), state in zip(self.advisers, self._states, strict=True):
-            mean, _, state = model.encode_step(o, prev, state)
-            probs.append(F.softmax(policy(o, mean)[0], -1))
+            mean, _, state = model.encode_step(obs, prev, state)
+            probs.append(F.softmax(policy(obs, mean)[0], -1))
             states.append(state)
-        if keep:
+        if not last:
             self._states = states
-        return torch.cat(probs, -1)
-
-    @torch.no_grad()
-    def _collect(self, obs, state, prev, t0):
-        T, N = self.config.rollout_steps, self.config.num_envs
-        if t0 == 0:  # a new batch of episodes
-            self._states = [model.initial_state(N) for _, model in self.advisers]
-        bufs = {k: [] for k in ("obs", "prev", "z", "act", "rew", "pobs", "pact")}
-        start_state = state
-        for _ in range(T):
-            o = torch.from_numpy(obs)
-            bufs["pobs"].append(torch.from_numpy(self.envs.predator_observations()))
-            mean, logvar, state = self.model.encode_step(o, prev, state)
-            z = torch.cat([self.model.sample(mean, logvar, self.act_gen),
-                           self._advice(o, prev)], -1)
-            logits, _ = self.policy(o, z)
-            actions = torch.multinomial(F.softmax(logits, -1), 1, generator=self.act_gen)[:, 0]
-            next_obs, rewards, _, _, infos = self.envs.step(actions.numpy())
-            for k, v in (("obs", o), ("prev", prev), ("z", z), ("act", actions),
-                         ("rew", torch.from_numpy(rewards.astype(np.float32))),
-                         ("pact", torch.from_numpy(infos["predator_actions"].astype(np.int64)))):
-                bufs[k].append(v)
-            obs, prev = next_obs, actions
-        o = torch.from_numpy(obs)
-        mean, logvar, _ = self.model.encode_step(o, prev, state)
-        z = torch.cat([self.model.sample(mean, logvar, self.act_gen),
-                       self._advice(o, prev, keep=False)], -1)
-        _, next_value = self.policy(o, z)
-        rollout = _Rollout(*(torch.stack(bufs[k]) for k in ("obs", "prev", "z", "act", "rew",
-                                                             "pobs", "pact")),
-                           start_state, next_value)
-        return rollout, obs, state, prev
+        return torch.cat([z, *probs], -1)
 
 
 def trainer(variant: str, config, library, start: str) -> Trainer:
