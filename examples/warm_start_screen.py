@@ -20,6 +20,17 @@ reward of 9 and the mean reward of its last 20 batches of 64 episodes.
               action probabilities, each given its own opponent model's mean z on the same
               episode, as extra inputs (frozen old columns feeding a new one, as Progressive
               Networks, Rusu et al. 2016); a fresh opponent model
+    a2t       A2T (Rajendran et al. 2017, "Attend, Adapt and Transfer"): the policy is a
+              mixture, w_0(s) pi_base(a | s) + sum_i w_i(s) pi_i(a | s), of a fresh base
+              network and every library policy pi_i (given its own opponent model's mean z),
+              with the weights w(s) a softmax of a fresh attention network, all learned by the
+              A2C loss on the mixture; base, attention and critic read o, z and the advice
+    a2t90     as a2t, but w begins at 0.9 on the old pair's policy (the attention's bias)
+    own       a ceiling, not a method: the cold start's own pair once its 10-batch mean
+              reward first reaches --own-level (default 7.05, what clockwise's pair earns
+              against chaser in `extend`) as a "copy" start of a new run, fresh optimisers and
+              schedule: a start at the old pair's level with the networks of the cold start
+              itself; its steps to 9 are counted from there
 
 Usage (the README's runs: training seed 1, 1,408,000 steps of the 8M-step schedule):
     .venv/bin/python examples/warm_start_screen.py sp50 --seed 1 --batches 220
@@ -29,18 +40,22 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
+import math
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import torch
+from torch import nn
 from torch.nn import functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
 from learning.library import DEFAULT_LIBRARY, load_library
-from learning.models import build_models
+from learning.models import _layer, build_models
+from learning.processes import torch_threads
 from learning.train import Trainer, WarmStart, steps_to_reach
 from sim.actions import N_ACTIONS
 from sim.plugins import load_plugins
@@ -77,7 +92,31 @@ class Advised(Trainer):
         return torch.cat([z, *probs], -1)
 
 
-def trainer(variant: str, config, library, start: str) -> Trainer:
+class Mixture(nn.Module):
+    """A2T's policy over an `ActorCritic` that reads o, z and the advice (as "advice"): the
+    log of w_0 softmax(base logits) + sum_i w_i pi_i, w a softmax of an attention MLP's
+    output (its last layer at CleanRL's 0.01 gain, so w begins near uniform)."""
+
+    def __init__(self, inner: nn.Module, latent_dim: int, n_advisers: int, hidden: int,
+                 seed: int) -> None:
+        super().__init__()
+        self.inner, self.latent_dim, self.n_advisers = inner, latent_dim, n_advisers
+        n_in = inner.actor[0].in_features
+        with torch.random.fork_rng(devices=[]), torch_threads(1):  # as build_models
+            torch.manual_seed(seed)
+            self.attention = nn.Sequential(_layer(n_in, hidden), nn.Tanh(),
+                                           _layer(hidden, hidden), nn.Tanh(),
+                                           _layer(hidden, n_advisers + 1, std=0.01))
+
+    def forward(self, obs, z):
+        logits, values = self.inner(obs, z)
+        w = F.softmax(self.attention(self.inner._inputs(obs, z)), -1)
+        advice = z[..., self.latent_dim:].detach().unflatten(-1, (self.n_advisers, N_ACTIONS))
+        p = w[..., :1] * F.softmax(logits, -1) + (w[..., 1:, None] * advice).sum(-2)
+        return torch.log(p.clamp_min(1e-12)), values
+
+
+def trainer(variant: str, config, library, start: str, own_level: float = 7.05) -> Trainer:
     """A trainer that begins as `variant` says: "cold" and "copy" as `extend` begins them
     (`learning.train.WarmStart`), the others set here (the optimisers hold the same tensors)."""
     old = library[start]
@@ -85,6 +124,26 @@ def trainer(variant: str, config, library, start: str) -> Trainer:
         return Trainer(config, world=library.world, start=old, warm=WarmStart("copy"))
     if variant == "advice":
         return Advised(config, library)
+    if variant == "own":
+        cold = Trainer(config, world=library.world, progress=False)
+        while steps_to_reach(cold.history, own_level) is None:
+            cold.run(max_batches=1)
+        returns = [h.mean_return for h in cold.history]
+        print(f"the cold start after {cold.history[-1].timesteps} steps: mean reward of its "
+              f"last 10 batches {np.mean(returns[-10:]):.2f}")
+        return Trainer(config, world=library.world, start=cold.pair(), warm=WarmStart("copy"))
+    if variant.startswith("a2t"):
+        new = Advised(config, library)
+        new.policy = Mixture(new.policy, config.model.latent_dim, len(new.advisers),
+                             config.model.policy_hidden, seed=config.seed)
+        if variant == "a2t90":  # w_start = 0.9: its bias log(9 n) over the others' 0
+            with torch.no_grad():
+                n = len(new.advisers)
+                new.policy.attention[-1].bias[1 + list(library.pairs).index(start)] = (
+                    math.log(9 * n))
+        new.policy_opt = torch.optim.Adam(new.policy.parameters(), lr=config.policy_lr,
+                                          eps=config.adam_eps)
+        return new
     new = Trainer(config, world=library.world)
     if variant == "cold":
         return new
@@ -113,14 +172,20 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1, help="training seed")
     parser.add_argument("--batches", type=int, default=220)
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
+    parser.add_argument("--own-level", type=float, default=7.05)
+    parser.add_argument("--curve", help="write each batch's (steps, mean reward) here (JSON)")
     args = parser.parse_args()
     here = Path(__file__).resolve().parent
     load_plugins([str(here / "chaser.py"), str(here / "ambush.py")])
     library = load_library(args.library)
     base = next(iter(library.pairs.values())).config
     config = replace(base, opponent=args.opponent, seed=args.seed)
-    run = trainer(args.variant, config, library, args.start).run(max_batches=args.batches)
+    run = trainer(args.variant, config, library, args.start, args.own_level).run(
+        max_batches=args.batches)
     returns = [h.mean_return for h in run.history]
+    if args.curve:
+        Path(args.curve).write_text(json.dumps([[h.timesteps, h.mean_return]
+                                                for h in run.history]))
     print(f"{args.variant} vs {args.opponent} from {args.start}, training seed {args.seed}: "
           f"steps to 9 {steps_to_reach(run.history, 9.0)}, mean reward of the last 20 "
           f"batches {np.mean(returns[-20:]):.2f} after {run.history[-1].timesteps} steps")

@@ -543,7 +543,7 @@ def steps_to_reach(history: Sequence[BatchRecord], target: float,
     """World steps of experience until the mean episodic reward over the last `window` batches
     (64 episodes each by default) first reaches `target`; None if it never does."""
     returns = np.array([r.mean_return for r in history])
-    for k in range(min(window, len(returns)) - 1, len(returns)):
+    for k in range(max(min(window, len(returns)) - 1, 0), len(returns)):
         if returns[max(0, k + 1 - window):k + 1].mean() >= target:
             return int(history[k].timesteps)
     return None

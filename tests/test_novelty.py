@@ -1,6 +1,7 @@
 """Opponents the library has never met: the novelty test by hand, the detectors' flags, and the
 experiment's accounting of novel segments."""
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -216,6 +217,10 @@ def test_steps_to_reach_a_reward_over_a_window_by_hand():
     assert steps_to_reach(history, 9.0, window=2) == 300
     assert steps_to_reach(history, 9.0, window=3) == 400  # (10 + 9 + 9.5) / 3
     assert steps_to_reach(history, 9.9, window=2) is None
+    assert steps_to_reach(history[:1], 0.0) == 100  # fewer batches than the window
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no mean of an empty slice
+        assert steps_to_reach([], -1e9) is None
 
 
 @pytest.mark.usefixtures("forget_plugins")
