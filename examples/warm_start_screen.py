@@ -53,12 +53,14 @@ from torch.nn import functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
+from learning.files import atomic_write
 from learning.library import DEFAULT_LIBRARY, load_library
 from learning.models import _layer, build_models
 from learning.processes import torch_threads
 from learning.train import Trainer, WarmStart, steps_to_reach
 from sim.actions import N_ACTIONS
 from sim.plugins import load_plugins
+from viz import figures
 
 
 class Advised(Trainer):
@@ -173,7 +175,8 @@ def main() -> None:
     parser.add_argument("--batches", type=int, default=220)
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
     parser.add_argument("--own-level", type=float, default=7.05)
-    parser.add_argument("--curve", help="write each batch's (steps, mean reward) here (JSON)")
+    parser.add_argument("--curve", help="write each batch's mean reward here (JSON, as a run of "
+                        "extend.json) and its plot beside it (PNG)")
     args = parser.parse_args()
     here = Path(__file__).resolve().parent
     load_plugins([str(here / "chaser.py"), str(here / "ambush.py")])
@@ -183,11 +186,18 @@ def main() -> None:
     run = trainer(args.variant, config, library, args.start, args.own_level).run(
         max_batches=args.batches)
     returns = [h.mean_return for h in run.history]
-    if args.curve:
-        Path(args.curve).write_text(json.dumps([[h.timesteps, h.mean_return]
-                                                for h in run.history]))
+    steps = steps_to_reach(run.history, 9.0)
+    if args.curve:  # as a run of extend.json, and its plot beside it
+        curve = [{"timesteps": h.timesteps, "mean_return": h.mean_return} for h in run.history]
+        report = {"opponent": args.opponent, "warm_start": args.start,
+                  "warm_start_method": {"method": args.variant},
+                  "runs": {"cold" if args.variant == "cold" else "warm":
+                           {"steps_to_9": steps, "curve": curve}}}
+        atomic_write(args.curve, json.dumps(report))
+        figures.learning_curves(report, Path(args.curve).with_suffix(".png"))
+        print(f"wrote {args.curve} and {Path(args.curve).with_suffix('.png')}")
     print(f"{args.variant} vs {args.opponent} from {args.start}, training seed {args.seed}: "
-          f"steps to 9 {steps_to_reach(run.history, 9.0)}, mean reward of the last 20 "
+          f"steps to 9 {steps}, mean reward of the last 20 "
           f"batches {np.mean(returns[-20:]):.2f} after {run.history[-1].timesteps} steps")
 
 

@@ -2,6 +2,7 @@
 and trains a batch, and A2T's mixture is the mixture its docstring writes."""
 
 import importlib.util
+import json
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -78,3 +79,17 @@ def test_a2t90_begins_at_nine_tenths_on_the_old_pair(screen, untrained_library):
     old = 1 + list(library.pairs).index("clockwise")
     assert w[old].item() == pytest.approx(0.9, abs=1e-6)
     assert torch.equal(torch.cat([bias[:old], bias[old + 1:]]), torch.zeros(len(bias) - 1))
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_the_screen_writes_its_curve_and_plot(screen, tmp_path, monkeypatch, capsys):
+    """One batch of the README's command on the shipped library, with `--curve`."""
+    out = tmp_path / "cold.json"
+    monkeypatch.setattr("sys.argv", ["warm_start_screen.py", "cold", "--batches", "1",
+                                     "--curve", str(out)])
+    screen.main()
+    report = json.loads(out.read_text())
+    (curve,) = [run["curve"] for run in report["runs"].values()]
+    assert list(report["runs"]) == ["cold"] and [c["timesteps"] for c in curve] == [6400]
+    assert out.with_suffix(".png").stat().st_size > 0
+    assert f"wrote {out}" in capsys.readouterr().out
