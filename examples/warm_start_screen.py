@@ -174,7 +174,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1, help="training seed")
     parser.add_argument("--batches", type=int, default=220)
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
-    parser.add_argument("--own-level", type=float, default=7.05)
+    parser.add_argument("--own-level", type=float, default=7.05,
+                        help="own: the cold start's 10-batch mean reward at which it restarts")
     parser.add_argument("--curve", help="write each batch's mean reward here (JSON, as a run of "
                         "extend.json) and its plot beside it (PNG)")
     args = parser.parse_args()
