@@ -226,9 +226,11 @@ def _extend(args: argparse.Namespace) -> int:
     checkpoints.mkdir(parents=True, exist_ok=True)
     args.kept = f"the checkpoints are kept in {checkpoints}: rerun the same command to resume"
     config = ExtendConfig(opponent=args.opponent, total_timesteps=args.steps,
-                          warm_episodes=args.warm_episodes, seed=args.seed, cold=args.cold,
+                          seed=args.seed, cold=args.cold,
                           offline=OfflineConfig(episodes=args.episodes, seed=args.seed),
-                          warm=warm, train_seed=args.train_seed)
+                          warm=warm, train_seed=args.train_seed,
+                          **({} if args.warm_episodes is None
+                             else {"warm_episodes": args.warm_episodes}))
     print(f"extend {where} with a pair for {args.opponent} ({args.warm_start} warm start)"
           + (" (and a cold start beside it, for the comparison)" if args.cold else ""))
     start = time.perf_counter()
@@ -246,7 +248,9 @@ def _extend(args: argparse.Namespace) -> int:
                 figures.learning_curves(report, folder / "learning_curves.png")]
 
     publish_outputs(report_dir, EXTEND_OUTPUTS, write)
-    scores = ", ".join(f"{k} {v:.2f}" for k, v in report["warm_start_scores"].items())
+    errors = report["warm_start_errors"]
+    scores = ", ".join(f"{k} {v:.2f} +- {errors[k]:.2f}"
+                       for k, v in report["warm_start_scores"].items())
     print(f"mean reward of the library's policies against {args.opponent}: {scores}; "
           f"warm start from {report['warm_start']}")
     for run, data in report["runs"].items():
@@ -580,9 +584,9 @@ def build_parser() -> argparse.ArgumentParser:
     extend.add_argument("--out", required=True, help="library folder to write")
     extend.add_argument("--steps", type=positive_int,
                         help="world steps of training (default: the library pairs' own)")
-    extend.add_argument("--warm-episodes", type=positive_int, default=256, metavar="N",
+    extend.add_argument("--warm-episodes", type=positive_int, metavar="N",
                         help="episodes each library pair plays against the opponent to choose "
-                             "the warm start")
+                             "the warm start (default: detection.extend.ExtendConfig's)")
     extend.add_argument("--episodes", type=positive_int, default=100,
                         help="offline episodes per (tau, pi) of the bigger library")
     extend.add_argument("--seed", type=seed_int, default=0,

@@ -6,7 +6,8 @@ Deep BPR+ learn the new policy from scratch once they detect a new opponent; her
 (pi, x) is warm-started from the library pair that already does best against the newcomer:
 
 1. every pair of the library plays `warm_episodes` episodes against the new opponent (seeds of
-   `learning.evaluate.evaluation_seeds`); the pair with the best mean reward is the start;
+   `learning.evaluate.evaluation_seeds`); the pair with the best mean reward is the start
+   (its standard error is reported beside it);
 2. the new pair trains as `bayeslab train` trains (same hyper-parameters as the library's
    pairs, same seeds for the new opponent) but starts from the chosen pair as
    `ExtendConfig.warm` says (`learning.train.WarmStart`): "copy", its weights, policy
@@ -27,6 +28,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from detection.offline import OfflineConfig, fit_offline
 from learning.config import TrainConfig
 from learning.evaluate import episode_returns
@@ -44,8 +47,12 @@ class ExtendConfig:
     """The new opponent (a registered policy the library holds no pair for)."""
     total_timesteps: int | None = None
     """World steps of the new pair's training; default the library pairs' own."""
-    warm_episodes: int = 256
-    """Episodes each library pair plays against the new opponent to choose the warm start."""
+    warm_episodes: int = 4096
+    """Episodes each library pair plays against the new opponent to choose the warm start.
+    The rewards are heavy-tailed (most episodes earn the 10 of an uncaught prey, a catch can
+    cost hundreds), so the means need many: against `chaser`, 256 episodes gave standard
+    errors of 0.6-1.1 and chose `clockwise` (7.05 against `vertical`'s 6.31); 4096 give
+    0.19-0.27 and rank `vertical` first (6.30 against 6.14)."""
     seed: int = 0
     """Seed of those episodes (`evaluation_seeds`)."""
     cold: bool = False
@@ -63,12 +70,17 @@ class ExtendConfig:
     """How the bigger library's offline models are fitted."""
 
 
-def warm_start_scores(library: Library, opponent: str, *, episodes: int = 256,
-                      seed: int = 0) -> dict[str, float]:
-    """{pair: mean episodic reward of its policy against `opponent`} over the same episodes."""
-    return {name: float(episode_returns(pair.agent(), opponent, episodes=episodes, seed=seed,
-                                        world=library.world).mean())
-            for name, pair in library.pairs.items()}
+def warm_start_scores(library: Library, opponent: str, *, episodes: int = 4096,
+                      seed: int = 0) -> dict[str, tuple[float, float]]:
+    """{pair: (mean episodic reward of its policy against `opponent`, its standard error
+    s / sqrt(n))} over the same episodes."""
+    scores = {}
+    for name, pair in library.pairs.items():
+        r = episode_returns(pair.agent(), opponent, episodes=episodes, seed=seed,
+                            world=library.world)
+        error = r.std(ddof=1) / np.sqrt(len(r)) if len(r) > 1 else float("nan")
+        scores[name] = float(r.mean()), float(error)
+    return scores
 
 
 def _train_worker(config: TrainConfig, library: Library, start: str | None,
@@ -106,7 +118,8 @@ def extend_library(
         raise ValueError(f"the library already holds a pair for {name!r}")
     if not library.pairs:
         raise ValueError("the library holds no pair to start from")
-    scores = warm_start_scores(library, name, episodes=config.warm_episodes, seed=config.seed)
+    scored = warm_start_scores(library, name, episodes=config.warm_episodes, seed=config.seed)
+    scores = {k: mean for k, (mean, _) in scored.items()}
     start = max(scores, key=scores.get)
     base = next(iter(library.pairs.values())).config
     train_config = replace(base, opponent=name)
@@ -131,7 +144,9 @@ def extend_library(
     fit_offline(bigger, config.offline, progress=progress)
     report = {
         "opponent": name, "warm_start": start, "warm_start_method": warm.to_dict(),
-        "warm_start_scores": scores, "warm_episodes": config.warm_episodes,
+        "warm_start_scores": scores,
+        "warm_start_errors": {k: error for k, (_, error) in scored.items()},
+        "warm_episodes": config.warm_episodes,
         "seed": config.seed, "train_seed": train_config.seed,
         "total_timesteps": train_config.total_timesteps,
         "runs": {run: {"steps_to_9": pair.training["steps_to_9"],

@@ -229,6 +229,7 @@ def test_extend_adds_a_warm_started_pair_and_fits_the_bigger_library(untrained_l
 
     from detection.extend import ExtendConfig, extend_library
     from detection.offline import OfflineConfig, load_offline
+    from learning.evaluate import episode_returns
 
     lib, _ = untrained_library
     load_plugins([AMBUSH])
@@ -242,6 +243,11 @@ def test_extend_adds_a_warm_started_pair_and_fits_the_bigger_library(untrained_l
                                        key=report["warm_start_scores"].get)
     assert set(report["runs"]) == {"warm", "cold"}
     assert bigger["ambush"].training["warm_start"] == report["warm_start"]
+    # Each score's standard error, s / sqrt(n), from the same 8 episodes by hand.
+    r = episode_returns(small[report["warm_start"]].agent(), "ambush", episodes=8, seed=1)
+    assert report["warm_start_scores"][report["warm_start"]] == r.mean()
+    assert report["warm_start_errors"][report["warm_start"]] == pytest.approx(
+        np.sqrt(((r - r.mean()) ** 2).sum() / 7 / 8), rel=1e-12)
     models, _ = load_offline(bigger)
     assert models.performance.mean.shape == (5, 5)
     with pytest.raises(ValueError, match="already holds a pair"):
