@@ -27,8 +27,9 @@ reward of 9 and the mean reward of its last 20 batches of 64 episodes.
               A2C loss on the mixture; base, attention and critic read o, z and the advice
     a2t90     as a2t, but w begins at 0.9 on the old pair's policy (the attention's bias)
     own       a ceiling, not a method: the cold start's own pair once its 10-batch mean
-              reward first reaches --own-level (default 7.05, what clockwise's pair earns
-              against chaser in `extend`) as a "copy" start of a new run, fresh optimisers and
+              reward first reaches --own-level (default 7.05, clockwise's score against
+              chaser on 256 episodes, above any pair's on 4096) as a "copy" start of a new
+              run, fresh optimisers and
               schedule: a start at the old pair's level with the networks of the cold start
               itself; its steps to 9 are counted from there
 
