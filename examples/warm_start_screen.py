@@ -29,9 +29,8 @@ reward of 9 and the mean reward of its last 20 batches of 64 episodes.
     own       a ceiling, not a method: the cold start's own pair once its 10-batch mean
               reward first reaches --own-level (default 7.05, clockwise's score against
               chaser on 256 episodes, above any pair's on 4096) as a "copy" start of a new
-              run, fresh optimisers and
-              schedule: a start at the old pair's level with the networks of the cold start
-              itself; its steps to 9 are counted from there
+              run, fresh optimisers and schedule: a start at the old pair's level with the
+              networks of the cold start itself; its steps to 9 are counted from there
 
 Usage (the README's runs: training seed 1, 1,408,000 steps of the 8M-step schedule):
     .venv/bin/python examples/warm_start_screen.py sp50 --seed 1 --batches 220
