@@ -425,7 +425,7 @@ def _add_quiet(parser: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from learning.cluster import INSTALL as RAY_INSTALL
     from sim.opponents import OPPONENT_NAMES
-    from viz.cli import add_opponent_plugin_argument, positive_int, seed_int
+    from viz.cli import add_opponent_plugin_argument, positive_int, sample_size, seed_int
 
     parser = _Parser(prog="bayeslab", description=DESCRIPTION,
                      formatter_class=_Help)
@@ -584,7 +584,7 @@ def build_parser() -> argparse.ArgumentParser:
     extend.add_argument("--out", required=True, help="library folder to write")
     extend.add_argument("--steps", type=positive_int,
                         help="world steps of training (default: the library pairs' own)")
-    extend.add_argument("--warm-episodes", type=positive_int, metavar="N",
+    extend.add_argument("--warm-episodes", type=sample_size, metavar="N",
                         help="episodes each library pair plays against the opponent to choose "
                              "the warm start (default: detection.extend.ExtendConfig's)")
     extend.add_argument("--episodes", type=positive_int, default=100,

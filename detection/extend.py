@@ -73,13 +73,14 @@ class ExtendConfig:
 def warm_start_scores(library: Library, opponent: str, *, episodes: int = 4096,
                       seed: int = 0) -> dict[str, tuple[float, float]]:
     """{pair: (mean episodic reward of its policy against `opponent`, its standard error
-    s / sqrt(n))} over the same episodes."""
+    s / sqrt(n))} over the same n = `episodes` episodes (at least 2)."""
+    if episodes < 2:
+        raise ValueError(f"a standard error needs at least 2 episodes, got {episodes}")
     scores = {}
     for name, pair in library.pairs.items():
         r = episode_returns(pair.agent(), opponent, episodes=episodes, seed=seed,
                             world=library.world)
-        error = r.std(ddof=1) / np.sqrt(len(r)) if len(r) > 1 else float("nan")
-        scores[name] = float(r.mean()), float(error)
+        scores[name] = float(r.mean()), float(r.std(ddof=1) / np.sqrt(len(r)))
     return scores
 
 

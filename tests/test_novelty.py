@@ -227,7 +227,7 @@ def test_steps_to_reach_a_reward_over_a_window_by_hand():
 def test_extend_adds_a_warm_started_pair_and_fits_the_bigger_library(untrained_library):
     from dataclasses import replace as _replace
 
-    from detection.extend import ExtendConfig, extend_library
+    from detection.extend import ExtendConfig, extend_library, warm_start_scores
     from detection.offline import OfflineConfig, load_offline
     from learning.evaluate import episode_returns
 
@@ -252,6 +252,8 @@ def test_extend_adds_a_warm_started_pair_and_fits_the_bigger_library(untrained_l
     assert models.performance.mean.shape == (5, 5)
     with pytest.raises(ValueError, match="already holds a pair"):
         extend_library(bigger, config, progress=False)
+    with pytest.raises(ValueError, match="a standard error needs at least 2 episodes, got 1"):
+        warm_start_scores(small, "ambush", episodes=1)
 
 
 def test_extend_refuses_bad_input_in_one_line_before_writing(tmp_path, capsys):

@@ -139,7 +139,8 @@ def test_extend_refuses_a_bad_warm_start_in_one_line(tmp_path, capsys):
     out = tmp_path / "lib2"
     for flags, message in ((["--warm-start", "soften"], "invalid choice: 'soften'"),
                            (["--kickstart-lambda", "-1"], "must be a finite number >= 0"),
-                           (["--kickstart-steps", "0"], "must be at least 1")):
+                           (["--kickstart-steps", "0"], "must be at least 1"),
+                           (["--warm-episodes", "1"], "must be at least 2")):
         with pytest.raises(SystemExit) as exit_:
             bayeslab.main(["extend", "--opponent", "vertical", "--out", str(out), *flags])
         assert exit_.value.code == 2

@@ -42,6 +42,11 @@ def positive_int(text: str) -> int:
     return _int_from(text, 1)
 
 
+def sample_size(text: str) -> int:
+    """argparse type of a sample with a standard error: an integer of at least 2."""
+    return _int_from(text, 2)
+
+
 def seed_int(text: str) -> int:
     """argparse type of a seed: an integer of at least 0, as `numpy.random.SeedSequence` takes."""
     return _int_from(text, 0)
