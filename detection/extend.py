@@ -150,14 +150,17 @@ def extend_library(
         "warm_episodes": config.warm_episodes,
         "seed": config.seed, "train_seed": train_config.seed,
         "total_timesteps": train_config.total_timesteps,
-        "runs": {run: {"steps_to_9": pair.training["steps_to_9"],
-                       "final_mean_return": pair.training["final_mean_return"],
-                       "curve": pair.training["curve"]}
-                 for run, pair in trained.items()},
+        "runs": {run: run_record(pair.training) for run, pair in trained.items()},
     }
     bigger.extras["extend"] = [*library.extras.get("extend", []),
                                {k: v for k, v in report.items() if k != "runs"}]
     return bigger, report
+
+
+def run_record(summary: dict[str, Any]) -> dict[str, Any]:
+    """A run of the report ("warm" or "cold"), from its `Trainer.summary()`: the world steps
+    to a mean reward of 9, the final mean reward and the learning curve."""
+    return {key: summary[key] for key in ("steps_to_9", "final_mean_return", "curve")}
 
 
 def speedup(report: dict[str, Any]) -> float | None:

@@ -53,6 +53,7 @@ from torch.nn import functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
+from detection.extend import run_record
 from learning.files import atomic_write
 from learning.library import DEFAULT_LIBRARY, load_library
 from learning.models import _layer, build_models
@@ -111,8 +112,9 @@ class Mixture(nn.Module):
                                            _layer(hidden, n_advisers + 1, std=0.01))
 
     def forward(self, obs, z):
-        logits, values = self.inner(obs, z)
-        w = F.softmax(self.attention(self.inner._inputs(obs, z)), -1)
+        x = self.inner._inputs(obs, z)  # once, for the base, its critic and the attention
+        logits, values = self.inner.actor(x), self.inner.critic(x).squeeze(-1)
+        w = F.softmax(self.attention(x), -1)
         advice = z[..., self.latent_dim:].detach().unflatten(-1, (self.n_advisers, N_ACTIONS))
         p = w[..., :1] * F.softmax(logits, -1) + (w[..., 1:, None] * advice).sum(-2)
         return torch.log(p.clamp_min(1e-12)), values
@@ -187,13 +189,12 @@ def main() -> None:
     run = trainer(args.variant, config, library, args.start, args.own_level).run(
         max_batches=args.batches)
     returns = [h.mean_return for h in run.history]
-    steps = steps_to_reach(run.history, 9.0)
+    summary = run.summary(points=len(run.history))  # the curve batch by batch
+    steps = summary["steps_to_9"]
     if args.curve:  # as a run of extend.json, and its plot beside it
-        curve = [{"timesteps": h.timesteps, "mean_return": h.mean_return} for h in run.history]
         report = {"opponent": args.opponent, "warm_start": args.start,
                   "warm_start_method": {"method": args.variant},
-                  "runs": {"cold" if args.variant == "cold" else "warm":
-                           {"steps_to_9": steps, "curve": curve}}}
+                  "runs": {"cold" if args.variant == "cold" else "warm": run_record(summary)}}
         atomic_write(args.curve, json.dumps(report))
         figures.learning_curves(report, Path(args.curve).with_suffix(".png"))
         print(f"wrote {args.curve} and {Path(args.curve).with_suffix('.png')}")
