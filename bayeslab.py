@@ -283,7 +283,11 @@ def _nonnegative_float(text: str) -> float:
 def _intervals(text: str) -> tuple[int, ...]:
     from viz.cli import positive_int
 
-    return tuple(positive_int(v) for v in text.split(","))
+    intervals = tuple(positive_int(v) for v in text.split(","))
+    twice = sorted({i for i in intervals if intervals.count(i) > 1})
+    if twice:
+        raise argparse.ArgumentTypeError(f"interval {twice[0]} is given twice")
+    return intervals
 
 
 def _evaluate(args: argparse.Namespace) -> int:

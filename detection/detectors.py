@@ -860,6 +860,12 @@ class Lag1Oracle(Oracle):
 REFERENCES: frozenset[type[Detector]] = frozenset({Oracle, Lag1Oracle})
 """The detectors that are told the true type (`Reference`); no other may be."""
 
+WORLD_CODE_SIGNALS = frozenset({"ideal"})
+"""The signals computed from the opponents' scripted policies themselves (the world's code)."""
+
+IDEAL_READERS: frozenset[type[Detector]] = frozenset({IdealObserver, IdealObserverStep})
+"""The references that read `WORLD_CODE_SIGNALS`; no other detector may need them."""
+
 DETECTORS: dict[str, type[Detector]] = {
     cls.name: cls
     for cls in (BayesLab, BayesLabA, BayesLabAAll, BPRPlus, DeepBPRPlus, BayesToMoP,
@@ -874,7 +880,8 @@ def register(cls: type[Detector]) -> type[Detector]:
     `detection.experiment.ExperimentConfig` and `bayeslab evaluate --plugin`.
 
     Raises:
-        ValueError: no name, a name already taken by another class, or an unknown need.
+        ValueError: no name, a name already taken by another class, an unknown need, or a
+            need of the world's code (`WORLD_CODE_SIGNALS`) outside `IDEAL_READERS`.
     """
     if not (isinstance(cls, type) and issubclass(cls, Detector)):
         raise ValueError(f"{cls!r} is not a subclass of detection.detectors.Detector")
@@ -888,12 +895,23 @@ def register(cls: type[Detector]) -> type[Detector]:
         raise ValueError(f"detector {name!r} is a Reference: only the library's own references "
                          f"({', '.join(sorted(c.name for c in REFERENCES))}) are told the "
                          f"true type")
-    unknown = sorted(set(cls.needs) - set(SIGNALS))
-    if unknown:
-        raise ValueError(f"detector {name!r} needs unknown signals {unknown}; known: "
-                         f"{', '.join(SIGNALS)}")
+    _check_needs(cls)
     DETECTORS[name] = cls
     return cls
+
+
+def _check_needs(cls: type[Detector]) -> None:
+    """Refuse, in one line, needs no detector of `cls` may have: an unknown signal, or one
+    that reads the world's code (`WORLD_CODE_SIGNALS`) outside `IDEAL_READERS`."""
+    unknown = sorted(set(cls.needs) - set(SIGNALS))
+    if unknown:
+        raise ValueError(f"detector {cls.name!r} needs unknown signals {unknown}; known: "
+                         f"{', '.join(SIGNALS)}")
+    forbidden = sorted(set(cls.needs) & WORLD_CODE_SIGNALS)
+    if forbidden and cls not in IDEAL_READERS:
+        raise ValueError(f"detector {cls.name!r} needs {forbidden[0]!r}, which is computed "
+                         "from the opponents' own code: only the library's references "
+                         f"({', '.join(sorted(c.name for c in IDEAL_READERS))}) may read it")
 
 
 def groups(detectors: Sequence[Detector]) -> list[tuple[type[Detector], list[int]]]:
@@ -934,4 +952,5 @@ def make_detector(name: str, models: OfflineModels, *,
     """A fresh detector by name; a clear ValueError for an unknown one."""
     if name not in DETECTORS:
         raise ValueError(f"unknown detector {name!r}; known: {', '.join(DETECTORS)}")
+    _check_needs(DETECTORS[name])  # `needs` may have changed since `register`
     return DETECTORS[name](models, reward_likelihood=reward_likelihood)

@@ -137,6 +137,9 @@ class ExperimentConfig:
         for interval in self.intervals:
             if interval < 1:
                 raise ValueError(f"the switching interval must be at least 1, got {interval}")
+        repeated = sorted({i for i in self.intervals if self.intervals.count(i) > 1})
+        if repeated:
+            raise ValueError(f"interval {repeated[0]} is given twice")
 
 
 @dataclass

@@ -13,6 +13,7 @@ import bayeslab
 from detection.detectors import (
     DETECTORS,
     SIGNALS,
+    WORLD_CODE_SIGNALS,
     Detector,
     EpisodeSignals,
     Oracle,
@@ -92,7 +93,7 @@ def test_a_detector_receives_exactly_the_signals_it_needs(untrained_library):
                                                   "update": update}))
 
     names = {signal: recorder(f"needs-{signal}", frozenset({signal})).name
-             for signal in FIELDS}
+             for signal in FIELDS if signal not in WORLD_CODE_SIGNALS}
     recorder("needs-nothing", frozenset())
     lib, _ = untrained_library
     run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=2,
@@ -107,6 +108,23 @@ def test_a_detector_receives_exactly_the_signals_it_needs(untrained_library):
                     assert value is not None and np.all(np.isfinite(value)), (name, field)
                 else:
                     assert value is None or np.isnan(value), (name, field)
+
+
+def test_only_the_ideal_references_may_need_the_world_code(untrained_library):
+    """`ideal` is computed from the scripted policies: a plugin that needs it is refused at
+    registration, and one that acquires the need after it is refused when made."""
+    for signal in WORLD_CODE_SIGNALS:
+        with pytest.raises(ValueError, match=f"needs '{signal}'.*only the library's refer"):
+            register(type("Cheat", (_Unnamed,), {"name": "cheat", "needs": frozenset({signal})}))
+        with pytest.raises(ValueError, match="only the library's references"):
+            register(type("Heir", (DETECTORS["ideal-observer"],), {"name": "heir"}))
+    assert "cheat" not in DETECTORS and "heir" not in DETECTORS
+    late = register(type("Late", (_Unnamed,), {"name": "late"}))
+    late.needs = frozenset({"ideal"})
+    lib, _ = untrained_library
+    with pytest.raises(ValueError, match="'late' needs 'ideal'"):
+        run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=1,
+                                             detectors=("late",)), progress=False)
 
 
 def test_the_experiment_runs_on_one_thread_however_it_is_called(untrained_library):
