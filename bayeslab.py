@@ -537,7 +537,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--novel", metavar="NAME[,NAME]",
                           help="opponents the library has never met, mixed into the schedule "
                                "beside its types; their segments count as unknown, detected "
-                               "when a detector flags 'none of these'; adds the false-alarm "
+                               "when a detector flags 'none of these' (a flag in a library "
+                               "type's episode or step is a wrong detection); adds the false-alarm "
                                "rate and the novelty detection delay")
     evaluate.add_argument("--switch-steps", type=positive_int, metavar="K",
                           help="the predators switch every K steps, across episode boundaries "

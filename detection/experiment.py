@@ -102,7 +102,8 @@ class ExperimentConfig:
     novel: tuple[str, ...] = ()
     """Opponents the library holds no pair for, mixed into the schedules beside its types (a
     seeded draw over all of them, or `order`); a segment of one counts as UNKNOWN: detected
-    when the detector flags "none of these" (`Detector.novel`). Adds the novelty measures
+    when the detector flags "none of these" (`Detector.novel`), and a flag raised in a library
+    type's episode (or step) is a wrong detection there. Adds the novelty measures
     (`detection.step_metrics.novelty_summary`) to the results."""
     segments: int | None = None
     """If set, a run at interval i holds this many switching segments, segments x i episodes
@@ -401,11 +402,15 @@ def summarise(
         rewards, detected = played["rewards"][i], played["detected"][i]
         right_policy, flagged = played["right_policy"][i], played["flagged"][i]
         flagged_steps = played["flagged_steps"][i].reshape(runs, -1)
+        # With novel opponents in play a flag is the answer "none of these": right in their
+        # segments, wrong in a library type's (else a detector that always flags loses
+        # nothing). Without them no flag is scored.
+        if config.novel:
+            detected = detected & ~(flagged & (truth[:, :, -1] != UNKNOWN))
+        scored = flagged_steps if config.novel else np.zeros_like(flagged_steps)
+        detected_by_step = np.where(scored, UNKNOWN, played["detected_steps"][i].reshape(runs, -1))
         accumulated = rewards.sum(axis=1)
         accuracy = detected.mean(axis=1)
-        # In a novel opponent's segments, the detected type is UNKNOWN where flagged.
-        detected_by_step = np.where((true_by_step == UNKNOWN) & flagged_steps, UNKNOWN,
-                                    played["detected_steps"][i].reshape(runs, -1))
         results[d] = {
             "accumulated_reward": {"mean": float(accumulated.mean()),
                                    "std": float(accumulated.std())},

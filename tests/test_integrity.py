@@ -3,10 +3,18 @@ owns, and results a detector could game."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import pytest
 
 import bayeslab
-from detection.experiment import ExperimentConfig
+from detection.detectors import Detector, StepDetector, register
+from detection.experiment import ExperimentConfig, run_experiment
+from sim.plugins import load_plugins
+
+ROOT = Path(__file__).resolve().parents[1]
+AMBUSH = str(ROOT / "examples" / "ambush.py")
 
 
 def test_a_repeated_interval_is_refused_before_any_work(tmp_path, capsys):
@@ -19,3 +27,36 @@ def test_a_repeated_interval_is_refused_before_any_work(tmp_path, capsys):
     assert not out.exists()
     with pytest.raises(ValueError, match="interval 4 is given twice"):
         ExperimentConfig(intervals=(4, 4))
+
+
+def _always_flagging(base: type) -> type:
+    """A detector that answers "none of these" always, its belief on type 0."""
+    def belief(self) -> np.ndarray:
+        return np.eye(self.n_types)[0]
+
+    body = {"name": f"always-none-{base.__name__.lower()}", "reset": lambda self: None,
+            "choose": lambda self: 0, "update": lambda self, signals: None,
+            "belief": belief, "novel": lambda self: True}
+    if base is StepDetector:
+        body |= {"choose_step": lambda self: 0, "update_step": lambda self, signals: None}
+    return register(type(f"AlwaysNone{base.__name__}", (base,), body))
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_a_flag_on_a_library_type_is_a_wrong_detection(untrained_library):
+    """Against type 0 and a novel opponent, half and half, a detector whose belief is on type
+    0 and that always flags "none of these" is right on the novel half only: by episode and
+    by step, in either form, and its false alarms are reported beside."""
+    lib, _ = untrained_library
+    load_plugins([AMBUSH])
+    names = [_always_flagging(base).name for base in (Detector, StepDetector)]
+    config = ExperimentConfig(runs=2, intervals=(2,), episodes=8, seed=3, novel=("ambush",),
+                              order=(lib.names[0], "ambush"), detectors=(*names, "oracle"))
+    result = run_experiment(lib, config, progress=False)
+    for name in names:
+        episodes, steps = result["results"]["2"][name], result["steps"]["2"][name]
+        assert episodes["detection_accuracy"]["mean"] == 0.5, name
+        assert steps["step_detection_accuracy"]["mean"] == 0.5, name
+        assert episodes["novelty"]["false_alarm_rate"] == 1.0, name
+    assert result["results"]["2"]["oracle"]["detection_accuracy"]["mean"] == 1.0
+    assert result["steps"]["2"]["oracle"]["step_detection_accuracy"]["mean"] == 1.0
