@@ -35,7 +35,7 @@ from learning.config import TrainConfig
 from learning.evaluate import episode_returns
 from learning.library import Library, TrainedPair
 from learning.processes import worker_pool
-from learning.train import WarmStart, train
+from learning.train import WarmStart, check_checkpoints, train
 from sim.plugins import load_plugins
 
 
@@ -119,19 +119,21 @@ def extend_library(
         raise ValueError(f"the library already holds a pair for {name!r}")
     if not library.pairs:
         raise ValueError("the library holds no pair to start from")
-    scored = warm_start_scores(library, name, episodes=config.warm_episodes, seed=config.seed)
-    scores = {k: mean for k, (mean, _) in scored.items()}
-    start = max(scores, key=scores.get)
     base = next(iter(library.pairs.values())).config
     train_config = replace(base, opponent=name)
     if config.total_timesteps is not None:
         train_config = replace(train_config, total_timesteps=config.total_timesteps)
     if config.train_seed is not None:
         train_config = replace(train_config, seed=config.train_seed)
-    runs = {"warm": start, **({"cold": None} if config.cold else {})}
     folder = None if checkpoint_dir is None else Path(checkpoint_dir)
     checkpoints = {run: None if folder is None else str(folder / f"{name}.{run}.pt")
-                   for run in runs}
+                   for run in ("warm", *(("cold",) if config.cold else ()))}
+    check_checkpoints([train_config] * len(checkpoints), list(checkpoints.values()),
+                      library.world)  # before the warm start's episodes
+    scored = warm_start_scores(library, name, episodes=config.warm_episodes, seed=config.seed)
+    scores = {k: mean for k, (mean, _) in scored.items()}
+    start = max(scores, key=scores.get)
+    runs = {"warm": start, **({"cold": None} if config.cold else {})}
     jobs = [(train_config, library, s, checkpoints[run], tuple(plugins), warm)
             for run, s in runs.items()]
     if workers <= 1:

@@ -467,18 +467,7 @@ class Trainer:
             torch.save(payload, tmp)
 
     def _restore(self, path: Path) -> None:
-        try:
-            payload = torch.load(path, weights_only=True)
-        except Exception as error:
-            raise ValueError(f"checkpoint {path} is unreadable: {error}") from None
-        if payload.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"checkpoint {path}: version {payload.get('version')!r}, expected "
-                             f"{CHECKPOINT_VERSION}")
-        stored = TrainConfig.from_dict(payload["config"])
-        if replace(stored, total_timesteps=0) != replace(self.config, total_timesteps=0):
-            raise ValueError(f"checkpoint {path} was written with another training config")
-        if payload["world"] != self.world.to_dict():
-            raise ValueError(f"checkpoint {path} was written in a world with other constants")
+        payload = _checkpoint_payload(path, self.config, self.world)
         if payload.get("warm") != (None if self.start is None else self._warm_record()):
             raise ValueError(f"checkpoint {path} was written with another warm start")
         self.policy.load_state_dict(payload["policy"])
@@ -547,6 +536,38 @@ def steps_to_reach(history: Sequence[BatchRecord], target: float,
         if returns[max(0, k + 1 - window):k + 1].mean() >= target:
             return int(history[k].timesteps)
     return None
+
+
+def _checkpoint_payload(path: Path, config: TrainConfig, world: WorldConfig) -> dict[str, Any]:
+    """The checkpoint at `path`, or a one-line ValueError when this run cannot resume from it:
+    unreadable, another version, world or training config. The steps count too: the
+    learning-rate schedule depends on them, and a pair is labelled with them."""
+    try:
+        payload = torch.load(path, weights_only=True)
+    except Exception as error:
+        raise ValueError(f"checkpoint {path} is unreadable: {error}") from None
+    if payload.get("version") != CHECKPOINT_VERSION:
+        raise ValueError(f"checkpoint {path}: version {payload.get('version')!r}, expected "
+                         f"{CHECKPOINT_VERSION}")
+    stored = TrainConfig.from_dict(payload["config"])
+    if stored.total_timesteps != config.total_timesteps:
+        raise ValueError(f"checkpoint {path} belongs to a run of {stored.total_timesteps} steps, "
+                         f"not {config.total_timesteps}: resume with those steps, or delete "
+                         "the checkpoint to start afresh")
+    if stored != config:
+        raise ValueError(f"checkpoint {path} was written with another training config")
+    if payload["world"] != world.to_dict():
+        raise ValueError(f"checkpoint {path} was written in a world with other constants")
+    return payload
+
+
+def check_checkpoints(configs: Sequence[TrainConfig], checkpoints: Sequence[str | None],
+                      world: WorldConfig) -> None:
+    """Refuse, before any training, a checkpoint that a run of its config cannot resume from
+    (`Trainer` would, but only once its pair's turn came)."""
+    for config, path in zip(configs, checkpoints, strict=True):
+        if path is not None and Path(path).exists():
+            _checkpoint_payload(Path(path), config, world)
 
 
 def train(
@@ -642,6 +663,7 @@ def train_library(
     pairs = {} if reuse is None else {name: reuse.pairs[name] for name in
                                       reusable(reuse, config, opponents, world)}
     todo = [(c, p) for c, p in zip(configs, checkpoints, strict=True) if c.opponent not in pairs]
+    check_checkpoints([c for c, _ in todo], [p for _, p in todo], world)
     if ray is not None:
         results: list[Any] = [None] * len(todo)
         tasks = [(c, p, tuple(plugins)) for c, p in todo]
@@ -668,4 +690,4 @@ def train_library(
 
 
 __all__ = ["WARM_STARTS", "BatchRecord", "Observer", "StepRecord", "Trainer", "WarmStart",
-           "derive_seed", "reusable", "train", "train_library", "world_seeds"]
+           "check_checkpoints", "derive_seed", "reusable", "train", "train_library", "world_seeds"]

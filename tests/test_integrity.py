@@ -3,14 +3,18 @@ owns, and results a detector could game."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 import bayeslab
+from detection import extend
 from detection.detectors import Detector, StepDetector, register
 from detection.experiment import ExperimentConfig, run_experiment
+from learning.config import TrainConfig
+from learning.train import Trainer
 from sim.plugins import load_plugins
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,3 +64,44 @@ def test_a_flag_on_a_library_type_is_a_wrong_detection(untrained_library):
         assert episodes["novelty"]["false_alarm_rate"] == 1.0, name
     assert result["results"]["2"]["oracle"]["detection_accuracy"]["mean"] == 1.0
     assert result["steps"]["2"]["oracle"]["step_detection_accuracy"]["mean"] == 1.0
+
+
+def _checkpoint(path: Path, config: TrainConfig) -> None:
+    """The checkpoint a run of `config` leaves when it is killed after its first batch."""
+    Trainer(config, progress=False, checkpoint=path).run(max_batches=1)
+
+
+def test_a_training_resume_with_other_steps_is_refused_before_any_work(tmp_path, capsys):
+    """The learning-rate schedule depends on the steps, and the manifest names them: a
+    checkpoint of a run of 12800 steps resumed with --steps 6400 would be mislabelled."""
+    out = tmp_path / "lib"
+    checkpoint = tmp_path / "lib.checkpoints" / "vertical.pt"
+    _checkpoint(checkpoint, TrainConfig(opponent="vertical", seed=0, total_timesteps=12800))
+    kept = checkpoint.read_bytes()
+    argv = ["train", "--out", str(out), "--steps", "6400", "--workers", "1",
+            "--opponents", "vertical", "clockwise"]
+    assert bayeslab.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "belongs to a run of 12800 steps, not 6400" in err[0], err
+    assert not out.exists() and checkpoint.read_bytes() == kept
+    assert sorted(p.name for p in checkpoint.parent.iterdir()) == ["vertical.pt"]
+    with pytest.raises(ValueError, match="belongs to a run of 12800 steps"):
+        Trainer(TrainConfig(opponent="vertical", seed=0, total_timesteps=6400),
+                progress=False, checkpoint=checkpoint)
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_an_extend_resume_with_other_steps_is_refused_before_any_work(untrained_library,
+                                                                      tmp_path, monkeypatch):
+    lib, _ = untrained_library
+    load_plugins([AMBUSH])
+    base = replace(lib.pairs[lib.names[0]].config, opponent="ambush")
+    _checkpoint(tmp_path / "ambush.warm.pt", replace(base, total_timesteps=12800))
+    monkeypatch.setattr(extend, "warm_start_scores", _never)
+    with pytest.raises(ValueError, match="belongs to a run of 12800 steps, not 6400"):
+        extend.extend_library(lib, extend.ExtendConfig(opponent="ambush", total_timesteps=6400),
+                              checkpoint_dir=tmp_path)
+
+
+def _never(*args, **kwargs):
+    raise AssertionError("work began before the checks")
