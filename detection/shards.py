@@ -5,18 +5,22 @@ A shard is a block of `detection.experiment.blocks` (an interval, or the one blo
 a function of the config, the library and the runs alone, so shards played in any processes,
 on any machines and in any order, concatenated in run order, give the results of one process
 bit for bit. A finished shard is written atomically into a folder (`ShardStore`, the
-`shards/` of evaluate's `--out`) with the digest of the config and library it belongs to; a
-rerun of the same command reuses it and plays only the rest.
+`shards/` of evaluate's `--out`) with the digest of the config, library and code it belongs to
+(`digest`); a rerun of the same command reuses it and plays only the rest. A shard of another
+digest (another config or library, or code edited since: the project's own or a plugin's) is
+played again, never merged.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
 import math
+import sys
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -86,9 +90,48 @@ def plan(blocks: list[tuple[str, int]], runs: int, shard_runs: int) -> list[Shar
 
 def digest(library: Library, config: object) -> str:
     """sha256 of what a shard's measures are a function of: the shard format, the experiment's
-    config (a dataclass) and the library's content (`library_fingerprint`)."""
+    config (a dataclass), the library's content (`library_fingerprint`) and the code that
+    plays it (`code_fingerprint` of the config's plugins)."""
     text = json.dumps({"format": FORMAT, "config": asdict(config)}, sort_keys=True)
-    return hashlib.sha256((text + library_fingerprint(library)).encode()).hexdigest()
+    plugins = (*getattr(config, "plugins", ()), *getattr(config, "opponent_plugins", ()))
+    return hashlib.sha256((text + library_fingerprint(library)
+                           + code_fingerprint(plugins)).encode()).hexdigest()
+
+
+PLAYING_PACKAGES = ("sim", "learning", "detection")
+"""The project's packages whose code plays a shard (`code_fingerprint`)."""
+
+
+def code_fingerprint(plugins: Sequence[str] = ()) -> str:
+    """sha256 of the sources that play a shard: every Python and C file of the
+    `PLAYING_PACKAGES`, and the file of every plugin module named (loaded: `sim.plugins`).
+    An edit to any of them makes the shards of a killed run stale."""
+    h = hashlib.sha256(tree_fingerprint(Path(__file__).resolve().parents[1]).encode())
+    for plugin in plugins:
+        h.update(f"{plugin}\0".encode() + _plugin_file(plugin).read_bytes())
+    return h.hexdigest()
+
+
+def _plugin_file(plugin: str) -> Path:
+    """The source file of a plugin: the file named, or the module's."""
+    if plugin.endswith(".py"):
+        return Path(plugin).resolve()
+    module = sys.modules.get(plugin)
+    if module is None or not getattr(module, "__file__", None):
+        raise ValueError(f"plugin {plugin!r} is not loaded: its code cannot be fingerprinted")
+    return Path(module.__file__)
+
+
+@functools.cache
+def tree_fingerprint(root: Path) -> str:
+    """sha256 of the Python and C files of the `PLAYING_PACKAGES` under `root`, each with its
+    path (read once per process)."""
+    h = hashlib.sha256()
+    for package in PLAYING_PACKAGES:
+        for path in sorted((root / package).rglob("*")):
+            if path.suffix in (".py", ".c") and path.is_file():
+                h.update(f"{path.relative_to(root).as_posix()}\0".encode() + path.read_bytes())
+    return h.hexdigest()
 
 
 def library_fingerprint(library: Library) -> str:
@@ -133,7 +176,7 @@ class ShardStore:
             self.say(f"{path} is not a readable shard: computed again")
             return None
         if meta.get("digest") != self.digest or meta.get("shard") != asdict(shard):
-            self.say(f"{path} belongs to another config or library: computed again")
+            self.say(f"{path} belongs to another config, library or code: computed again")
             return None
         self.reused += 1
         return measures

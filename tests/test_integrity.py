@@ -3,6 +3,7 @@ owns, and results a detector could game."""
 
 from __future__ import annotations
 
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import bayeslab
 from detection import extend
 from detection.detectors import Detector, StepDetector, register
 from detection.experiment import ExperimentConfig, run_experiment
+from detection.shards import PLAYING_PACKAGES, Shard, ShardStore, digest, tree_fingerprint
 from learning.config import TrainConfig
 from learning.train import Trainer
 from sim.plugins import load_plugins
@@ -105,3 +107,29 @@ def test_an_extend_resume_with_other_steps_is_refused_before_any_work(untrained_
 
 def _never(*args, **kwargs):
     raise AssertionError("work began before the checks")
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_the_shard_digest_covers_the_code_that_plays_a_shard(tmp_path, untrained_library):
+    """An edit to the project's own modules, or to a plugin's file, after a killed run makes
+    its shards stale: they are played again, never merged with the new code's."""
+    for package in PLAYING_PACKAGES:
+        shutil.copytree(ROOT / package, tmp_path / "tree" / package,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+    before = tree_fingerprint(tmp_path / "tree")
+    (tmp_path / "tree" / "sim" / "physics.py").write_text("# edited\n", encoding="utf-8")
+    tree_fingerprint.cache_clear()
+    assert tree_fingerprint(tmp_path / "tree") != before
+
+    plugin = tmp_path / "mine.py"
+    plugin.write_text((ROOT / "tests" / "plugins" / "forgetful_omega.py").read_text())
+    lib, _ = untrained_library
+    config = ExperimentConfig(runs=1, intervals=(2,), episodes=1, plugins=(str(plugin),),
+                              detectors=("bayes-lab",))
+    shard, lines = Shard("2", 2, 0, 1), []
+    ShardStore(tmp_path / "shards", digest(lib, config)).save(shard, {"rewards": np.zeros(1)})
+    assert ShardStore(tmp_path / "shards", digest(lib, config)).load(shard) is not None
+    plugin.write_text(plugin.read_text() + "\n# edited\n")
+    stale = ShardStore(tmp_path / "shards", digest(lib, config), say=lines.append)
+    assert stale.load(shard) is None
+    assert len(lines) == 1 and "another config, library or code: computed again" in lines[0]

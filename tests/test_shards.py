@@ -151,7 +151,7 @@ def test_a_store_gives_back_its_own_shards_only(tmp_path, shipped):
 
     other = ExperimentConfig(**{**QUICK, "seed": 78})
     assert ShardStore(tmp_path, digest(shipped, other), say=lines.append).load(shard) is None
-    assert len(lines) == 1 and "belongs to another config or library" in lines[0]
+    assert len(lines) == 1 and "belongs to another config, library or code" in lines[0]
     assert ShardStore(tmp_path, mine.digest, fresh=True, say=lines.append).load(shard) is None
     path.write_bytes(b"not a shard")
     assert mine.load(shard) is None and "not a readable shard" in lines[-1]
@@ -205,7 +205,7 @@ def test_a_shard_of_another_config_is_said_and_played_again_and_fresh_ignores_al
     run = _evaluate(tmp_path / "stale")
     stdout, stderr = run.communicate(timeout=300)
     assert run.returncode == 0, stderr
-    assert stderr.count("belongs to another config or library: computed again") == 1
+    assert stderr.count("belongs to another config, library or code: computed again") == 1
     assert "resumed" not in stdout
     assert (tmp_path / "stale" / "results.json").read_text() == uninterrupted
     # Another run's numbers under this run's digest: reused without --fresh, ignored with it.
