@@ -23,7 +23,7 @@ from tqdm import tqdm
 
 from detection.gaussian import fit_gaussian
 from detection.models import OfflineModels, SignalModel
-from detection.move_models import fit_move_models
+from detection.move_models import MoveModels, fit_move_models
 from detection.planning import (
     candidate_moves,
     fit_move_noise,
@@ -37,8 +37,9 @@ from detection.rollouts import (
     sightings,
 )
 from detection.sighting_models import SightingModels
-from learning.library import Library
+from learning.library import MAX_LAYER_WIDTH, Library
 from learning.processes import torch_threads
+from sim.actions import N_ACTIONS
 from sim.vector import VectorPredatorPrey
 
 STD_FLOORS = {"reward": 0.1, "accuracy": 0.01, "similarity": 1e-3}
@@ -161,12 +162,88 @@ def fit_offline(library: Library, config: OfflineConfig, *, progress: bool = Tru
     return entry
 
 
+SIGNAL_AXES = {"performance": 2, "accuracy": 2, "similarity": 2, "caught_reward": 2,
+               "library_accuracy": 3}
+"""The stored Gaussians (`OfflineModels`' `SignalModel`s) and how many axes of n_types each
+of their `mean` and `std` has: (tau, pi), or (tau, pi, x)."""
+
+TABLES = ("win_rate", "win_probability")
+"""The stored (n_types, n_types) tables of `OfflineModels`."""
+
+OPTIONAL_TABLES = ("unseen_probability",)
+"""The stored (n_types, n_types) tables of `OfflineModels` that a library may lack."""
+
+
+def _check_shape(value: object, shape: tuple[int, ...], field: str) -> None:
+    """A one-line ValueError naming `field` unless `value` is an array of numbers of `shape`."""
+    try:
+        found = np.asarray(value, dtype=np.float64).shape
+    except (TypeError, ValueError):
+        raise ValueError(f"{field} is not an array of numbers") from None
+    if found != shape:
+        raise ValueError(f"{field} has shape {found}, expected {shape}")
+
+
+def _network_shapes(inputs: int, hidden: int) -> dict[str, tuple[int, ...]]:
+    """The state dict's shapes of one of `SightingModels`' networks: Linear(inputs, hidden),
+    Tanh, Linear(hidden, hidden), Tanh, Linear(hidden, 5)."""
+    return {"0.weight": (hidden, inputs), "0.bias": (hidden,), "2.weight": (hidden, hidden),
+            "2.bias": (hidden,), "4.weight": (N_ACTIONS, hidden), "4.bias": (N_ACTIONS,)}
+
+
+def _check_networks(data: dict, n_types: int, inputs: int, field: str) -> None:
+    """Check stored `SightingModels` (or `MoveModels`) before any network is built: one
+    network per type, `hidden` from 1 to `learning.library.MAX_LAYER_WIDTH`, every weight of
+    its network's shape."""
+    hidden = data["hidden"]
+    if type(hidden) is not int or not 1 <= hidden <= MAX_LAYER_WIDTH:
+        raise ValueError(f"{field}.hidden must be an integer from 1 to {MAX_LAYER_WIDTH}, got "
+                         f"{hidden!r}")
+    weights = data["weights"]
+    if not isinstance(weights, list) or len(weights) != n_types:
+        count = len(weights) if isinstance(weights, list) else "no list of"
+        raise ValueError(f"{field}.weights holds {count} networks, expected one per type "
+                         f"({n_types})")
+    shapes = _network_shapes(inputs, hidden)
+    for tau, network in enumerate(weights):
+        if not isinstance(network, dict) or set(network) != set(shapes):
+            raise ValueError(f"{field}.weights[{tau}] is not a network's weights "
+                             f"({', '.join(shapes)})")
+        for key, shape in shapes.items():
+            _check_shape(network[key], shape, f"{field}.weights[{tau}][{key!r}]")
+
+
+def check_offline_shapes(entry: dict, n_types: int) -> None:
+    """Check the shapes of a library's stored offline models (`fit_offline`'s entry) against
+    its number of types, before any of them is built.
+
+    Raises:
+        ValueError: one line naming the first field of the wrong shape or size.
+        KeyError, TypeError: a field is missing or of the wrong kind.
+    """
+    models, field = entry["models"], "extras.offline.models"
+    for name, axes in SIGNAL_AXES.items():
+        for part in ("mean", "std"):
+            _check_shape(models[name][part], (n_types,) * axes, f"{field}.{name}.{part}")
+    for name in (*TABLES, *(name for name in OPTIONAL_TABLES if name in models)):
+        _check_shape(models[name], (n_types, n_types), f"{field}.{name}")
+    _check_shape(models["u_max"], (), f"{field}.u_max")
+    if "move_models" in models:
+        _check_networks(models["move_models"], n_types, MoveModels.inputs,
+                        f"{field}.move_models")
+    _check_networks(entry["sightings"], n_types, SightingModels.inputs,
+                    "extras.offline.sightings")
+
+
 def load_offline(library: Library) -> tuple[OfflineModels, SightingModels]:
-    """The offline models stored in a library; a clear ValueError when it has none."""
+    """The offline models stored in a library, their shapes checked first against the
+    library's number of types (`check_offline_shapes`); a clear one-line ValueError when it has
+    none or they are malformed."""
     entry = library.extras.get("offline")
     if entry is None:
         raise ValueError("the library has no offline models: run `bayeslab offline` on it first")
     try:
+        check_offline_shapes(entry, len(library.names))
         return (OfflineModels.from_dict(entry["models"]),
                 SightingModels.from_dict(entry["sightings"]))
     except (KeyError, TypeError, ValueError) as error:

@@ -11,7 +11,10 @@ Layout::
 `save_library` writes into a temporary folder next to the target and renames it into place, so
 the target path never holds a half-written library. `load_library` refuses (ValueError, one
 line) a library of another format version, one trained in a world with other constants, and any
-missing file, unreadable JSON, checksum mismatch or tensors that do not fit the networks.
+missing file, unreadable JSON, checksum mismatch or tensors that do not fit the networks. A
+manifest's network sizes are checked against `MAX_LAYER_WIDTH` and against the shapes in the
+weights file's header before any network is built, so a manifest cannot make loading allocate
+more than its tensors hold.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 from learning.agent import Agent
@@ -43,6 +47,22 @@ MANIFEST = "manifest.json"
 
 DEFAULT_LIBRARY = Path(__file__).resolve().parent / "default_library"
 """The trained library shipped inside the package (see the README for how it was made)."""
+
+MAX_LAYER_WIDTH = 4096
+"""The largest network size a library may give (each field of `ModelConfig`, and the hidden
+width of the offline stage's small networks, `detection.offline.load_offline`): 32 times the
+shipped library's widest layer (128). A pair with every size at this bound holds about 236
+million weights (0.94 GB of float32), and its weights file must hold every one of them."""
+
+SIZE_TENSORS = {
+    "policy_hidden": ("policy.actor.0.weight", 0),
+    "embed_dim": ("model.embed.0.weight", 0),
+    "encoder_hidden": ("model.gru.weight_hh_l0", 1),
+    "latent_dim": ("model.mean.weight", 0),
+    "decoder_hidden": ("model.decoder.0.weight", 0),
+}
+"""For each `ModelConfig` size, a weights-file tensor and the axis whose length it is (every
+tensor's whole shape is then checked by `check_tensor_shapes`)."""
 
 
 @dataclass
@@ -185,6 +205,83 @@ def save_library(library: Library, path: str | os.PathLike[str]) -> Path:
     return target
 
 
+def tensor_shapes(file: Path) -> dict[str, tuple[int, ...]]:
+    """Every tensor's shape in a safetensors file, read from its header (no tensor is loaded).
+
+    Raises:
+        ValueError: one line naming the file, when it is no readable safetensors file.
+    """
+    try:
+        with safe_open(str(file), framework="pt") as handle:
+            keys = handle.keys()
+            return {key: tuple(handle.get_slice(key).get_shape()) for key in keys}
+    except Exception as error:
+        raise ValueError(f"weights file {file.name} is unreadable: {error}") from None
+
+
+def check_model_sizes(config: ModelConfig, shapes: dict[str, tuple[int, ...]],
+                      file: str) -> None:
+    """Check a manifest's network sizes before any network is built: each an integer from 1 to
+    `MAX_LAYER_WIDTH`, and each the length of its tensor's axis in the weights file
+    (`SIZE_TENSORS`).
+
+    Raises:
+        ValueError: one line naming the weights file and the size.
+    """
+    for size, (key, axis) in SIZE_TENSORS.items():
+        value = getattr(config, size)
+        if type(value) is not int or not 1 <= value <= MAX_LAYER_WIDTH:
+            raise ValueError(f"weights file {file}: model_config.{size} must be an integer from "
+                             f"1 to {MAX_LAYER_WIDTH}, got {value!r}")
+        shape = shapes.get(key)
+        if shape is None or len(shape) <= axis or shape[axis] != value:
+            found = "no such tensor" if shape is None else f"shape {list(shape)}"
+            raise ValueError(f"weights file {file} does not fit the networks: "
+                             f"model_config.{size} is {value}, but its tensor {key} has "
+                             f"{found}")
+
+
+def network_shapes(config: ModelConfig, world: WorldConfig) -> dict[str, tuple[int, ...]]:
+    """The shape of every tensor of a pair's weights file at `config`'s sizes, keyed as
+    `TrainedPair.state_dict`. The networks are built on PyTorch's meta device: shapes only, no
+    storage, and no draw from any generator."""
+    with torch.device("meta"):
+        modules = {"policy": ActorCritic(config, world), "model": OpponentModel(config, world)}
+    return {f"{prefix}.{key}": tuple(value.shape) for prefix, module in modules.items()
+            for key, value in module.state_dict().items()}
+
+
+def check_tensor_shapes(expected: dict[str, tuple[int, ...]],
+                        shapes: dict[str, tuple[int, ...]], file: str) -> None:
+    """Check a weights file's tensors (`tensor_shapes`) against `network_shapes`: the same
+    names, each of the same shape.
+
+    Raises:
+        ValueError: one line naming the weights file and the first tensor that differs.
+    """
+    for key, shape in expected.items():
+        found = shapes.get(key)
+        if found != shape:
+            held = "is missing" if found is None else f"has shape {list(found)}"
+            raise ValueError(f"weights file {file} does not fit the networks: tensor {key} "
+                             f"{held}, the manifest's sizes give {list(shape)}")
+    unexpected = sorted(set(shapes) - set(expected))
+    if unexpected:
+        raise ValueError(f"weights file {file} holds unexpected tensors, first "
+                         f"{unexpected[0]} ({len(unexpected)} in all)")
+
+
+def _pair_config(entry: dict[str, Any], shapes: dict[str, tuple[int, ...]], file: str,
+                 world: WorldConfig) -> TrainConfig:
+    """The pair's training config, once its network sizes are checked against `shapes`."""
+    config = TrainConfig.from_dict(entry["train_config"])
+    if config.model != ModelConfig(**entry["model_config"]):
+        raise ValueError(f"pair {entry['opponent']!r}: model_config disagrees with train_config")
+    check_model_sizes(config.model, shapes, file)
+    check_tensor_shapes(network_shapes(config.model, world), shapes, file)
+    return config
+
+
 def _load_pair(folder: Path, entry: dict[str, Any], world: WorldConfig) -> TrainedPair:
     name = entry["opponent"]
     if not isinstance(name, str) or not OPPONENT_NAME.fullmatch(name):
@@ -196,13 +293,11 @@ def _load_pair(folder: Path, entry: dict[str, Any], world: WorldConfig) -> Train
         raise ValueError(f"missing weights file {file.name}")
     if _sha256(file) != entry["sha256"]:
         raise ValueError(f"weights file {file.name} is corrupt (SHA-256 mismatch)")
+    config = _pair_config(entry, tensor_shapes(file), file.name, world)
     try:
         tensors = load_file(str(file))
     except Exception as error:
         raise ValueError(f"weights file {file.name} is unreadable: {error}") from None
-    config = TrainConfig.from_dict(entry["train_config"])
-    if config.model != ModelConfig(**entry["model_config"]):
-        raise ValueError(f"pair {name!r}: model_config disagrees with train_config")
     policy, model = build_models(config.model, world)
     for prefix, module in (("policy.", policy), ("model.", model)):
         part = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
@@ -212,8 +307,6 @@ def _load_pair(folder: Path, entry: dict[str, Any], world: WorldConfig) -> Train
             first = str(error).strip().splitlines()[0]
             raise ValueError(f"weights file {file.name} does not fit the networks: "
                              f"{first}") from None
-    if len(tensors) != len(policy.state_dict()) + len(model.state_dict()):
-        raise ValueError(f"weights file {file.name} holds unexpected tensors")
     return TrainedPair(name, policy.eval(), model.eval(), config, dict(entry.get("training", {})))
 
 
@@ -229,7 +322,9 @@ def load_library(path: str | os.PathLike[str], world: WorldConfig = DEFAULT_CONF
 
     Raises:
         ValueError: one line saying what is wrong (missing folder or file, bad JSON, other
-            format version, other world constants, corrupt or mismatched tensors).
+            format version, other world constants, corrupt or mismatched tensors, a network
+            size beyond `MAX_LAYER_WIDTH` or unlike its tensors', two pairs of one opponent or
+            of one weights file).
     """
     folder = Path(path)
     where = f"policy library {folder}"
@@ -257,8 +352,12 @@ def load_library(path: str | os.PathLike[str], world: WorldConfig = DEFAULT_CONF
         raise ValueError(f"{where}: trained in a different world (library vs running: "
                          f"{'; '.join(diffs)})")
     pairs: dict[str, TrainedPair] = {}
+    files: set[str] = set()  # each pair's networks are as large as its own file's tensors
     try:
         for entry in manifest["pairs"]:
+            if entry["weights"] in files:
+                raise ValueError(f"two pairs share weights file {entry['weights']!r}")
+            files.add(entry["weights"])
             pair = _load_pair(folder, entry, world)
             if pair.opponent in pairs:
                 raise ValueError(f"two pairs for opponent {pair.opponent!r}")

@@ -164,7 +164,10 @@ class PredatorPreyEnv(OneWorld, gym.Env):
     radii and gaps) makes `reset` raise a one-line ValueError.
 
     ## Episode end
-    No termination; truncation after `episode_steps` (100) steps.
+    No termination; truncation after `config.episode_steps` (100 by default) steps. The env
+    truncates itself: its registration sets no `max_episode_steps`, so `gym.make(ENV_ID,
+    config=...)` wraps it in no TimeLimit and `env.spec.max_episode_steps` is None; read the
+    episode length from `env.unwrapped.config.episode_steps`.
 
     ## Info
     Every step: `predator_actions` (3,) int, `collisions` (3,) bool (predators in contact with

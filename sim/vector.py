@@ -35,9 +35,9 @@ class VectorPredatorPrey(VectorEnv):
         num_envs: number of worlds.
         opponent: one policy name for every world, or one per world.
         config: the world's constants.
-        max_episode_steps: what `gym.make_vec` passes from the env's registration; episodes
-            always last `config.episode_steps`, so a smaller value is refused (shorten episodes
-            through the config) and a larger one changes nothing, as `gym.make`'s time limit.
+        max_episode_steps: a limit a caller gives `gym.make_vec` (the registration sets
+            none); episodes always last `config.episode_steps`, so a smaller value is refused
+            (shorten episodes through the config) and a larger one changes nothing.
 
     `gym.make_vec(sim.ENV_ID, num_envs=N, opponent=..., config=...)` returns this class (the
     registration's `vector_entry_point`).
