@@ -5,9 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import sys
-from contextlib import nullcontext
+from contextlib import ExitStack, nullcontext
 from pathlib import Path
 from typing import NoReturn
 
@@ -50,14 +49,16 @@ def _offline(args: argparse.Namespace) -> int:
     import time
 
     from detection.offline import OfflineConfig, fit_offline
-    from learning.files import atomic_write, check_output_folder, publish_outputs
+    from learning.files import atomic_write, check_output_folder, folder_lock, publish_outputs
     from learning.provenance import provenance
     from viz import figures
     from viz.cli import load_opponent_plugins
 
     where, library = _load_library(args.library)
     load_opponent_plugins(args, *library.names)
-    out = check_output_folder(args.out, OFFLINE_OUTPUTS, overwrite=args.overwrite)
+    args.locks.enter_context(folder_lock(args.out))
+    out = check_output_folder(args.out, OFFLINE_OUTPUTS, overwrite=args.overwrite,
+                              command="offline")
     start = time.perf_counter()
     entry = fit_offline(library, OfflineConfig(episodes=args.episodes, seed=args.seed),
                         progress=_progress(args))
@@ -116,26 +117,27 @@ def _offline(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     """Train one pair (pi_i, x_i) per opponent and write a library; resumable."""
-    import shutil
-
     from learning.cluster import check_ray
     from learning.config import TrainConfig
+    from learning.files import folder_lock, remove_made
     from learning.library import check_library_target
     from learning.train import reusable, train_library
     from sim.opponents import OPPONENT_NAMES
     from viz.cli import load_opponent_plugins
 
-    out = Path(args.out)
     opponents = list(args.opponents)
     if args.ray is not None:
+        if args.record:
+            raise ValueError("--record needs one process: not with --ray")
         check_ray()
     plugins = load_opponent_plugins(args, *opponents)
-    check_library_target(out)  # before hours of training, not after
+    out = args.locks.enter_context(folder_lock(args.out))
+    check_library_target(out, overwrite=args.overwrite)  # before hours of training, not after
     reuse = None
     if args.reuse:
         _, reuse = _load_library(args.reuse)
     checkpoints = out.with_name(out.name + ".checkpoints")  # survives an interruption
-    checkpoints.mkdir(parents=True, exist_ok=True)
+    checkpoints.mkdir(exist_ok=True)
     args.kept = f"the checkpoints are kept in {checkpoints}: rerun the same command to resume"
     config = TrainConfig(seed=args.seed)
     if args.steps is not None:
@@ -150,8 +152,6 @@ def _train(args: argparse.Namespace) -> int:
     import time
 
     observers, workers = [], args.workers
-    if args.ray is not None and args.record:
-        raise ValueError("--record needs one process: not with --ray")
     if args.record:
         from viz.training_recording import TrainingRecorder
 
@@ -186,7 +186,7 @@ def _train(args: argparse.Namespace) -> int:
         "note": "wall time of this invocation (a resumed run counts only its last part)",
     }
     library.save(out)
-    shutil.rmtree(checkpoints, ignore_errors=True)
+    remove_made(checkpoints, [f"{name}.pt" for name in opponents if name not in kept])
     for name, pair in library.pairs.items():
         t = pair.training
         print(f"  {name:>16}: final mean return {t['final_mean_return']:.2f}, "
@@ -200,12 +200,17 @@ EXTEND_OUTPUTS = ("extend.json", "provenance.json", "learning_curves.png")
 
 def _extend(args: argparse.Namespace) -> int:
     """A new pair for an opponent the library never met, warm-started from the best old one."""
-    import shutil
     import time
 
     from detection.extend import ExtendConfig, extend_library, speedup
     from detection.offline import OfflineConfig
-    from learning.files import atomic_write, check_output_folder, publish_outputs
+    from learning.files import (
+        atomic_write,
+        check_output_folder,
+        folder_lock,
+        publish_outputs,
+        remove_made,
+    )
     from learning.library import check_library_target
     from learning.provenance import provenance
     from learning.train import WarmStart
@@ -220,10 +225,16 @@ def _extend(args: argparse.Namespace) -> int:
     plugins = load_opponent_plugins(args, args.opponent)
     if args.opponent in library.pairs:
         raise ValueError(f"the library at {where} already holds a pair for {args.opponent!r}")
-    target = check_library_target(args.out)
-    report_dir = check_output_folder(args.report, EXTEND_OUTPUTS, overwrite=args.overwrite)
+    if Path(args.report).resolve() == Path(args.out).resolve():
+        raise ValueError("--report and --out must be two folders (saving the library replaces "
+                         "its whole folder)")
+    target = args.locks.enter_context(folder_lock(args.out))
+    args.locks.enter_context(folder_lock(args.report))
+    check_library_target(target, overwrite=args.overwrite)
+    report_dir = check_output_folder(args.report, EXTEND_OUTPUTS, overwrite=args.overwrite,
+                                     command="extend")
     checkpoints = target.with_name(target.name + ".checkpoints")
-    checkpoints.mkdir(parents=True, exist_ok=True)
+    checkpoints.mkdir(exist_ok=True)
     args.kept = f"the checkpoints are kept in {checkpoints}: rerun the same command to resume"
     config = ExtendConfig(opponent=args.opponent, total_timesteps=args.steps,
                           seed=args.seed, cold=args.cold,
@@ -239,7 +250,7 @@ def _extend(args: argparse.Namespace) -> int:
                                     progress=_progress(args))
     wall = time.perf_counter() - start
     bigger.save(target)
-    shutil.rmtree(checkpoints, ignore_errors=True)
+    remove_made(checkpoints, [f"{args.opponent}.{run}.pt" for run in report["runs"]])
     made = provenance(library=where, wall_s=wall, processes=args.workers, argv=args.argv)
 
     def write(folder: Path) -> list[Path]:
@@ -300,7 +311,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from detection.report import run_rows, table1
     from detection.shards import ShardStore, auto_shard_runs, digest
     from learning.cluster import check_ray
-    from learning.files import atomic_write, check_output_folder, publish_outputs
+    from learning.files import atomic_write, check_output_folder, folder_lock, publish_outputs
     from learning.processes import worker_pool
     from learning.provenance import provenance
     from sim.plugins import load_plugins
@@ -324,19 +335,23 @@ def _evaluate(args: argparse.Namespace) -> int:
         load_offline(library)  # before any worker starts
     except ValueError as error:
         raise ValueError(f"{error} (`bayeslab offline --library {where} --out DIR`)") from None
-    out = check_output_folder(args.out, EVALUATE_OUTPUTS, overwrite=args.overwrite)
+    args.locks.enter_context(folder_lock(args.out))
+    out = check_output_folder(args.out, EVALUATE_OUTPUTS, overwrite=args.overwrite,
+                              command="evaluate")
     if args.ray is not None:
         if args.record:
             raise ValueError("--record needs one process: not with --ray")
         check_ray()
+    store = None if args.record else ShardStore(
+        out / "shards", digest(library, config), fresh=args.fresh,
+        say=lambda line: print(line, file=sys.stderr))
+    if store is not None:
+        store.check()
     workers = 1 if args.record else args.workers  # the recorder lives in this process
     observers = experiment_observers(args, names=library.names, config=library.world)
     shard_runs = (config.runs if args.record  # the recorder plays each interval whole
                   else args.shard_runs or auto_shard_runs(config.runs, len(blocks(config)),
                                                           workers))
-    store = None if args.record else ShardStore(
-        out / "shards", digest(library, config), fresh=args.fresh,
-        say=lambda line: print(line, file=sys.stderr))
     # The shards' processes then draw the figures side by side.
     with (worker_pool(workers) if workers > 1 and args.ray is None else nullcontext()) as pool:
         start = time.perf_counter()
@@ -368,7 +383,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
         written = publish_outputs(out, EVALUATE_OUTPUTS, write)
     if store is not None:  # the run is whole: nothing left to resume
-        shutil.rmtree(store.folder, ignore_errors=True)
+        store.clear()
         if store.reused:
             print(f"resumed: {store.reused} finished shard(s) reused from {store.folder}")
     print(table)
@@ -476,6 +491,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="train the pairs as Ray tasks on the cluster at ADDRESS, or on a "
                             "local Ray instance when no ADDRESS is given (the same weights); "
                             "needs the extra: " + RAY_INSTALL)
+    train.add_argument("--overwrite", action="store_true",
+                       help="replace the library at --out (it is refused otherwise)")
     train.add_argument("--record", metavar="FILE.rrd", help="record a sample of training episodes")
     train.add_argument("--record-every", type=positive_int, default=50, metavar="K",
                        help="with --record: one episode per K batches of each pair")
@@ -617,7 +634,8 @@ def build_parser() -> argparse.ArgumentParser:
     extend.add_argument("--report", default="runs/extend",
                         help="folder for extend.json and learning_curves.png")
     extend.add_argument("--overwrite", action="store_true",
-                        help="replace the outputs of an earlier run in --report")
+                        help="replace the library at --out and the outputs of an earlier "
+                             "extend in --report (they are refused otherwise)")
     _add_quiet(extend)
     extend.set_defaults(run=_extend)
 
@@ -668,9 +686,11 @@ def main(argv: list[str] | None = None) -> int:
 
     previous = signal.signal(signal.SIGTERM, _interrupted)
     args = argparse.Namespace()
+    locks = ExitStack()  # the folders the command writes (`learning.files.folder_lock`)
     try:
         args = build_parser().parse_args(argv)
         args.argv = sys.argv[1:] if argv is None else list(argv)  # for provenance.json
+        args.locks = locks
         return args.run(args)
     except KeyboardInterrupt:
         print(f"bayeslab: interrupted; {getattr(args, 'kept', _NOTHING_KEPT)}", file=sys.stderr)
@@ -689,6 +709,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"bayeslab: error: {error}", file=sys.stderr)
         return 2
     finally:
+        locks.close()
         signal.signal(signal.SIGTERM, previous)
 
 

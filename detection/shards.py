@@ -18,6 +18,7 @@ import hashlib
 import io
 import json
 import math
+import re
 import sys
 import zipfile
 from collections.abc import Callable, Sequence
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learning.files import atomic_write
+from learning.files import atomic_write, remove_made
 from learning.library import Library
 
 FORMAT = 1
@@ -181,6 +182,34 @@ class ShardStore:
         self.reused += 1
         return measures
 
+    def check(self) -> None:
+        """Refuse, in one ValueError line, a folder whose content this run would destroy or
+        mix with its own: a file that is not a shard, or (without `fresh`) a finished shard
+        of another digest, the resume state of a killed run of another config, library or
+        code. What remains is this run's to replace and, once it is whole, to `clear`."""
+        if not self.folder.exists():
+            return
+        if not self.folder.is_dir():
+            raise ValueError(f"{self.folder} is a file, not a folder of shards")
+        names = sorted(p.name for p in self.folder.iterdir())
+        other = next((n for n in names if not _SHARD_FILE.fullmatch(n)), None)
+        if other is not None:
+            raise ValueError(f"{self.folder} holds {other}, which is not a shard of bayeslab "
+                             "evaluate: move it, or choose another --out")
+        foreign = [n for n in names if not self.fresh and n.endswith(".npz")
+                   and _digest_of(self.folder / n) not in (None, self.digest)]
+        if foreign:
+            raise ValueError(f"{self.folder} holds {len(foreign)} finished shard(s) of another "
+                             "config, library or code (a killed run's, resumed by its own "
+                             "command): give --fresh to discard them, or choose another --out")
+
+    def clear(self) -> None:
+        """Remove the shards (and the temporaries of killed writers) once the run is whole,
+        then the folder if that left it empty (`check` made sure they are this run's)."""
+        if self.folder.is_dir():
+            remove_made(self.folder, [p.name for p in self.folder.iterdir()
+                                      if _SHARD_FILE.fullmatch(p.name)])
+
     def save(self, shard: Shard, measures: dict[str, np.ndarray]) -> Path:
         """Write `shard`'s measures atomically (a temporary file, then a rename)."""
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -188,3 +217,16 @@ class ShardStore:
         buffer = io.BytesIO()
         np.savez_compressed(buffer, meta=np.array(meta), **measures)
         return atomic_write(self.folder / shard.file_name, buffer.getvalue())
+
+
+_SHARD_FILE = re.compile(r"block-.+-runs-\d{6}-\d{6}\.npz|\.block-.+\.npz\.tmp-.+")
+"""The names a `ShardStore` writes: shards (`Shard.file_name`) and their temporaries."""
+
+
+def _digest_of(path: Path) -> str | None:
+    """The digest a shard file was saved with; None for one that cannot be read."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return json.loads(str(data["meta"])).get("digest")
+    except (OSError, ValueError, KeyError, AttributeError, zipfile.BadZipFile):
+        return None

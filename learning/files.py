@@ -9,13 +9,16 @@ removed and the target is left as it was.
 
 from __future__ import annotations
 
+import fcntl
+import json
 import os
+import shlex
 import shutil
 import signal
 import tempfile
 import threading
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 
@@ -92,7 +95,9 @@ def atomic_path(path: str | os.PathLike[str], *, directory: bool = False) -> Ite
 def _commit_folder(tmp: Path, target: Path) -> None:
     for file in tmp.rglob("*"):
         file.chmod(default_mode(directory=file.is_dir()))
+        _fsync(file)
     tmp.chmod(default_mode(directory=True))
+    _fsync(tmp)
     old = None
     if target.exists():
         old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old-", dir=target.parent))
@@ -100,6 +105,15 @@ def _commit_folder(tmp: Path, target: Path) -> None:
     os.replace(tmp, target)
     if old is not None:
         shutil.rmtree(old)
+
+
+def _fsync(path: Path) -> None:
+    """Flush a file's (or a folder's entries') content to disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def atomic_write(path: str | os.PathLike[str], data: str | bytes) -> Path:
@@ -112,6 +126,15 @@ def atomic_write(path: str | os.PathLike[str], data: str | bytes) -> Path:
     return Path(path)
 
 
+def remove_made(folder: Path, names: Iterable[str]) -> None:
+    """Remove the files `names` in `folder` (those one command made there), then `folder` if
+    that left it empty: whatever else is there stays."""
+    for name in names:
+        (folder / name).unlink(missing_ok=True)
+    with suppress(OSError):
+        folder.rmdir()
+
+
 def run_outputs(folder: Path, patterns: Sequence[str]) -> list[Path]:
     """The files in `folder` that match one of a command's output `patterns` (globs)."""
     if not folder.is_dir():
@@ -120,19 +143,39 @@ def run_outputs(folder: Path, patterns: Sequence[str]) -> list[Path]:
 
 
 def check_output_folder(path: str | os.PathLike[str], patterns: Sequence[str], *,
-                        overwrite: bool) -> Path:
-    """The `--out` folder of a command whose outputs match `patterns`, checked before any work
-    and not created yet: a one-line ValueError if it is a file, or if it holds another run's
-    outputs and `overwrite` is not given (a folder holds one run's outputs only)."""
+                        overwrite: bool, command: str) -> Path:
+    """The `--out` folder of `bayeslab command`, whose outputs match `patterns`, checked
+    before any work and not created yet: a one-line ValueError if it is a file, or if it holds
+    another run's outputs and `overwrite` is not given (a folder holds one run's outputs
+    only), or if those outputs are not `command`'s (its `provenance.json` names the command
+    that wrote them): `overwrite` replaces the outputs of the same command only."""
     out = Path(path)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
     old = run_outputs(out, patterns)
-    if old and not overwrite:
-        shown = ", ".join(p.name for p in old[:3]) + (", ..." if len(old) > 3 else "")
+    if not old:
+        return out
+    shown = ", ".join(p.name for p in old[:3]) + (", ..." if len(old) > 3 else "")
+    if not overwrite:
         raise ValueError(f"--out {out} holds another run's outputs ({shown}): give --overwrite "
                          "to replace them, or another folder")
+    writer = written_by(out)
+    if writer != command:
+        made = f"of `bayeslab {writer}`" if writer else "that no provenance.json names"
+        raise ValueError(f"--out {out} holds outputs {made} ({shown}): --overwrite replaces "
+                         f"only those of `bayeslab {command}`; choose another folder")
     return out
+
+
+def written_by(folder: Path) -> str | None:
+    """The command (`evaluate`, `offline`, ...) that wrote the outputs in `folder`, as its
+    `provenance.json` says; None without a readable one."""
+    try:
+        made = json.loads((folder / "provenance.json").read_text(encoding="utf-8"))
+        words = shlex.split(made["command"])[1:]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return next((w for w in words if not w.startswith("-")), None)
 
 
 def publish_outputs(folder: Path, patterns: Sequence[str],
@@ -171,3 +214,52 @@ def _signals_held() -> Iterator[None]:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
+@contextmanager
+def folder_lock(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Hold the folder at `path` (made or not) for one command, for the block: a lock file
+    beside it (`.NAME.lock`, holding the holder's pid, locked with `flock`) that a second
+    command into the same folder finds held, and is refused by in one ValueError line. A lock
+    file left by a process that died is not held, and is taken over. The folders made for the
+    lock file are removed again if they are empty at the end.
+
+    Returns:
+        `path`, resolved.
+    """
+    target = Path(path).resolve()
+    if not target.name:
+        raise ValueError(f"--out {path} is the root folder: choose a folder inside it")
+    made = [p for p in (target.parent, *target.parent.parents) if not p.exists()]
+    target.parent.mkdir(parents=True, exist_ok=True)
+    lock = target.parent / f".{target.name}.lock"
+    try:
+        fd = _take_lock(lock, path)
+        try:
+            yield target
+        finally:
+            lock.unlink(missing_ok=True)
+            os.close(fd)
+    finally:
+        for folder in made:  # innermost first
+            with suppress(OSError):
+                folder.rmdir()
+
+
+def _take_lock(lock: Path, shown: object) -> int:
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, default_mode())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise ValueError(f"--out {shown} is in use by another bayeslab command (pid "
+                             f"{holder}): wait for it to end, or choose another folder") from None
+        with suppress(FileNotFoundError):
+            if os.stat(lock).st_ino == os.fstat(fd).st_ino:
+                break
+        os.close(fd)  # its last holder removed it meanwhile: take the one there now
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    return fd

@@ -135,11 +135,12 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def check_library_target(path: str | os.PathLike[str]) -> Path:
-    """Where `save_library` may write: a new path, an empty folder or a library folder.
+def check_library_target(path: str | os.PathLike[str], *, overwrite: bool = True) -> Path:
+    """Where `save_library` may write: a new path, an empty folder or (with `overwrite`) a
+    library folder.
 
     Saving replaces the whole folder, so anything else at `path` (a file, a folder of other
-    things) is refused rather than deleted.
+    things) is refused rather than deleted, and so is a library without `overwrite`.
 
     Returns:
         `path`, resolved.
@@ -148,6 +149,10 @@ def check_library_target(path: str | os.PathLike[str]) -> Path:
         ValueError: one line naming what is at `path`.
     """
     target = Path(path).resolve()
+    here = Path.cwd().resolve()
+    if target == here or target in here.parents:
+        raise ValueError(f"{path} is the current folder or holds it: name a folder of its own "
+                         "for the library (saving replaces the whole folder)")
     if target.exists() or target.is_symlink():
         if not target.is_dir():
             raise ValueError(f"{path} is a file, not a policy library folder; refusing to "
@@ -155,6 +160,9 @@ def check_library_target(path: str | os.PathLike[str]) -> Path:
         if not (target / MANIFEST).is_file() and any(target.iterdir()):
             raise ValueError(f"{path} is a folder with no {MANIFEST} (not a policy library); "
                              "refusing to replace it")
+        if (target / MANIFEST).is_file() and not overwrite:
+            raise ValueError(f"{path} holds a policy library: give --overwrite to replace it, "
+                             "or another folder")
     return target
 
 

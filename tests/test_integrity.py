@@ -3,7 +3,11 @@ owns, and results a detector could game."""
 
 from __future__ import annotations
 
+import json
+import os
 import shutil
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,6 +20,7 @@ from detection.detectors import Detector, StepDetector, register
 from detection.experiment import ExperimentConfig, run_experiment
 from detection.shards import PLAYING_PACKAGES, Shard, ShardStore, digest, tree_fingerprint
 from learning.config import TrainConfig
+from learning.files import folder_lock
 from learning.train import Trainer
 from sim.plugins import load_plugins
 
@@ -133,3 +138,137 @@ def test_the_shard_digest_covers_the_code_that_plays_a_shard(tmp_path, untrained
     stale = ShardStore(tmp_path / "shards", digest(lib, config), say=lines.append)
     assert stale.load(shard) is None
     assert len(lines) == 1 and "another config, library or code: computed again" in lines[0]
+
+
+def _one_line(capsys, *words: str) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and all(w in err[0] for w in words), err
+    return err[0]
+
+
+_HOLD = ("import sys, time\nfrom learning.files import folder_lock\n"
+         "with folder_lock(sys.argv[1]):\n    print('held', flush=True)\n    time.sleep(120)\n")
+
+
+def test_a_folder_in_use_is_refused_and_a_dead_holders_lock_is_taken(tmp_path, capsys,
+                                                                     untrained_library):
+    out = tmp_path / "out"
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], cwd=ROOT,
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        _, library = untrained_library
+        for argv in (["evaluate", "--runs", "1", "--intervals", "1", "--library", str(library)],
+                     ["offline", "--library", str(library)],
+                     ["train", "--steps", "1", "--workers", "1"]):
+            assert bayeslab.main([*argv, "--out", str(out)]) == 2, argv
+            _one_line(capsys, "in use by another bayeslab command", f"pid {holder.pid}")
+        assert not out.exists() and not Path(f"{out}.checkpoints").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    lock = tmp_path / ".out.lock"
+    assert lock.read_text().strip() == str(holder.pid)  # left by a killed holder
+    with folder_lock(out) as held:
+        assert held == out and lock.read_text().strip() == str(os.getpid())
+    assert not lock.exists()
+
+
+def test_evaluate_refuses_a_shards_folder_it_did_not_make(tmp_path, capsys, untrained_library):
+    _, library = untrained_library
+    notes = tmp_path / "out" / "shards" / "notes.txt"
+    notes.parent.mkdir(parents=True)
+    notes.write_text("keep")
+    argv = ["evaluate", "--runs", "1", "--intervals", "1", "--episodes", "1",
+            "--detectors", "oracle", "--library", str(library), "--out", str(tmp_path / "out")]
+    assert bayeslab.main(argv) == 2
+    _one_line(capsys, "notes.txt", "not a shard")
+    assert notes.read_text() == "keep"
+    notes.unlink()
+    assert bayeslab.main(argv) == 0  # a folder of its own shards only is removed once whole
+    assert not notes.parent.exists() and (tmp_path / "out" / "results.json").is_file()
+
+
+def test_overwrite_replaces_only_the_same_commands_outputs(tmp_path, capsys, untrained_library):
+    _, library = untrained_library
+    out = tmp_path / "out"
+    out.mkdir()
+    made = {"provenance.json": json.dumps({"command": "bayeslab offline --out out"}),
+            "figure4.png": "offline's", "offline.json": "{}"}
+    for name, text in made.items():
+        (out / name).write_text(text)
+    argv = ["evaluate", "--runs", "1", "--intervals", "1", "--detectors", "oracle",
+            "--library", str(library), "--out", str(out), "--overwrite"]
+    assert bayeslab.main(argv) == 2
+    _one_line(capsys, "`bayeslab offline`", "--overwrite replaces only")
+    (out / "provenance.json").unlink()
+    assert bayeslab.main(argv) == 2
+    _one_line(capsys, "no provenance.json names")
+    assert {p.name: p.read_text() for p in out.iterdir()} == {
+        k: v for k, v in made.items() if k != "provenance.json"}
+
+
+def test_train_keeps_the_checkpoints_of_opponents_it_did_not_train(tmp_path, capsys):
+    out = tmp_path / "lib"
+    other = tmp_path / "lib.checkpoints" / "ambush.pt"
+    other.parent.mkdir()
+    other.write_bytes(b"another run's")
+    argv = ["train", "--out", str(out), "--steps", "1", "--workers", "1",
+            "--opponents", "vertical", "clockwise"]
+    assert bayeslab.main(argv) == 0
+    assert [p.name for p in other.parent.iterdir()] == ["ambush.pt"]
+    assert other.read_bytes() == b"another run's"
+    capsys.readouterr()
+    assert bayeslab.main(argv) == 2  # a library is there now
+    _one_line(capsys, "holds a policy library", "--overwrite")
+    assert bayeslab.main([*argv, "--overwrite"]) == 0
+
+
+def test_extend_refuses_to_replace_a_library_without_overwrite(tmp_path, capsys,
+                                                               untrained_library):
+    _, library = untrained_library
+    out = shutil.copytree(library, tmp_path / "bigger")
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    argv = ["extend", "--library", str(library), "--opponent", "ambush", "--opponent-plugin",
+            AMBUSH, "--steps", "1", "--warm-episodes", "2", "--episodes", "1", "--workers", "1",
+            "--out", str(out), "--report", str(tmp_path / "report")]
+    assert bayeslab.main(argv) == 2
+    _one_line(capsys, "holds a policy library", "--overwrite")
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert bayeslab.main([*argv[:-1], str(out)]) == 2
+    _one_line(capsys, "--report and --out must be two folders")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bigger"]
+
+
+def test_a_library_folder_is_flushed_file_by_file(tmp_path, monkeypatch, untrained_library):
+    synced = []
+    real = os.fsync
+
+    def fsync(fd: int) -> None:
+        synced.append(Path(os.readlink(f"/proc/self/fd/{fd}")).name)
+        real(fd)
+
+    monkeypatch.setattr(os, "fsync", fsync)
+    lib, _ = untrained_library
+    saved = lib.save(tmp_path / "lib")
+    files = sorted(p.name for p in Path(saved).iterdir())
+    assert files and set(files) <= set(synced)
+
+
+@pytest.mark.parametrize("out", [".", "..", "/"])
+def test_train_into_the_current_folder_or_the_root_is_one_line(out, tmp_path, monkeypatch,
+                                                               capsys):
+    here = tmp_path / "here"  # empty: a library could be saved into it, replacing it
+    here.mkdir()
+    monkeypatch.chdir(here)
+    assert bayeslab.main(["train", "--out", out, "--steps", "1", "--workers", "1"]) == 2
+    _one_line(capsys, "folder")
+    assert [p.name for p in tmp_path.iterdir()] == ["here"] and not any(here.iterdir())
+
+
+def test_train_record_with_ray_is_refused_before_any_folder_is_made(tmp_path, monkeypatch,
+                                                                    capsys):
+    monkeypatch.chdir(tmp_path)
+    assert bayeslab.main(["train", "--out", "lib", "--record", "x.rrd", "--ray"]) == 2
+    _one_line(capsys, "--record needs one process")
+    assert list(tmp_path.iterdir()) == []

@@ -195,18 +195,25 @@ def test_a_run_killed_with_sigkill_resumes_from_its_finished_shards(tmp_path, un
     assert (out / "results.json").read_text() == uninterrupted
 
 
-def test_a_shard_of_another_config_is_said_and_played_again_and_fresh_ignores_all(
+def test_a_shard_of_another_config_is_refused_and_fresh_discards_it(
         tmp_path, shipped, uninterrupted):
     other = ExperimentConfig(**{**QUICK, "seed": 78}, detectors=CLI_DETECTORS)
     mine = ExperimentConfig(**QUICK, detectors=CLI_DETECTORS)
     shard = Shard("2", 2, 0, 1)
     measures = play_runs(shipped, other, 2, shard.runs, progress=False)
-    ShardStore(tmp_path / "stale" / "shards", digest(shipped, other)).save(shard, measures)
+    stale = ShardStore(tmp_path / "stale" / "shards", digest(shipped, other))
+    kept = stale.save(shard, measures).read_bytes()
     run = _evaluate(tmp_path / "stale")
     stdout, stderr = run.communicate(timeout=300)
+    assert run.returncode == 2 and not stdout
+    assert len(stderr.splitlines()) == 1 and "another config, library or code" in stderr
+    assert "--fresh" in stderr
+    assert [p.name for p in stale.folder.iterdir()] == [shard.file_name]
+    assert (stale.folder / shard.file_name).read_bytes() == kept
+    run = _evaluate(tmp_path / "stale", "--fresh")
+    stdout, stderr = run.communicate(timeout=300)
     assert run.returncode == 0, stderr
-    assert stderr.count("belongs to another config, library or code: computed again") == 1
-    assert "resumed" not in stdout
+    assert "resumed" not in stdout and not stale.folder.exists()
     assert (tmp_path / "stale" / "results.json").read_text() == uninterrupted
     # Another run's numbers under this run's digest: reused without --fresh, ignored with it.
     ShardStore(tmp_path / "fresh" / "shards", digest(shipped, mine)).save(shard, measures)
