@@ -71,3 +71,5 @@ def forget_plugins():
         del sys.modules[name]
     plugins._load.cache_clear()
     plugins._FILES.clear()
+    plugins._SOURCES.clear()
+    plugins._RECEIVED.clear()

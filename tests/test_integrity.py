@@ -224,6 +224,7 @@ def test_train_keeps_the_checkpoints_of_opponents_it_did_not_train(tmp_path, cap
     assert bayeslab.main([*argv, "--overwrite"]) == 0
 
 
+@pytest.mark.usefixtures("forget_plugins")
 def test_extend_refuses_to_replace_a_library_without_overwrite(tmp_path, capsys,
                                                                untrained_library):
     _, library = untrained_library
