@@ -76,8 +76,9 @@ class ExperimentConfig:
     """Independent runs per (interval, detector); the paper uses 500."""
     intervals: tuple[int, ...] = (4, 8, 10, 12)
     """Episodes between the predators' switches."""
-    detectors: tuple[str, ...] = tuple(DETECTORS)
-    """Detectors and references to compare."""
+    detectors: tuple[str, ...] = field(default_factory=lambda: tuple(DETECTORS))
+    """Detectors and references to compare; default every one registered when the config is
+    made."""
     seed: int = 0
     """Root of the schedules' and the world layouts' seeds."""
     episodes: int = 100
@@ -90,8 +91,9 @@ class ExperimentConfig:
     """How the BPR-family detectors' beliefs read u: "split" (caught or not, then a Gaussian of
     u if caught) or "gaussian" (the paper's P); see `OfflineModels.reward_log_likelihood`."""
     plugins: tuple[str, ...] = ()
-    """Modules (dotted names or .py files) that register detectors of your own; imported here
-    and in every worker process (`sim.plugins`)."""
+    """Modules (dotted names or .py files) that register detectors of your own, for every
+    worker process to import (`sim.plugins.load_plugins`); import them in this one before the
+    config is made, as `bayeslab evaluate --plugin` does, so that their names are known."""
     opponent_plugins: tuple[str, ...] = ()
     """Modules that register predator policies of your own (`sim.opponents.register_opponent`),
     the library's types among them; imported as `plugins` are."""
@@ -117,10 +119,11 @@ class ExperimentConfig:
         return self.segments * interval
 
     def __post_init__(self) -> None:
-        load_plugins((*self.opponent_plugins, *self.plugins))
         unknown = [d for d in self.detectors if d not in DETECTORS]
         if unknown:
-            raise ValueError(f"unknown detector {unknown[0]!r}; known: {', '.join(DETECTORS)}")
+            raise ValueError(f"unknown detector {unknown[0]!r}; known: {', '.join(DETECTORS)} "
+                             "(a plugin's detectors are known once it is loaded: "
+                             "sim.plugins.load_plugins)")
         if not self.detectors:
             raise ValueError("no detector to run")
         twice = sorted({d for d in self.detectors if self.detectors.count(d) > 1})

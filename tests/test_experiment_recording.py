@@ -17,10 +17,11 @@ import torch
 
 import bayeslab
 import sim
+from bayeslab import arguments
 from detection.detectors import DETECTORS, StepDetector
 from detection.experiment import EpisodeRecord, ExperimentConfig, run_interval
 from learning.library import Library
-from viz import cli
+from viz import policy_recording
 from viz.experiment_recording import ExperimentRecorder
 from viz.replay import read_component, read_detection, read_episodes, summarize
 
@@ -161,16 +162,16 @@ def test_bad_arguments_and_failed_runs(tmp_path: Path) -> None:
 
 def test_evaluate_arguments_give_observers(tmp_path: Path) -> None:
     parser = argparse.ArgumentParser()
-    cli.add_evaluate_record_arguments(parser)
-    assert cli.experiment_observers(parser.parse_args([])) == []
+    arguments.add_evaluate_record_arguments(parser)
+    assert arguments.experiment_observers(parser.parse_args([])) == []
     out = tmp_path / "e.rrd"
     args = parser.parse_args(["--record", str(out), "--record-runs", "2"])
-    (observer,) = cli.experiment_observers(args)
+    (observer,) = arguments.experiment_observers(args)
     assert isinstance(observer, ExperimentRecorder) and observer.record_runs == 2
     observer.close()
     assert out.is_file()
     with pytest.raises(ValueError, match=r"\.rrd"):
-        cli.experiment_observers(parser.parse_args(["--record", str(tmp_path / "e.txt")]))
+        arguments.experiment_observers(parser.parse_args(["--record", str(tmp_path / "e.txt")]))
 
 
 def test_record_plays_a_library_policy(library: tuple[Library, Path], tmp_path: Path,
@@ -199,7 +200,8 @@ def test_record_plays_a_library_policy(library: tuple[Library, Path], tmp_path: 
 def test_record_library_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     missing = tmp_path / "none"
     with pytest.raises(FileNotFoundError, match="no policy library"):
-        cli.record("vertical", 1, 0, tmp_path / "a.rrd", policy="vertical", library=missing)
+        policy_recording.record("vertical", 1, 0, tmp_path / "a.rrd", policy="vertical",
+                                library=missing)
     assert bayeslab.main(["record", "--policy", "vertical", "--library", str(missing),
                      "--out", str(tmp_path / "a.rrd")]) == 2
     assert len(capsys.readouterr().err.strip().splitlines()) == 1

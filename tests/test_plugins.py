@@ -148,6 +148,7 @@ def test_the_experiment_runs_on_one_thread_however_it_is_called(untrained_librar
 def test_a_plugin_detector_plays_in_the_experiment_with_hand_worked_numbers(untrained_library):
     lib, _ = untrained_library
     # Interval 2 over types 0, 1, 0, 1: tau_1 in half of the 8 episodes.
+    load_plugins(["tests.plugins.first_type"])
     config = ExperimentConfig(runs=2, intervals=(2,), episodes=8, seed=3,
                               order=("vertical", "horizontal"),
                               detectors=("first-type", "oracle"),
@@ -162,6 +163,7 @@ def test_a_plugin_detector_plays_in_the_experiment_with_hand_worked_numbers(untr
 
 def test_worker_processes_load_the_plugin_and_give_the_results_of_one(untrained_library):
     lib, _ = untrained_library
+    load_plugins([EXAMPLE])
     config = ExperimentConfig(runs=1, intervals=(2, 3), episodes=4, seed=2,
                               detectors=("forgetful-omega", "bayes-lab-a"), plugins=(EXAMPLE,))
     one = run_experiment(lib, config, progress=False)

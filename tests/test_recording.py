@@ -1,4 +1,5 @@
-"""Recording rollouts into .rrd files and reading them back (viz.recording, viz.replay, viz.cli).
+"""Recording rollouts into .rrd files and reading them back (viz.recording, viz.replay,
+viz.policy_recording).
 
 Exactness: the `P/state` entity stores positions and rewards as float64 and must give back the
 rollout's values bit for bit. Rerun's visual types store positions as float32 (`Points2D`) and

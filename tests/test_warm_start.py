@@ -135,7 +135,7 @@ def test_a_kickstart_resumes_bit_identically_and_only_as_a_kickstart(tmp_path):
 def test_extend_refuses_a_bad_warm_start_in_one_line(tmp_path, capsys):
     import bayeslab
 
-    assert bayeslab.WARM_START_CHOICES == WARM_STARTS
+    assert bayeslab.arguments.WARM_START_CHOICES == WARM_STARTS
     out = tmp_path / "lib2"
     for flags, message in ((["--warm-start", "soften"], "invalid choice: 'soften'"),
                            (["--kickstart-lambda", "-1"], "must be a finite number >= 0"),
