@@ -15,19 +15,15 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
-
+from detection.references import reference_act
 from learning.agent import Agent
 from learning.library import DEFAULT_LIBRARY, load_library
 from sim.vector import VectorPredatorPrey
-from tests.test_learning import reference_act
 
 
 def observations(n: int, steps: int, seed: int = 0) -> np.ndarray:

@@ -15,16 +15,11 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
-
-from benchmarks.paper_scale import EIGHT  # one list of the paper's eight
-from detection.detectors import DETECTORS
+from detection.detectors import DETECTORS, EIGHT_DETECTORS
 from detection.experiment import ExperimentConfig, run_interval
 from learning.library import DEFAULT_LIBRARY, load_library
 
@@ -65,7 +60,7 @@ def main() -> None:
           f"{reference:.1f} s:")
     for d in args.detectors:
         print(f"  {d:22s} {alone[d]:7.1f} s  {alone[d] / reference:5.2f}")
-    eight, every = timed(EIGHT), timed(tuple(DETECTORS))
+    eight, every = timed(EIGHT_DETECTORS), timed(tuple(DETECTORS))
     print(f"the paper's eight together: {eight:.1f} s; all {len(DETECTORS)} together: "
           f"{every:.1f} s; ratio {every / eight:.2f}")
 

@@ -27,19 +27,14 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 from torch.nn import functional as F
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
-
 import detection.experiment as experiment
-from benchmarks.paper_scale import EIGHT  # one list of the paper's eight
-from detection.detectors import DETECTORS
+from detection.detectors import DETECTORS, EIGHT_DETECTORS
 from learning.library import DEFAULT_LIBRARY, load_library
 from sim import physics
 from sim.vector import VectorPredatorPrey
@@ -77,8 +72,9 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=25)
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--detectors", nargs="+", default=list(EIGHT), choices=list(DETECTORS),
-                        help="default: the eight of issue 14's targets")
+    parser.add_argument("--detectors", nargs="+", default=list(EIGHT_DETECTORS),
+                        choices=list(DETECTORS),
+                        help="default: detection.detectors.EIGHT_DETECTORS")
     parser.add_argument("--split", action="store_true",
                         help="also time the networks' and Chipmunk's calls in the experiment")
     args = parser.parse_args()

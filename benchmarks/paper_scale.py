@@ -16,19 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
-
-from detection.detectors import DETECTORS
+from detection.detectors import DETECTORS, EIGHT_DETECTORS
 from detection.experiment import ExperimentConfig, run_experiment
 from learning.library import DEFAULT_LIBRARY, load_library
-
-EIGHT = ("bayes-lab", "bayes-lab-a", "bayes-lab-a-all", "bpr-plus", "deep-bpr-plus",
-         "bayes-tomop", "oracle", "lag1-oracle")
-"""The paper's detectors and the references before the planning, step-level and ideal ones."""
 
 
 def main() -> None:
@@ -42,7 +35,7 @@ def main() -> None:
                              "checkout) or names")
     parser.add_argument("--out", required=True, help="where the results go (JSON)")
     args = parser.parse_args()
-    names = {"eight": EIGHT, "all": tuple(DETECTORS)}.get(args.detectors[0],
+    names = {"eight": EIGHT_DETECTORS, "all": tuple(DETECTORS)}.get(args.detectors[0],
                                                            tuple(args.detectors))
     config = ExperimentConfig(runs=args.runs, episodes=args.episodes, seed=args.seed,
                               detectors=names)

@@ -14,13 +14,9 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
 from sim import PredatorPreyEnv
 from sim.multiagent import AGENTS, PREY, parallel_env

@@ -36,8 +36,6 @@ from pathlib import Path
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
-
 from sim import OPPONENT_NAMES, PredatorPreyEnv
 from sim.actions import N_ACTIONS
 from viz.recording import EpisodeBuffer, Recorder, run_episode

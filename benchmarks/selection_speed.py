@@ -13,19 +13,15 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
-
 from detection.belief import belief_probs
 from detection.offline import load_offline
+from detection.references import reference_bpr_pi
 from detection.selection import bpr_pi
 from learning.library import DEFAULT_LIBRARY, load_library
-from tests.test_detection_math import reference_bpr_pi
 
 
 def main() -> None:

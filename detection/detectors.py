@@ -875,6 +875,12 @@ DETECTORS: dict[str, type[Detector]] = {
 """Every detector and reference, by its command-line name (and any added with `register`)."""
 
 
+EIGHT_DETECTORS = ("bayes-lab", "bayes-lab-a", "bayes-lab-a-all", "bpr-plus", "deep-bpr-plus",
+                   "bayes-tomop", "oracle", "lag1-oracle")
+"""The paper's detectors and baselines with this project's `bayes-lab-a-all` and the two
+oracles: the set the benchmarks time against the whole of `DETECTORS`."""
+
+
 def register(cls: type[Detector]) -> type[Detector]:
     """Class decorator: make a detector of your own known by its `name` to `make_detector`,
     `detection.experiment.ExperimentConfig` and `bayeslab evaluate --plugin`.

@@ -25,9 +25,9 @@ the same f_k for several a, and the likelihood sums them: nothing is read off a 
 
 Every prediction is the step of a world freshly built at the observed positions
 (`sim.physics.PlanningWorld`): it is a function of o_t, a_t and the moves alone, whatever was
-planned before, so that one world's predictions may be asked in any order, or not at all. (The
-worlds persisted over an episode until Session 13, and Chipmunk's cached contacts carried each
-one's past into its next prediction.) A seen predator clear of every other body, obstacle and
+planned before, so that one world's predictions may be asked in any order, or not at all (a
+world kept over an episode would carry its past into its next prediction through Chipmunk's
+cached contacts). A seen predator clear of every other body, obstacle and
 wall by more than any step can close (`clear_of_contact`) moves in a straight line, and its
 f_k(a) is computed as Chipmunk integrates that line (`free_moves`), with the same bits; only a
 world where a seen predator may touch something is stepped.

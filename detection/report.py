@@ -69,7 +69,7 @@ def table1(results: dict) -> str:
 
 
 SOON_EPISODES, SOON_STEPS = 3, 50
-"""The novelty delays table1.md counts as soon (issue 16's: within 3 episodes, 50 steps)."""
+"""The novelty delays table1.md counts as soon: within 3 episodes, and within 50 steps."""
 
 
 def _novelty_table(per_interval: dict, intervals: list[str], novel: Sequence[str]) -> list[str]:

@@ -38,9 +38,9 @@ MAX_AUTO_SHARD_RUNS = 500
 interval). Smaller shards cost more than they should (the experiment's work outside the
 physics is paid per batch and shard: 40 runs of the paper's eight detectors took 24.5 s as one
 shard, 30.6 s as shards of 20 runs, 48.8 s as shards of 10; 120 runs of 5 episodes 18.0 s as
-one, 26.2 s as three), and the paper's scale in shards of 100 runs had played 12 of its 20
-shards after 31 minutes, where the code before shards played all of it in 38.7: so the paper's
-scale keeps one shard an interval."""
+one, 26.2 s as three), and the paper's scale in shards of 100 runs played 12 of its 20 shards
+in 31 minutes, where one shard an interval plays all of it in less: so the paper's scale keeps
+one shard an interval."""
 
 
 @dataclass(frozen=True)

@@ -317,7 +317,7 @@ class Trainer:
         """What the policy reads beside o at a step of `_collect` (and stores in the rollout):
         z itself. A subclass may add inputs of the step's obs and prev; `last`: the value
         bootstrap after the rollout's last step, which the next rollout begins with again.
-        (`examples/warm_start_screen.py`'s "advice" start adds the old policies' advice.)"""
+        (`research/warm_start_screen.py`'s "advice" start adds the old policies' advice.)"""
         return z
 
     def _update_vae(self, r: _Rollout) -> dict[str, float]:

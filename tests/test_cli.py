@@ -217,7 +217,7 @@ def test_an_interruption_ends_in_one_line_and_stops_the_workers(sig, tmp_path):
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True,
                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    time.sleep(15.0)  # the workers are playing by now
+    _wait_for_children(process.pid, 2)  # the worker processes have started
     process.send_signal(sig)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 130
@@ -225,3 +225,12 @@ def test_an_interruption_ends_in_one_line_and_stops_the_workers(sig, tmp_path):
         "bayeslab: interrupted; no output was left half-written (a command writes its outputs "
         "at once, when it ends)"]
     assert not out.exists()
+
+
+def _wait_for_children(pid: int, count: int, timeout: float = 120.0) -> None:
+    """Return once process `pid` has `count` child processes (Linux's /proc)."""
+    deadline = time.monotonic() + timeout
+    children = Path(f"/proc/{pid}/task/{pid}/children")
+    while len(children.read_text().split()) < count:
+        assert time.monotonic() < deadline, f"no {count} children of {pid}"
+        time.sleep(0.05)

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 import bayeslab
+from detection.references import reference_act
 from learning import agent as agent_module
 from learning.agent import Agent
 from learning.config import TrainConfig
@@ -28,7 +29,6 @@ from learning.models import (
     OpponentModel,
     PolicyFeatures,
     build_models,
-    pad_rows,
 )
 from learning.train import Trainer, derive_seed, train, train_library, world_seeds
 from sim.actions import N_ACTIONS
@@ -464,26 +464,6 @@ def test_agent_act_and_reconstruct_shapes_and_determinism():
 
 
 @torch.no_grad()
-def reference_act(agent: Agent, obs: np.ndarray) -> np.ndarray:
-    """`Agent.act` as it was written first: through the modules, each network computing the
-    observation features itself (the reference the fast path must equal bit for bit), on the
-    batch padded to `MIN_ROWS` rows as every network call of the library is."""
-    n = len(obs)
-    o = pad_rows(torch.as_tensor(np.asarray(obs, dtype=np.float32)))
-    mean, logvar, state = agent.model.encode_step(o, pad_rows(agent._prev),
-                                                  pad_rows(agent._state, 1))
-    agent._state = state[:, :n]
-    mean, logvar = mean[:n], logvar[:n]
-    z = mean if agent.greedy else agent.model.sample(mean, logvar, agent.generator)
-    logits = agent.policy.logits(o, pad_rows(z))[:n]
-    if agent.greedy:
-        actions = logits.argmax(-1)
-    else:
-        actions = torch.multinomial(torch.softmax(logits, -1), 1, generator=agent.generator)[:, 0]
-    agent._prev = actions
-    return actions.numpy().astype(np.int64)
-
-
 def _play_both_ways(agents: list[Agent], obs: np.ndarray, act):
     """Actions and GRU states of `agents` on (T, N, 14) observations, as `play_episodes` plays
     them (agent j on the worlds j, j + len(agents), ...)."""

@@ -1,4 +1,4 @@
-"""The README's screen of warm starts (`examples/warm_start_screen.py`): every variant begins
+"""The README's screen of warm starts (`research/warm_start_screen.py`): every variant begins
 and trains a batch, and A2T's mixture is the mixture its docstring writes."""
 
 import importlib.util
@@ -15,7 +15,7 @@ from torch.nn import functional as F
 from learning.config import TrainConfig
 from sim.actions import N_ACTIONS
 
-SCREEN = Path(__file__).resolve().parents[1] / "examples" / "warm_start_screen.py"
+SCREEN = Path(__file__).resolve().parents[1] / "research" / "warm_start_screen.py"
 VARIANTS = ("cold", "copy", "sp50", "critic", "model", "head", "advice", "a2t", "a2t90", "own")
 
 

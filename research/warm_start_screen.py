@@ -42,7 +42,6 @@ import argparse
 import copy
 import json
 import math
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -50,8 +49,6 @@ import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout
 
 from detection.extend import run_record
 from learning.files import atomic_write
@@ -181,8 +178,8 @@ def main() -> None:
     parser.add_argument("--curve", help="write each batch's mean reward here (JSON, as a run of "
                         "extend.json) and its plot beside it (PNG)")
     args = parser.parse_args()
-    here = Path(__file__).resolve().parent
-    load_plugins([str(here / "chaser.py"), str(here / "ambush.py")])
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    load_plugins([str(examples / "chaser.py"), str(examples / "ambush.py")])
     library = load_library(args.library)
     base = next(iter(library.pairs.values())).config
     config = replace(base, opponent=args.opponent, seed=args.seed)
