@@ -32,6 +32,7 @@ _WHERE = {
     "fit_offline": "detection.offline",
     # the online experiment and its detectors
     "ExperimentConfig": "detection.experiment", "run_experiment": "detection.experiment",
+    "ExperimentResults": "detection.results",
     "Detector": "detection.detectors", "StepDetector": "detection.detectors",
     "EpisodeSignals": "detection.detectors", "StepSignals": "detection.detectors",
     "register": "detection.detectors", "DETECTORS": "detection.detectors",
@@ -46,6 +47,7 @@ __all__ = [
     "Detector",
     "EpisodeSignals",
     "ExperimentConfig",
+    "ExperimentResults",
     "Library",
     "OfflineConfig",
     "Opponent",
@@ -109,6 +111,7 @@ if TYPE_CHECKING:
     )
     from detection.experiment import ExperimentConfig, run_experiment
     from detection.offline import OfflineConfig, fit_offline
+    from detection.results import ExperimentResults
     from learning.config import TrainConfig
     from learning.library import DEFAULT_LIBRARY, Library
     from learning.train import train, train_library

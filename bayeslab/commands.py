@@ -336,15 +336,15 @@ def evaluate(args: argparse.Namespace) -> int:
             observer.send_provenance(made)
             print(f"recorded the first {args.record_runs} run(s) of every detector to "
                   f"{observer.close()}")
-        runs = results.pop("runs")  # one row per run: runs.csv, not results.json
-        table = table1(results)
+        table = table1(results.to_dict())
 
         def write(folder: Path) -> list[Path]:
-            return [atomic_write(folder / "results.json", json.dumps(results, indent=1)),
+            return [atomic_write(folder / "results.json", results.to_json()),
                     atomic_write(folder / "table1.md", table),
-                    atomic_write(folder / "runs.csv", run_rows(runs)),
+                    atomic_write(folder / "runs.csv", run_rows(results.runs)),
                     atomic_write(folder / "provenance.json", json.dumps(made, indent=2)),
-                    *figures.online_figures(results, folder, runs=runs, pool=pool)]
+                    *figures.online_figures(results.to_dict(), folder, runs=results.runs,
+                                            pool=pool)]
 
         written = publish_outputs(out, EVALUATE_OUTPUTS, write)
     if store is not None:  # the run is whole: nothing left to resume

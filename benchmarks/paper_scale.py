@@ -15,7 +15,6 @@ Usage:
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -43,8 +42,7 @@ def main() -> None:
     start = time.perf_counter()
     results = run_experiment(library, config, workers=args.workers, progress=False)
     elapsed = time.perf_counter() - start
-    results.pop("runs", None)
-    Path(args.out).write_text(json.dumps(results, indent=1))
+    Path(args.out).write_text(results.to_json())
     print(f"{len(names)} detectors, {args.runs} runs x {args.episodes} episodes at "
           f"{len(config.intervals)} intervals, {args.workers} processes: {elapsed:.1f} s; "
           f"results in {args.out}")

@@ -43,6 +43,7 @@ from detection.ideal import move_probabilities
 from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
 from detection.offline import load_offline
 from detection.planning import candidate_moves, scored_moves, seen_moves
+from detection.results import ExperimentResults
 from detection.rollouts import (
     PlayedEpisodes,
     planning_similarity,
@@ -626,10 +627,9 @@ def run_experiment(
     store: ShardStore | None = None,
     ray: str | None = None,
     pool: Executor | None = None,
-) -> dict:
-    """All blocks, JSON-ready: the config, the episode measures ("results") and the step
-    measures ("steps"), which make results.json, and every run's measures ("runs", for
-    `detection.report.run_rows`), each by block (`blocks`) and detector.
+) -> ExperimentResults:
+    """All blocks (`blocks`): every detector's episode, step and per-run measures
+    (`ExperimentResults`, whose `to_json()` is results.json).
 
     The work is cut into shards of `shard_runs` runs of a block (`detection.shards`; by
     default `auto_shard_runs` for `workers`), played
@@ -686,6 +686,5 @@ def run_experiment(
                 futures = {processes.submit(_shard_worker, library, config, s): s for s in todo}
                 for future in as_completed(futures):
                     finished(futures[future], future.result())
-    return {"config": asdict(config), "opponents": library.names,
-            **{part: {key: summaries[key][k] for key, _ in keys}
-               for k, part in enumerate(("results", "steps", "runs"))}}
+    results, steps, runs = ({key: summaries[key][k] for key, _ in keys} for k in range(3))
+    return ExperimentResults(asdict(config), library.names, results, steps, runs)

@@ -187,7 +187,7 @@ RUN_COLUMNS = ("block", "detector", "run", "accumulated_reward", "detection_accu
 
 
 def run_rows(runs: dict) -> str:
-    """CSV of every run's measures (`run_experiment(...)["runs"]`), one row per block,
+    """CSV of every run's measures (`run_experiment(...).runs`), one row per block,
     detector and run, for confidence intervals and paired tests between detectors (the
     detectors of one run meet the same layouts and schedule). An empty cell: no latency (no
     switch detected in that run)."""

@@ -1,6 +1,5 @@
 """The offline stage and the online experiment, end to end on a small untrained library."""
 
-import json
 
 import numpy as np
 import pytest
@@ -43,19 +42,19 @@ def test_experiment_is_deterministic_and_complete(library):
     config = ExperimentConfig(runs=2, intervals=(2, 3), episodes=6, seed=5)
     a = run_experiment(lib, config, progress=False)
     b = run_experiment(lib, config, progress=False)
-    assert json.dumps(a) == json.dumps(b)
-    assert set(a["results"]) == {"2", "3"}
-    for per_detector in a["results"].values():
+    assert a.to_json() == b.to_json() and a.runs == b.runs
+    assert set(a.results) == {"2", "3"}
+    for per_detector in a.results.values():
         assert set(per_detector) == set(config.detectors)
         for r in per_detector.values():
             assert len(r["episodic_reward"]) == 6
             assert 0 <= r["detection_accuracy"]["mean"] <= 1
-    oracle = a["results"]["2"]["oracle"]
+    oracle = a.results["2"]["oracle"]
     assert oracle["detection_accuracy"]["mean"] == 1.0
     assert oracle["response_accuracy"]["mean"] == 1.0
     other = run_experiment(lib, ExperimentConfig(runs=2, intervals=(2,), episodes=6, seed=6),
                            progress=False)
-    assert other["results"]["2"]["oracle"] != a["results"]["2"]["oracle"]
+    assert other.results["2"]["oracle"] != a.results["2"]["oracle"]
 
 
 def test_bad_experiment_inputs_are_clear_errors():
@@ -106,7 +105,7 @@ def test_processes_give_the_results_of_one(library):
                               detectors=("bayes-lab", "bpr-plus"))
     one = run_experiment(lib, config, progress=False)
     two = run_experiment(lib, config, progress=False, workers=2)
-    assert json.dumps(one) == json.dumps(two)
+    assert one.to_json() == two.to_json() and one.runs == two.runs
 
 
 def test_a_detector_plays_alone_as_it_plays_beside_others(library):
@@ -114,10 +113,10 @@ def test_a_detector_plays_alone_as_it_plays_beside_others(library):
     # results must still be exactly those it gets when it is the only one playing.
     lib, _ = library
     base = {"runs": 2, "intervals": (3,), "episodes": 6, "seed": 4}
-    together = run_experiment(lib, ExperimentConfig(**base), progress=False)["results"]["3"]
+    together = run_experiment(lib, ExperimentConfig(**base), progress=False).results["3"]
     for name in ("bayes-lab", "bayes-lab-a", "deep-bpr-plus", "lag1-oracle"):
         alone = run_experiment(lib, ExperimentConfig(**base, detectors=(name,)),
-                               progress=False)["results"]["3"]
+                               progress=False).results["3"]
         assert alone[name] == together[name], name
 
 
@@ -128,13 +127,13 @@ def test_runs_of_k_segments_hold_k_times_the_interval(library):
                               detectors=("oracle", "bpr-plus"))
     result = run_experiment(lib, config, progress=False)
     for block, episodes in (("2", 4), ("3", 6)):
-        for r in result["results"][block].values():
+        for r in result.results[block].values():
             assert len(r["episodic_reward"]) == episodes
         # the oracle earns each episode's reward: its accumulated reward sums `episodes` of them
-        oracle = result["results"][block]["oracle"]
+        oracle = result.results[block]["oracle"]
         assert oracle["accumulated_reward"]["mean"] == pytest.approx(
             sum(oracle["episodic_reward"]))
-    text = table1(result)
+    text = table1(result.to_dict())
     assert "2 switching segments a run" in text and "--segments" not in text
     with pytest.raises(ValueError, match="segments must be at least 1"):
         ExperimentConfig(segments=0)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -33,7 +34,14 @@ def test_the_main_job_in_python(untrained_library):
     config = bayeslab.ExperimentConfig(runs=1, intervals=(2,), episodes=2,
                                        detectors=("oracle", "bayes-lab"))
     results = bayeslab.run_experiment(library, config, progress=False)
-    assert set(results["results"]["2"]) == {"oracle", "bayes-lab"}
+    assert isinstance(results, bayeslab.ExperimentResults)
+    assert results.blocks == ["2"] and results.detectors == ["oracle", "bayes-lab"]
+    assert set(results.results["2"]) == set(results.steps["2"]) == {"oracle", "bayes-lab"}
+    assert len(results.runs["2"]["oracle"]["accumulated_reward"]) == 1
+    text = results.to_json()
+    assert list(json.loads(text)) == ["config", "opponents", "results", "steps"]
+    back = bayeslab.ExperimentResults.from_json(text)
+    assert back.to_json() == text and back.runs == {}
     assert bayeslab.load_library().names == ["vertical", "horizontal", "clockwise",
                                              "counterclockwise"]
 

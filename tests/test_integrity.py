@@ -65,12 +65,12 @@ def test_a_flag_on_a_library_type_is_a_wrong_detection(untrained_library):
                               order=(lib.names[0], "ambush"), detectors=(*names, "oracle"))
     result = run_experiment(lib, config, progress=False)
     for name in names:
-        episodes, steps = result["results"]["2"][name], result["steps"]["2"][name]
+        episodes, steps = result.results["2"][name], result.steps["2"][name]
         assert episodes["detection_accuracy"]["mean"] == 0.5, name
         assert steps["step_detection_accuracy"]["mean"] == 0.5, name
         assert episodes["novelty"]["false_alarm_rate"] == 1.0, name
-    assert result["results"]["2"]["oracle"]["detection_accuracy"]["mean"] == 1.0
-    assert result["steps"]["2"]["oracle"]["step_detection_accuracy"]["mean"] == 1.0
+    assert result.results["2"]["oracle"]["detection_accuracy"]["mean"] == 1.0
+    assert result.steps["2"]["oracle"]["step_detection_accuracy"]["mean"] == 1.0
 
 
 def _checkpoint(path: Path, config: TrainConfig) -> None:

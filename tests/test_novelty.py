@@ -146,7 +146,7 @@ def test_novel_segments_count_as_unknown_in_the_experiment(untrained_library):
     config = ExperimentConfig(runs=2, intervals=(2,), episodes=8, seed=3, novel=("ambush",),
                               order=("vertical", "ambush"),
                               detectors=("oracle", "bayes-lab-a", "bpr-plus"))
-    results = run_experiment(lib, config, progress=False)["results"]["2"]
+    results = run_experiment(lib, config, progress=False).results["2"]
     # The oracle is told: it flags every novel episode at once and never a library type's.
     assert results["oracle"]["novelty"]["false_alarm_rate"] == 0.0
     assert results["oracle"]["novelty"]["delay_episodes"] == {

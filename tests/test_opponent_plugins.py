@@ -170,9 +170,9 @@ def test_a_reordered_library_plays_the_same_types_by_name(untrained_library):
     a = run_experiment(lib, config, progress=False)
     b = run_experiment(reordered, config, progress=False)
     # The same predators play, and the oracle (the true type's response) plays the same pairs.
-    assert a["runs"]["3"]["oracle"]["episodic_reward"] == b["runs"]["3"]["oracle"][
+    assert a.runs["3"]["oracle"]["episodic_reward"] == b.runs["3"]["oracle"][
         "episodic_reward"]
-    assert a["opponents"] == lib.names and b["opponents"] == names
+    assert a.opponents == lib.names and b.opponents == names
 
 
 def test_the_paper_order_is_by_name_and_only_for_the_papers_four(untrained_library):
@@ -180,8 +180,8 @@ def test_the_paper_order_is_by_name_and_only_for_the_papers_four(untrained_libra
     names = lib.names[::-1]
     reordered = Library({n: lib.pairs[n] for n in names}, lib.world, lib.extras)
     config = ExperimentConfig(runs=1, intervals=(10,), episodes=20, detectors=("oracle",))
-    a = run_experiment(lib, config, progress=False)["runs"]["10"]["oracle"]["episodic_reward"]
-    b = run_experiment(reordered, config, progress=False)["runs"]["10"]["oracle"][
+    a = run_experiment(lib, config, progress=False).runs["10"]["oracle"]["episodic_reward"]
+    b = run_experiment(reordered, config, progress=False).runs["10"]["oracle"][
         "episodic_reward"]
     assert a == b
 
@@ -228,6 +228,6 @@ def test_a_tiny_five_type_library_with_the_plugin_trains_fits_and_reports_every_
     config = ExperimentConfig(runs=1, intervals=(2,), episodes=4, seed=2,
                               opponent_plugins=(AMBUSH,))
     results = run_experiment(loaded, config, progress=False)
-    assert set(results["results"]["2"]) == set(DETECTORS)
-    assert results["config"]["opponent_plugins"] == (AMBUSH,)
-    assert results["opponents"] == names
+    assert set(results.results["2"]) == set(DETECTORS)
+    assert results.config["opponent_plugins"] == (AMBUSH,)
+    assert results.opponents == names

@@ -64,7 +64,7 @@ def test_only_the_library_references_are_told_the_true_type(untrained_library):
     result = run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=3,
                                                   detectors=("curious", "oracle")),
                             progress=False)
-    assert result["results"]["2"]["oracle"]["detection_accuracy"]["mean"] == 1.0
+    assert result.results["2"]["oracle"]["detection_accuracy"]["mean"] == 1.0
 
 
 @pytest.mark.parametrize("policy", [-1, 4, 1.0, True])
@@ -154,11 +154,11 @@ def test_a_plugin_detector_plays_in_the_experiment_with_hand_worked_numbers(untr
                               detectors=("first-type", "oracle"),
                               plugins=("tests.plugins.first_type",))
     result = run_experiment(lib, config, progress=False)
-    assert result["config"]["plugins"] == ("tests.plugins.first_type",)
-    mine = result["results"]["2"]["first-type"]
+    assert result.config["plugins"] == ("tests.plugins.first_type",)
+    mine = result.results["2"]["first-type"]
     assert mine["detection_accuracy"] == {"mean": 0.5, "std": 0.0}
     assert mine["response_accuracy"]["mean"] == 0.5
-    assert result["results"]["2"]["oracle"]["detection_accuracy"]["mean"] == 1.0
+    assert result.results["2"]["oracle"]["detection_accuracy"]["mean"] == 1.0
 
 
 def test_worker_processes_load_the_plugin_and_give_the_results_of_one(untrained_library):
@@ -168,8 +168,8 @@ def test_worker_processes_load_the_plugin_and_give_the_results_of_one(untrained_
                               detectors=("forgetful-omega", "bayes-lab-a"), plugins=(EXAMPLE,))
     one = run_experiment(lib, config, progress=False)
     two = run_experiment(lib, config, progress=False, workers=2)
-    assert json.dumps(one) == json.dumps(two)
-    assert set(one["results"]["3"]) == {"forgetful-omega", "bayes-lab-a"}
+    assert one.to_json() == two.to_json() and one.runs == two.runs
+    assert set(one.results["3"]) == {"forgetful-omega", "bayes-lab-a"}
 
 
 def test_missing_plugins_are_one_line(tmp_path, capsys):

@@ -1,7 +1,6 @@
 """Results that do not depend on how the experiment's work is cut, and a killed run that resumes."""
 
 import dataclasses
-import json
 import os
 import signal
 import subprocess
@@ -49,7 +48,7 @@ def shipped():
 def uninterrupted(shipped) -> str:
     """The results.json of `_evaluate`'s run, played in this process in one piece."""
     config = ExperimentConfig(**QUICK, detectors=CLI_DETECTORS)
-    return _results_json(run_experiment(shipped, config, progress=False, shard_runs=4))
+    return run_experiment(shipped, config, progress=False, shard_runs=4).to_json()
 
 
 def _episodes(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -103,11 +102,6 @@ def test_blocks_of_runs_played_apart_give_the_arrays_of_all_runs_at_once(shipped
         merged = merge_runs(parts)
         for m in MEASURES:
             assert merged[m].tobytes() == whole[m].tobytes(), (size, m)
-
-
-def _results_json(results: dict) -> str:
-    """What `bayeslab evaluate` writes as results.json."""
-    return json.dumps({k: v for k, v in results.items() if k != "runs"}, indent=1)
 
 
 def test_shards_of_one_run_in_two_processes_give_the_results_of_one_block(shipped):

@@ -172,20 +172,22 @@ def test_the_experiment_plays_step_level_detectors_and_measures_every_step(untra
     config = ExperimentConfig(**base, intervals=(2,),
                               detectors=("bayes-lab", "oracle", *STEP_LEVEL))
     a = run_experiment(lib, config, progress=False)
-    assert json.dumps(a) == json.dumps(run_experiment(lib, config, progress=False))
-    steps = a["steps"]["2"]
+    assert a.to_json() == run_experiment(lib, config, progress=False).to_json()
+    assert a.runs == run_experiment(lib, config, progress=False).runs
+    steps = a.steps["2"]
     assert set(steps) == set(config.detectors)
     assert steps["oracle"]["step_detection_accuracy"]["mean"] == 1.0
     assert steps["oracle"]["switch_latency"]["median"] == 0.0
     for d in STEP_LEVEL:
-        r = a["results"]["2"][d]
+        r = a.results["2"][d]
         assert len(r["episodic_reward"]) == 3 and 0 <= r["response_accuracy"]["mean"] <= 1
     # The episode-level detectors' results do not depend on the step-level ones beside them.
     alone = run_experiment(lib, replace(config, detectors=("bayes-lab", "oracle")),
                            progress=False)
-    assert alone["results"]["2"] == {d: a["results"]["2"][d] for d in ("bayes-lab", "oracle")}
-    assert "Detection step by step" in table1(a)
-    assert "the other intervals a seeded draw" in table1(a) and "issue" not in table1(a)
+    assert alone.results["2"] == {d: a.results["2"][d] for d in ("bayes-lab", "oracle")}
+    text = table1(a.to_dict())
+    assert "Detection step by step" in text
+    assert "the other intervals a seeded draw" in text and "issue" not in text
 
 
 def test_predators_switching_every_k_steps(untrained_library):
@@ -193,14 +195,14 @@ def test_predators_switching_every_k_steps(untrained_library):
     config = ExperimentConfig(runs=2, episodes=3, seed=8, switch_steps=150,
                               detectors=("bayes-lab", "oracle", "bayes-lab-sync-step"))
     a = run_experiment(lib, config, progress=False)
-    assert list(a["results"]) == ["150 steps"] and a["config"]["switch_steps"] == 150
-    oracle = a["steps"]["150 steps"]["oracle"]
+    assert list(a.results) == ["150 steps"] and a.config["switch_steps"] == 150
+    oracle = a.steps["150 steps"]["oracle"]
     # The oracle is told the type that ends each episode: right at every step but in the
     # first half of the episodes the predators leave mid-way (episode 1, of 0-2).
     assert oracle["step_detection_accuracy"]["mean"] == pytest.approx(250 / 300)
-    assert a["steps"]["150 steps"]["oracle"]["switch_latency"]["switches"] == 2 * 1
-    assert "switch every 150 steps" in table1(a)
-    assert "switch every 150 steps, in a seeded draw" in table1(a)
+    assert a.steps["150 steps"]["oracle"]["switch_latency"]["switches"] == 2 * 1
+    assert "switch every 150 steps" in table1(a.to_dict())
+    assert "switch every 150 steps, in a seeded draw" in table1(a.to_dict())
 
 
 @pytest.mark.parametrize("switch_steps", [None, 150])

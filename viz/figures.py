@@ -190,7 +190,7 @@ def build_episode_figure(number: int, per_detector: dict, block: str,
     `runs` runs by episode, in its colour) with every other detector faint grey behind it.
 
     Bands: given every run's episodic rewards (`per_run[detector]["episodic_reward"]`, as
-    `run_experiment(...)["runs"][block]` holds them), Figures 8 and 9 draw the 95% confidence
+    `run_experiment(...).runs[block]` holds them), Figures 8 and 9 draw the 95% confidence
     interval (t) of the mean reward, and of the mean accumulated reward, at every episode.
     results.json alone keeps per-episode means only: then Figures 8 and 9 draw no band by
     episode (their caption says so) and Figure 9 draws, at the last episode, the interval of
@@ -272,7 +272,7 @@ def build_episode_figure(number: int, per_detector: dict, block: str,
 def online_figures(results: dict, out: Path, interval: str = "10", *,
                    runs: dict | None = None, pool: Executor | None = None) -> list[Path]:
     """Every figure of the online experiment's results.json; the paths written. With every
-    run's measures (`runs`, `run_experiment(...)["runs"]`), Figures 8 and 9 get their bands.
+    run's measures (`runs`, `run_experiment(...).runs`), Figures 8 and 9 get their bands.
     With a `pool` of processes, the figures are drawn there, side by side.
 
     Figures 8, 9 and 10 (`build_episode_figure`) for every block evaluated: figure8.png,
