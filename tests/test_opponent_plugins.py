@@ -200,7 +200,7 @@ def test_an_evaluate_its_library_cannot_play_is_refused(untrained_library):
 
 
 def test_reused_pairs_are_the_pairs_training_would_give(tmp_path):
-    from tests.test_learning import TINY
+    from tests.tiny import TINY
 
     one = train_library(TINY, opponents=["vertical"], progress=False)
     assert reusable(one, TINY, ["vertical", "horizontal"]) == ["vertical"]
@@ -216,7 +216,7 @@ def test_reused_pairs_are_the_pairs_training_would_give(tmp_path):
 def test_a_tiny_five_type_library_with_the_plugin_trains_fits_and_reports_every_detector(
         tmp_path):
     from detection.detectors import DETECTORS
-    from tests.test_learning import TINY
+    from tests.tiny import TINY
 
     names = [*OPPONENT_NAMES, "ambush"]
     lib = train_library(TINY, opponents=names, progress=False, plugins=[AMBUSH], workers=2)

@@ -53,7 +53,7 @@ def test_a_local_ray_instance_plays_the_shards_of_local_processes_bit_for_bit(sh
 
 def test_training_on_ray_gives_the_weights_of_local_training():
     pytest.importorskip("ray")
-    from tests.test_learning import TINY
+    from tests.tiny import TINY
 
     tiny = replace(TINY, total_timesteps=4 * 100)
     names = ["vertical", "clockwise"]
