@@ -1,0 +1,33 @@
+site_name: Bayes-Lab
+site_description: Detecting switching opponents under partial observability, and reusing the right response
+docs_dir: docs
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - search.highlight
+    - content.code.copy
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Detectors and their signals: detectors.md
+  - Outputs, folders and resume: outputs.md
+  - API reference: api.md
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [.]
+          options:
+            show_source: false
+            show_root_heading: true
+            heading_level: 2
+            members_order: source
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
