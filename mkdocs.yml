@@ -1,3 +1,5 @@
+# MkDocs Material with mkdocstrings, as CleanRL: the docs most readers of this field know, and
+# Markdown pages whose code blocks the tests run as they are (Sybil), as they run the README's.
 site_name: Bayes-Lab
 site_description: Detecting switching opponents under partial observability, and reusing the right response
 docs_dir: docs
