@@ -48,10 +48,10 @@ def test_the_main_job_in_python(untrained_library):
 
 @pytest.mark.usefixtures("forget_plugins")
 def test_a_config_imports_nothing_and_its_default_is_read_when_it_is_made():
-    assert "tests.plugins.forgetful_omega" not in sys.modules
-    config = bayeslab.ExperimentConfig(plugins=("tests.plugins.forgetful_omega",),
+    assert "tests.plugins.first_type" not in sys.modules
+    config = bayeslab.ExperimentConfig(plugins=("tests.plugins.first_type",),
                                        detectors=("oracle",))
-    assert config.plugins and "tests.plugins.forgetful_omega" not in sys.modules
+    assert config.plugins and "tests.plugins.first_type" not in sys.modules
     body = {"name": "late-arrival", "reset": lambda self: None, "choose": lambda self: 0,
             "update": lambda self, signals: None, "belief": lambda self: None}
     bayeslab.register(type("Late", (bayeslab.Detector,), body))

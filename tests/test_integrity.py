@@ -127,7 +127,7 @@ def test_the_shard_digest_covers_the_code_that_plays_a_shard(tmp_path, untrained
     assert tree_fingerprint(tmp_path / "tree") != before
 
     plugin = tmp_path / "mine.py"
-    plugin.write_text((ROOT / "tests" / "plugins" / "forgetful_omega.py").read_text())
+    plugin.write_text((ROOT / "examples" / "custom_detector.py").read_text())
     lib, _ = untrained_library
     config = ExperimentConfig(runs=1, intervals=(2,), episodes=1, plugins=(str(plugin),),
                               detectors=("bayes-lab",))

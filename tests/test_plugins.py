@@ -22,7 +22,7 @@ from detection.detectors import (
 from detection.experiment import ExperimentConfig, run_experiment
 from sim.plugins import load_plugins
 
-EXAMPLE = str(Path(__file__).parent / "plugins" / "forgetful_omega.py")
+EXAMPLE = str(Path(__file__).parents[1] / "examples" / "custom_detector.py")
 
 
 pytestmark = pytest.mark.usefixtures("forget_plugins")

@@ -1,0 +1,36 @@
+"""Every example runs, on tiny settings, as a user would run it."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+
+
+def _run(*argv: str, cwd: Path) -> str:
+    done = subprocess.run([sys.executable, *argv], cwd=cwd, capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+def test_the_quickstart_plays_every_detector(tmp_path):
+    out = _run(str(EXAMPLES / "quickstart.py"), "--runs", "1", "--episodes", "2", cwd=tmp_path)
+    assert "bayes-lab-sync-step" in out and "oracle" in out
+
+
+def test_the_custom_detector_plays_beside_the_papers(tmp_path):
+    out = _run("-m", "bayeslab", "evaluate", "--plugin", str(EXAMPLES / "custom_detector.py"),
+               "--detectors", "forgetful-omega", "bayes-lab-a", "--runs", "1", "--episodes",
+               "2", "--intervals", "2", "--workers", "1", "--out", "out", cwd=tmp_path)
+    assert "| forgetful-omega |" in out and (tmp_path / "out" / "results.json").is_file()
+
+
+def test_the_opponent_examples_play_in_the_demo(tmp_path):
+    out = _run("-m", "bayeslab", "demo", "--episodes", "1",
+               "--opponent-plugin", str(EXAMPLES / "chaser.py"),
+               "--opponent-plugin", str(EXAMPLES / "ambush.py"), cwd=tmp_path)
+    assert "chaser" in out and "ambush" in out
