@@ -13,6 +13,7 @@ theme:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - The world: world.md
   - Detectors and their signals: detectors.md
   - Outputs, folders and resume: outputs.md
   - API reference: api.md

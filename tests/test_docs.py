@@ -13,8 +13,12 @@ from collections.abc import Iterator
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
+import gymnasium as gym
 import matplotlib.pyplot as plt
+import numpy as np
 import pytest
+
+import sim
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -35,7 +39,8 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_the_site_builds_strictly_with_every_page(site):
-    for page in ("index.html", "getting-started/index.html", "detectors/index.html",
+    for page in ("index.html", "getting-started/index.html", "world/index.html",
+                 "detectors/index.html",
                  "outputs/index.html", "api/index.html"):
         assert (site / page).is_file(), page
     api = (site / "api" / "index.html").read_text(encoding="utf-8")
@@ -75,3 +80,12 @@ def test_pages_render_in_a_browser_with_navigation_and_search(served, page, tmp_
     # The header's right half is plain blue but for the search box drawn in it.
     assert pixels[12:36, 640:].std() > 0.02, pixels[12:36, 640:].std()
     assert pixels[100:800, 280:980].std() > 0.05  # and the page's text below it
+
+
+def test_the_worlds_picture_is_what_the_env_renders():
+    env = gym.make(sim.ENV_ID, opponent="clockwise", render_mode="rgb_array")
+    env.reset(seed=3)
+    for _ in range(20):
+        env.step(4)
+    picture = plt.imread(ROOT / "docs" / "images" / "world.png")[:, :, :3]
+    assert ((picture * 255).round().astype(np.uint8) == env.render()).all()
