@@ -190,7 +190,7 @@ def publish_outputs(folder: Path, patterns: Sequence[str],
     staging = Path(tempfile.mkdtemp(prefix=".outputs-", dir=folder))
     try:
         written = list(write(staging))
-        with _signals_held():
+        with signals_held():
             for old in run_outputs(folder, patterns):
                 old.unlink()
             for path in written:
@@ -203,17 +203,26 @@ def publish_outputs(folder: Path, patterns: Sequence[str],
 
 
 @contextmanager
-def _signals_held() -> Iterator[None]:
-    """Hold SIGINT and SIGTERM back during the block (a signal that came is handled after it);
-    nothing to hold outside the main thread, where no handler runs."""
+def signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back during the block: a signal that comes is recorded and
+    raised again after it, to the handler there was before. (Python runs signal handlers in
+    the main thread whichever thread the signal reaches, so the handlers are swapped rather
+    than the main thread's signal mask.) Nothing to hold outside the main thread, where no
+    handler runs."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    came: list[int] = []
+    kinds = (signal.SIGINT, signal.SIGTERM)
+    before = {kind: signal.signal(kind, lambda signum, frame: came.append(signum))
+              for kind in kinds}
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        for kind, handler in before.items():
+            signal.signal(kind, signal.SIG_DFL if handler is None else handler)
+        for signum in dict.fromkeys(came):
+            signal.raise_signal(signum)
 
 
 @contextmanager

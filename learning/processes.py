@@ -14,6 +14,8 @@ from multiprocessing import get_context
 import torch
 from tqdm import tqdm
 
+from learning.files import signals_held
+
 
 @contextmanager
 def worker_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
@@ -29,6 +31,11 @@ def worker_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
     """
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
                                initializer=_worker_start, initargs=(os.getpid(),))
+    # Every worker is started here, with SIGINT and SIGTERM held back: a signal that came while
+    # a worker was being handed its start would leave it to print a traceback (EOFError).
+    with signals_held():
+        for _ in range(workers):
+            pool.submit(int)
     try:
         yield pool
     except BaseException:

@@ -217,7 +217,7 @@ def test_an_interruption_ends_in_one_line_and_stops_the_workers(sig, tmp_path):
     process = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True,
                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    _wait_for_children(process.pid, 2)  # the worker processes have started
+    _wait_for_children(process.pid, 2)  # the worker processes are starting
     process.send_signal(sig)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 130
@@ -228,9 +228,11 @@ def test_an_interruption_ends_in_one_line_and_stops_the_workers(sig, tmp_path):
 
 
 def _wait_for_children(pid: int, count: int, timeout: float = 120.0) -> None:
-    """Return once process `pid` has `count` child processes (Linux's /proc)."""
+    """Return once process `pid` has `count` child processes (Linux's /proc): the workers are
+    being started, the moment at which a signal once left a half-started one to print a
+    traceback."""
     deadline = time.monotonic() + timeout
     children = Path(f"/proc/{pid}/task/{pid}/children")
     while len(children.read_text().split()) < count:
         assert time.monotonic() < deadline, f"no {count} children of {pid}"
-        time.sleep(0.05)
+        time.sleep(0.01)

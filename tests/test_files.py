@@ -1,11 +1,20 @@
 """The one atomic-write helper: modes under the umask, nothing half-written, nothing left."""
 
 import os
+import signal
 import stat
+import threading
+import time
 
 import pytest
 
-from learning.files import AtomicTarget, atomic_path, atomic_write, publish_outputs
+from learning.files import (
+    AtomicTarget,
+    atomic_path,
+    atomic_write,
+    publish_outputs,
+    signals_held,
+)
 
 
 @pytest.fixture
@@ -72,3 +81,17 @@ def test_a_run_that_fails_before_publishing_leaves_no_folder_and_no_old_output_l
                               lambda staging: [atomic_write(staging / "results.json", "new")])
     assert written == [old / "results.json"] and written[0].read_text() == "new"
     assert [p.name for p in old.iterdir()] == ["results.json"]
+
+
+def test_a_signal_in_a_held_block_is_raised_after_it_whichever_thread_it_reaches():
+    """The main thread's signal mask would not hold a signal that another thread receives;
+    swapped handlers do."""
+    reached = []
+    with pytest.raises(KeyboardInterrupt), signals_held():
+        sender = threading.Thread(target=os.kill, args=(os.getpid(), signal.SIGINT))
+        sender.start()
+        sender.join()
+        time.sleep(0.1)  # a handler that ran now would raise here
+        reached.append("the end of the block")
+    assert reached == ["the end of the block"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
