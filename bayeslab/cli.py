@@ -194,8 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--overwrite", action="store_true",
                           help="replace the outputs of an earlier run in --out")
     evaluate.add_argument("--fresh", action="store_true",
-                          help="ignore the finished shards a killed run left in --out/shards "
-                               "(by default they are reused, and only the rest is played)")
+                          help="discard the finished shards a killed run left in --out/shards "
+                               "and play every shard (by default this run's are reused, and "
+                               "another config's, library's or code's are refused)")
     add_evaluate_record_arguments(evaluate)
     _add_quiet(evaluate)
     evaluate.set_defaults(run=commands.evaluate)
