@@ -31,12 +31,12 @@ def worker_pool(workers: int) -> Iterator[ProcessPoolExecutor]:
     """
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
                                initializer=_worker_start, initargs=(os.getpid(),))
-    # Every worker is started here, with SIGINT and SIGTERM held back: a signal that came while
-    # a worker was being handed its start would leave it to print a traceback (EOFError).
-    with signals_held():
-        for _ in range(workers):
-            pool.submit(int)
     try:
+        # Every worker is started here, with SIGINT and SIGTERM held back: a signal that came
+        # while a worker was being handed its start would leave it to print a traceback.
+        with signals_held():
+            for _ in range(workers):
+                pool.submit(int)
         yield pool
     except BaseException:
         for process in list(getattr(pool, "_processes", {}).values()):
