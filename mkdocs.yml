@@ -16,6 +16,10 @@ nav:
   - The world: world.md
   - Detectors and their signals: detectors.md
   - Outputs, folders and resume: outputs.md
+  - Opponents: opponents.md
+  - Results: results.md
+  - Performance: performance.md
+  - Many cores and machines: scaling.md
   - API reference: api.md
 plugins:
   - search

@@ -61,8 +61,8 @@ class ExtendConfig:
     """How the new pair begins from the chosen one (`learning.train.WarmStart`): "copy", its
     weights (the default), or "kickstart", Kickstarting (Schmitt et al. 2018). The copy stays
     the default: Kickstarting reached 9 against `ambush` in 89,600 steps (the copy 64,000, the
-    cold start 224,000) and neither reached it against `chaser` in 8M steps (README, "A new
-    response from the old ones")."""
+    cold start 224,000) and neither reached it against `chaser` in 8M steps
+    (docs/opponents.md, "A new response from the old ones")."""
     train_seed: int | None = None
     """Run seed of the new pair's training (`TrainConfig.seed`; the cold start's too); default
     the library pairs' own."""

@@ -46,7 +46,7 @@ FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 
 DEFAULT_LIBRARY = Path(__file__).resolve().parent / "default_library"
-"""The trained library shipped inside the package (see the README for how it was made)."""
+"""The trained library shipped inside the package (docs/results.md says how it was made)."""
 
 MAX_LAYER_WIDTH = 4096
 """The largest network size a library may give (each field of `ModelConfig`, and the hidden

@@ -1,6 +1,6 @@
 """Screen other ways to begin a new pair from an old one, against a new opponent.
 
-How the README's screen of warm starts against `chaser` was made ("How far a warm start could
+How the screen of warm starts against `chaser` was made ("How far a warm start could
 go"): each variant trains as `bayeslab extend` trains (the library pairs' hyper-parameters, the
 new opponent's seeds), begins from the old pair as it says, and prints its steps to a mean
 reward of 9 and the mean reward of its last 20 batches of 64 episodes.
@@ -32,7 +32,7 @@ reward of 9 and the mean reward of its last 20 batches of 64 episodes.
               run, fresh optimisers and schedule: a start at the old pair's level with the
               networks of the cold start itself; its steps to 9 are counted from there
 
-Usage (the README's runs: training seed 1, 1,408,000 steps of the 8M-step schedule):
+Usage (the runs of docs/opponents.md: training seed 1, 1,408,000 steps of the 8M-step schedule):
     .venv/bin/python examples/warm_start_screen.py sp50 --seed 1 --batches 220
 """
 

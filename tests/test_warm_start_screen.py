@@ -1,4 +1,4 @@
-"""The README's screen of warm starts (`research/warm_start_screen.py`): every variant begins
+"""The warm-start screen (`research/warm_start_screen.py`): every variant begins
 and trains a batch, and A2T's mixture is the mixture its docstring writes."""
 
 import importlib.util
@@ -83,7 +83,7 @@ def test_a2t90_begins_at_nine_tenths_on_the_old_pair(screen, untrained_library):
 
 @pytest.mark.usefixtures("forget_plugins")
 def test_the_screen_writes_its_curve_and_plot(screen, tmp_path, monkeypatch, capsys):
-    """One batch of the README's command on the shipped library, with `--curve`."""
+    """One batch of the screen's command on the shipped library, with `--curve`."""
     out = tmp_path / "cold.json"
     monkeypatch.setattr("sys.argv", ["warm_start_screen.py", "cold", "--batches", "1",
                                      "--curve", str(out)])
