@@ -169,13 +169,11 @@ class ShardStore:
         path = self.folder / shard.file_name
         if self.fresh or not path.is_file():
             return None
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                meta = json.loads(str(data["meta"]))
-                measures = {k: data[k] for k in data.files if k != "meta"}
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError):
+        read = _read(path)
+        if read is None:
             self.say(f"{path} is not a readable shard: computed again")
             return None
+        meta, measures = read
         if meta.get("digest") != self.digest or meta.get("shard") != asdict(shard):
             self.say(f"{path} belongs to another config, library or code: computed again")
             return None
@@ -223,10 +221,19 @@ _SHARD_FILE = re.compile(r"block-.+-runs-\d{6}-\d{6}\.npz|\.block-.+\.npz\.tmp-.
 """The names a `ShardStore` writes: shards (`Shard.file_name`) and their temporaries."""
 
 
-def _digest_of(path: Path) -> str | None:
-    """The digest a shard file was saved with; None for one that cannot be read."""
+def _read(path: Path, *, measures: bool = True) -> tuple[dict, dict[str, np.ndarray]] | None:
+    """A shard file's meta (its digest and shard) and, with `measures`, its arrays; None for
+    a file that cannot be read as one."""
     try:
         with np.load(path, allow_pickle=False) as data:
-            return json.loads(str(data["meta"])).get("digest")
-    except (OSError, ValueError, KeyError, AttributeError, zipfile.BadZipFile):
+            meta = json.loads(str(data["meta"]))
+            arrays = {k: data[k] for k in data.files if k != "meta"} if measures else {}
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
         return None
+    return (meta, arrays) if isinstance(meta, dict) else None
+
+
+def _digest_of(path: Path) -> str | None:
+    """The digest a shard file was saved with; None for one that cannot be read."""
+    read = _read(path, measures=False)
+    return None if read is None else read[0].get("digest")
