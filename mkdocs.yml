@@ -15,11 +15,13 @@ nav:
   - Getting started: getting-started.md
   - The world: world.md
   - Detectors and their signals: detectors.md
+  - The offline stage and the shipped library: offline.md
   - Outputs, folders and resume: outputs.md
   - Opponents: opponents.md
   - Results: results.md
   - Performance: performance.md
   - Many cores and machines: scaling.md
+  - Reproducibility: reproducibility.md
   - API reference: api.md
 plugins:
   - search

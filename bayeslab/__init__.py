@@ -34,7 +34,8 @@ _WHERE = {
     "ExperimentConfig": "detection.experiment", "run_experiment": "detection.experiment",
     "ExperimentResults": "detection.results",
     "Detector": "detection.detectors", "StepDetector": "detection.detectors",
-    "EpisodeSignals": "detection.detectors", "StepSignals": "detection.detectors",
+    "EpisodeSignals": "detection.signals", "StepSignals": "detection.signals",
+    "MoveEvidence": "detection.signals", "SIGNALS": "detection.signals",
     "register": "detection.detectors", "DETECTORS": "detection.detectors",
 }
 """Each public name and the module that defines it."""
@@ -44,11 +45,13 @@ __all__ = [
     "DEFAULT_LIBRARY",
     "DETECTORS",
     "ENV_ID",
+    "SIGNALS",
     "Detector",
     "EpisodeSignals",
     "ExperimentConfig",
     "ExperimentResults",
     "Library",
+    "MoveEvidence",
     "OfflineConfig",
     "Opponent",
     "PredatorPreyEnv",
@@ -101,17 +104,11 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
-    from detection.detectors import (
-        DETECTORS,
-        Detector,
-        EpisodeSignals,
-        StepDetector,
-        StepSignals,
-        register,
-    )
+    from detection.detectors import DETECTORS, Detector, StepDetector, register
     from detection.experiment import ExperimentConfig, run_experiment
     from detection.offline import OfflineConfig, fit_offline
     from detection.results import ExperimentResults
+    from detection.signals import SIGNALS, EpisodeSignals, MoveEvidence, StepSignals
     from learning.config import TrainConfig
     from learning.library import DEFAULT_LIBRARY, Library
     from learning.train import train, train_library

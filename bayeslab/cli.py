@@ -55,7 +55,7 @@ def _add_quiet(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from learning.cluster import INSTALL as RAY_INSTALL
+    from learning.infra.cluster import INSTALL as RAY_INSTALL
     from sim.opponents import OPPONENT_NAMES
 
     parser = _Parser(prog="bayeslab", description=DESCRIPTION,
@@ -131,8 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     offline.set_defaults(run=commands.offline)
 
     from detection.detectors import DETECTORS
-    from detection.models import REWARD_LIKELIHOODS
     from detection.shards import MAX_AUTO_SHARD_RUNS
+    from detection.signal_models import REWARD_LIKELIHOODS
 
     evaluate = subcommands.add_parser(
         "evaluate", help="Algorithm 2: the paper's experiment", formatter_class=_Help,
@@ -341,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
 
     previous = signal.signal(signal.SIGTERM, _interrupted)
     args = argparse.Namespace()
-    locks = ExitStack()  # the folders the command writes (`learning.files.folder_lock`)
+    locks = ExitStack()  # the folders the command writes (`learning.infra.files.folder_lock`)
     try:
         args = build_parser().parse_args(argv)
         args.argv = sys.argv[1:] if argv is None else list(argv)  # for provenance.json

@@ -41,8 +41,8 @@ def offline(args: argparse.Namespace) -> int:
 
     from bayeslab.arguments import load_opponent_plugins
     from detection.offline import OfflineConfig, fit_offline
-    from learning.files import atomic_write, check_output_folder, folder_lock, publish_outputs
-    from learning.provenance import provenance
+    from learning.infra.files import atomic_write, check_output_folder, folder_lock, publish_outputs
+    from learning.infra.provenance import provenance
     from viz import figures
 
     where, library = _load_library(args.library)
@@ -109,9 +109,9 @@ def offline(args: argparse.Namespace) -> int:
 def train(args: argparse.Namespace) -> int:
     """Train one pair (pi_i, x_i) per opponent and write a library; resumable."""
     from bayeslab.arguments import load_opponent_plugins
-    from learning.cluster import check_ray
     from learning.config import TrainConfig
-    from learning.files import folder_lock, remove_made
+    from learning.infra.cluster import check_ray
+    from learning.infra.files import folder_lock, remove_made
     from learning.library import check_library_target
     from learning.train import reusable, train_library
     from sim.opponents import OPPONENT_NAMES
@@ -158,7 +158,7 @@ def train(args: argparse.Namespace) -> int:
         for observer in observers:
             observer.abort()
         raise
-    from learning.provenance import provenance
+    from learning.infra.provenance import provenance
 
     made = provenance(library=None, wall_s=time.perf_counter() - start, processes=workers,
                       argv=args.argv)
@@ -196,15 +196,15 @@ def extend(args: argparse.Namespace) -> int:
     from bayeslab.arguments import load_opponent_plugins
     from detection.extend import ExtendConfig, extend_library, speedup
     from detection.offline import OfflineConfig
-    from learning.files import (
+    from learning.infra.files import (
         atomic_write,
         check_output_folder,
         folder_lock,
         publish_outputs,
         remove_made,
     )
+    from learning.infra.provenance import provenance
     from learning.library import check_library_target
-    from learning.provenance import provenance
     from learning.train import WarmStart
     from viz import figures
 
@@ -276,10 +276,10 @@ def evaluate(args: argparse.Namespace) -> int:
     from detection.offline import load_offline
     from detection.report import run_rows, table1
     from detection.shards import ShardStore, auto_shard_runs, digest
-    from learning.cluster import check_ray
-    from learning.files import atomic_write, check_output_folder, folder_lock, publish_outputs
-    from learning.processes import worker_pool
-    from learning.provenance import provenance
+    from learning.infra.cluster import check_ray
+    from learning.infra.files import atomic_write, check_output_folder, folder_lock, publish_outputs
+    from learning.infra.processes import worker_pool
+    from learning.infra.provenance import provenance
     from sim.plugins import load_plugins
     from viz import figures
 

@@ -1,6 +1,6 @@
 """`bayeslab evaluate` on a two-node Ray cluster on this machine against 2 local processes.
 
-Starts a real cluster (`learning.cluster.local_cluster`: a head and a second node, one CPU
+Starts a real cluster (`learning.infra.cluster.local_cluster`: a head and a second node, one CPU
 each, bound to 127.0.0.1), runs the same `bayeslab evaluate` with `--workers 2` and with
 `--ray ADDRESS`, one right after the other, and prints both wall times (as each
 provenance.json records them: the experiment, without the command's start), their ratio and
@@ -21,7 +21,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from learning.cluster import local_cluster  # noqa: E402
+from learning.infra.cluster import local_cluster  # noqa: E402
 
 
 def _evaluate(out: Path, common: list[str], *extra: str) -> float:

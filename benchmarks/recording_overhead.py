@@ -134,7 +134,7 @@ def _library(path: str | None):
     from detection.offline import OfflineConfig, fit_offline
     from learning.config import TrainConfig
     from learning.library import Library, TrainedPair, load_library
-    from learning.models import ModelConfig, build_models
+    from learning.networks import ModelConfig, build_models
 
     if path is not None:
         return load_library(path)

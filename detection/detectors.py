@@ -1,9 +1,14 @@
 """The detectors: one small interface, Bayes-Lab, its baselines and two references.
 
 A detector holds a belief over the opponent types tau (the predators' policies), chooses the
-response policy pi for the next episode, and updates its belief from the episode's signals. The
-response to type i is policy i. No detector ever reads the true type; the references `oracle` and
-`lag1-oracle` are told it explicitly through `reveal` (`Reference`), and only they are.
+response policy pi for the next episode, and updates its belief from the episode's signals
+(`detection.signals`). The response to type i is policy i. No detector ever reads the true
+type; the references `oracle` and `lag1-oracle` are told it explicitly through `reveal`
+(`Reference`), and only they are.
+
+A detector is its plain methods and nothing else. The runner plays many detectors side by
+side; for the built-in classes it may do the work of many instances at once
+(`detection.kernels`), with the bits of these methods.
 """
 
 from __future__ import annotations
@@ -11,24 +16,23 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 
-from detection.belief import (
-    belief_probs,
-    belief_probs_rows,
-    summed_log_likelihoods,
-    uniform_log_belief,
-    update_log_belief,
-    update_log_beliefs,
-)
+from detection.belief import belief_probs, uniform_log_belief, update_log_belief
 from detection.gaussian import log_pdf, normal_cdf
-from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
 from detection.novelty import cusum_update, novelty_flag, saw_any_log_likelihoods
-from detection.selection import bpr_pi, bpr_pi_choices
+from detection.selection import bpr_pi
+from detection.signal_models import OfflineModels, RewardLikelihood, check_reward_likelihood
+from detection.signals import SIGNALS, EpisodeSignals, MoveEvidence, StepSignals
+from detection.step_beliefs import (
+    ChoiceCache,
+    cached_bpr_ei,
+    okr_step,
+    start_okr_episode,
+    step_log_beliefs,
+)
 
 UNKNOWN = -1
 """The type of a segment played by an opponent the library does not hold ("none of these"): what
@@ -41,8 +45,7 @@ of an episode is its seen moves and whether any was seen. On 30 runs of interval
 h = 2, 3, 5, 7 and 10 flagged 0.956, 0.944, 0.922, 0.911 and 0.911 of the segments within 3
 episodes, with false alarms on 0.012, 0.002, 0.004, 0.006 and 0.006 of the library types'
 episodes (a lower h also clears the flag sooner once a library type is back); with the seen
-moves alone, 0.900-0.911 whatever h. (On 5 runs, h = 3 to 10 had not separated; 10 was kept
-until then.)"""
+moves alone, 0.900-0.911 whatever h."""
 
 STEP_NOVELTY_NATS = 10.0
 """h of the step forms' test, on each step's seen moves. On 5 runs of interval 10, seed 42
@@ -53,88 +56,26 @@ BELIEF_FLOOR = 0.01
 """beta <- max(beta, floor) / sum after every update, as in the BPR literature ([J] uses 0.01):
 it bounds how long the belief takes to follow a switch."""
 
-
-@dataclass(frozen=True)
-class EpisodeSignals:
-    """What a detector may learn from one episode it played.
-
-    Only the signals a detector lists in its `needs` are computed; the others are NaN.
-    """
-
-    policy: int
-    """The response policy played."""
-    reward: float
-    """u: the prey's episodic reward."""
-    caught: bool
-    """Whether any predator touched the prey in the episode (a loss, for Bayes-ToMoP)."""
-    accuracy: float = math.nan
-    """w: fraction of the predators' actions that x_policy reconstructed (needs their actions)."""
-    library_accuracy: np.ndarray | None = None
-    """(n_x,) w of every opponent model x of the library on this episode."""
-    similarity: float = math.nan
-    """q: mean squared error between the prey's observations in the parallel planning world and
-    in the real one."""
-    sighting_log_likelihood: np.ndarray | None = None
-    """(n_tau,) tempered log rho_tau of the predator moves the prey saw (Deep BPR+)."""
-    move_log_likelihood: np.ndarray | None = None
-    """(n_tau,) log-likelihood of the predator moves the prey saw, scored in the synced planning
-    world under every type's move model (`detection.planning`, `detection.move_models`)."""
-    ideal_log_likelihood: np.ndarray | None = None
-    """(n_tau,) the same under every type's true scripted policy (references only)."""
-    move_none_log_likelihood: float = math.nan
-    """The same as `move_log_likelihood` under "none of these" (`planning.none_of_these` of the
-    move models; the novelty test's alternative)."""
-    ideal_none_log_likelihood: float = math.nan
-    """The same as `ideal_log_likelihood` under "none of these" (of the scripted policies)."""
-    moves_seen: int | None = None
-    """How many predator moves the prey saw in the episode (given with the move or ideal
-    log-likelihoods)."""
-
-
-@dataclass(frozen=True)
-class StepSignals:
-    """What a step-level detector may learn from one step it played (`StepDetector`).
-
-    Only the signals it lists in its `needs` are given; the others are None.
-    """
-
-    step: int
-    """t: the step within the episode, from 0."""
-    policy: int
-    """The response policy that acted at this step."""
-    reward: float
-    """The prey's reward at this step."""
-    move_log_likelihood: np.ndarray | None = None
-    """(n_tau,) log-likelihood of this step's seen predator moves under every type's move model
-    (`EpisodeSignals.move_log_likelihood` is their sum over the episode); 0 with none seen."""
-    ideal_log_likelihood: np.ndarray | None = None
-    """(n_tau,) the same under every type's scripted policy (references only)."""
-    sighting_log_probs: np.ndarray | None = None
-    """(M, n_tau) log rho_tau(a | o) of this step's M sightings (Deep BPR+'s models)."""
-    move_none_log_likelihood: float | None = None
-    """This step's seen moves under "none of these" (given with `move_log_likelihood`)."""
-    ideal_none_log_likelihood: float | None = None
-    """The same, of the scripted policies (given with `ideal_log_likelihood`)."""
-
-
-SIGNALS = ("accuracy", "library_accuracy", "similarity", "sightings", "moves", "ideal")
-"""What a detector may list in `needs`, each computed only for the detectors that need it:
-`EpisodeSignals.accuracy`, `.library_accuracy`, `.similarity`, `.sighting_log_likelihood`,
-`.move_log_likelihood` and `.ideal_log_likelihood` (policy, reward and caught are always
-given; only a reference may need `ideal`)."""
+STEP_FLOOR = 1e-4
+"""The belief floor of this project's step-level detectors, after every step's update: a
+switch is rarer per step than per episode (one in 400-1200 steps at the paper's intervals).
+On 10 runs of interval 10, seed 42 (the seed this was tuned on), `ideal-observer-step`'s
+median switch latency was 56 steps with a floor of 1e-3, 51 with 1e-4 and 1e-5 (90th
+percentile 464, 119, 106)."""
 
 
 class Detector(ABC):
     """Chooses a response policy per episode and updates a belief over the opponent types.
 
-    A detector of your own subclasses this, sets `name` and `needs`, and is made known to the
-    experiment with `register`.
+    A detector of your own subclasses this, sets `name` and `needs`, implements `reset`,
+    `choose`, `update` and `belief` (and `novel`, if it can say "none of these"), and is made
+    known to the experiment with `register`.
     """
 
     name: ClassVar[str]
     """Its name in `DETECTORS`, ExperimentConfig.detectors and on the command line."""
     needs: ClassVar[frozenset[str]] = frozenset()
-    """The optional signals (of `SIGNALS`) its updates read."""
+    """The optional signals its updates read: fields of `EpisodeSignals` named in `SIGNALS`."""
 
     def __init__(self, models: OfflineModels, *,
                  reward_likelihood: RewardLikelihood = "split") -> None:
@@ -161,69 +102,21 @@ class Detector(ABC):
     def belief(self) -> np.ndarray:
         """(n_tau,) current belief; its argmax is the detected type."""
 
-    # The experiment asks the detectors of one class and one `models` together (`groups`):
-    # one by one here; a class may do the work of all at once, with the same results.
-    @classmethod
-    def choose_all(cls, detectors: Sequence[Detector]) -> list[int]:
-        """`choose` of each of `detectors` (all of this class), in order."""
-        return [d.choose() for d in detectors]
-
-    @classmethod
-    def update_all(cls, detectors: Sequence[Detector],
-                   signals: Sequence[EpisodeSignals]) -> None:
-        """`update` of each of `detectors` (all of this class) with its signals."""
-        for detector, episode in zip(detectors, signals, strict=True):
-            detector.update(episode)
-
-    @classmethod
-    def beliefs(cls, detectors: Sequence[Detector]) -> np.ndarray:
-        """(N, n_types) `belief` of each of `detectors` (all of this class)."""
-        return np.array([d.belief() for d in detectors])
-
     def novel(self) -> bool:
         """The "none of these" flag: the detector holds that no library type plays now (after
         its last update). A detector that never decides so leaves it False."""
         return False
-
-    @classmethod
-    def novel_all(cls, detectors: Sequence[Detector]) -> np.ndarray:
-        """(N,) `novel` of each of `detectors` (all of this class)."""
-        return np.array([d.novel() for d in detectors], dtype=bool)
 
 
 class StepDetector(Detector):
     """A detector that also updates its belief and may switch the response at every step.
 
     The experiment plays it step by step (in the shared world of the response it plays, until
-    it switches: `detection.step_play`): `choose` at the episode's start, then at every
-    step `choose_step` (the response that acts now) and, after the step, `update_step`; at the
-    episode's end `update` with the episode's signals (policy: the last response played). It
-    asks the detectors of one class (and one `models`) together, through the class methods
-    `choose_steps`, `update_steps` and `beliefs`, as `Detector.choose_all` and `update_all`.
+    it switches: `detection.step_play`): `choose` at the episode's start, then at every step
+    `choose_step` (the response that acts now) and, after the step, `update_step` with the
+    step's `StepSignals`; at the episode's end `update` with the episode's signals (policy: the
+    last response played; reward and caught only).
     """
-
-    _last_choice: tuple[bytes, int] = (b"", -1)
-    """The state (its bytes) that `_bpr_ei_rows` last chose on for this detector, and its
-    choice."""
-
-    @staticmethod
-    def _bpr_ei_rows(detectors: Sequence[StepDetector], states: Sequence[np.ndarray],
-                     beliefs: Callable[[list[int]], np.ndarray]) -> list[int]:
-        """BPR-EI's choice for each of `detectors` (one class, one `models`): the one it last
-        made where its state (`states`: what its belief is a function of) is as it was then,
-        since most steps leave a belief as it was and the integral is the costliest thing a
-        step does; else `bpr_pi_choices` on the rows `beliefs(asked)` gives, each with the
-        bits `bpr_pi` gives it alone."""
-        keys = [s.tobytes() for s in states]
-        asked = [i for i, (d, key) in enumerate(zip(detectors, keys, strict=True))
-                 if d._last_choice[0] != key]
-        if asked:
-            models = detectors[0].models
-            p = models.performance
-            for i, choice in zip(asked, bpr_pi_choices(beliefs(asked), p.mean, p.std,
-                                                       models.u_max), strict=True):
-                detectors[i]._last_choice = (keys[i], int(choice))
-        return [d._last_choice[1] for d in detectors]
 
     @abstractmethod
     def choose_step(self) -> int:
@@ -233,101 +126,47 @@ class StepDetector(Detector):
     def update_step(self, signals: StepSignals) -> None:
         """Update the belief with the signals of the step just played."""
 
-    @classmethod
-    def choose_steps(cls, detectors: Sequence[StepDetector]) -> list[int]:
-        """`choose_step` of each of `detectors` (all of this class), in order."""
-        return [d.choose_step() for d in detectors]
-
-    @classmethod
-    def update_steps(cls, detectors: Sequence[StepDetector],
-                     signals: Sequence[StepSignals]) -> None:
-        """`update_step` of each of `detectors` (all of this class) with its signals."""
-        for detector, step in zip(detectors, signals, strict=True):
-            detector.update_step(step)
-
-
-STEP_FLOOR = 1e-4
-"""The belief floor of this project's step-level detectors, after every step's update: a
-switch is rarer per step than per episode (one in 400-1200 steps at the paper's intervals).
-On 10 runs of interval 10, seed 42 (the seed this was tuned on), `ideal-observer-step`'s
-median switch latency was 56 steps with a floor of 1e-3, 51 with 1e-4 and 1e-5 (90th
-percentile 464, 119, 106)."""
-
 
 class _BPRFamily(Detector):
     """Belief in log space, BPR-EI (equation (8), a probability of improvement) over P. The
-    belief reads u by `reward_likelihood` (`OfflineModels.reward_log_likelihood`)."""
+    belief reads u by `reward_likelihood` (`OfflineModels.reward_log_likelihood`); a member
+    adds its own signals' log-likelihoods (`log_likelihoods`)."""
+
+    log_belief: np.ndarray
+    """(n_tau,) log beta(tau)."""
 
     def reset(self) -> None:
-        self._log_belief = uniform_log_belief(self.n_types)
+        self.log_belief = uniform_log_belief(self.n_types)
+        self._probs = (b"", np.zeros(0))
 
     def choose(self) -> int:
         p = self.models.performance
         return bpr_pi(self.belief(), p.mean, p.std, self.models.u_max)[0]
 
-    _probs: tuple[bytes, np.ndarray] = (b"", np.zeros(0))
-    """The last log belief `belief` was asked about (its bytes) and its probabilities: a
-    step-level detector asks at every step, and most steps leave the belief as it was."""
-
     def belief(self) -> np.ndarray:
-        key = self._log_belief.tobytes()
+        # Remembered for the last log belief asked about: a step-level runner asks at every
+        # step, and most steps leave the belief as it was.
+        key = self.log_belief.tobytes()
         if self._probs[0] != key:
-            self._probs = (key, belief_probs(self._log_belief))
+            self._probs = (key, belief_probs(self.log_belief))
         return self._probs[1].copy()
 
-    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        """The (n_tau,) log-likelihoods of the episode's signals that the update adds."""
         return [self.models.reward_log_likelihood(signals.reward, signals.caught, signals.policy,
                                                   self.reward_likelihood)]
 
-    @classmethod
-    def _observe_novelty(cls, detectors: Sequence[_BPRFamily], log_types: np.ndarray,
-                         log_none: Sequence[float | None]) -> None:
-        """Evidence for the novelty test of each of `detectors`, (N, n_tau) and (N,); a
-        detector without one ignores it (`_MoveNovelty`)."""
-
     def update(self, signals: EpisodeSignals) -> None:
-        self._before_update(signals)
-        self._log_belief = update_log_belief(self._log_belief, self._log_likelihoods(signals),
-                                             BELIEF_FLOOR)
-        self._after_update(signals)
+        self.before_update(signals)
+        self.log_belief = update_log_belief(self.log_belief, self.log_likelihoods(signals),
+                                            BELIEF_FLOOR)
+        self.after_update(signals)
 
-    def _before_update(self, signals: EpisodeSignals) -> None:
-        """What a subclass reads of the signals before the belief's update."""
+    def before_update(self, signals: EpisodeSignals) -> None:
+        """What a member reads of the signals before the belief's update."""
 
-    def _after_update(self, signals: EpisodeSignals) -> None:
-        """What a subclass reads of the signals after the belief's update."""
-
-    # The group forms, each row with the bits of its detector's own `choose` / `update` /
-    # `belief` (`bpr_pi_choices`, `update_log_beliefs`, `belief_probs_rows`); a subclass that
-    # overrides one of those is asked one by one.
-    @classmethod
-    def choose_all(cls, detectors: Sequence[Detector]) -> list[int]:
-        if cls.choose is not _BPRFamily.choose or cls.belief is not _BPRFamily.belief:
-            return super().choose_all(detectors)
-        models = detectors[0].models
-        p = models.performance
-        return bpr_pi_choices(cls.beliefs(detectors), p.mean, p.std, models.u_max).tolist()
-
-    @classmethod
-    def update_all(cls, detectors: Sequence[Detector],
-                   signals: Sequence[EpisodeSignals]) -> None:
-        if cls.update is not _BPRFamily.update:
-            return super().update_all(detectors, signals)
-        for detector, episode in zip(detectors, signals, strict=True):
-            detector._before_update(episode)
-        evidence = np.array([summed_log_likelihoods(d._log_likelihoods(episode), d.n_types)
-                             for d, episode in zip(detectors, signals, strict=True)])
-        posterior = update_log_beliefs(np.array([d._log_belief for d in detectors]), evidence,
-                                       BELIEF_FLOOR)
-        for detector, log_belief, episode in zip(detectors, posterior, signals, strict=True):
-            detector._log_belief = log_belief
-            detector._after_update(episode)
-
-    @classmethod
-    def beliefs(cls, detectors: Sequence[Detector]) -> np.ndarray:
-        if cls.belief is not _BPRFamily.belief:
-            return super().beliefs(detectors)
-        return belief_probs_rows(np.array([d._log_belief for d in detectors]))
+    def after_update(self, signals: EpisodeSignals) -> None:
+        """What a member reads of the signals after the belief's update."""
 
 
 class BayesLab(_BPRFamily):
@@ -337,9 +176,9 @@ class BayesLab(_BPRFamily):
     name = "bayes-lab"
     needs = frozenset({"similarity"})
 
-    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
         theta = self.models.similarity.log_likelihood(signals.similarity, signals.policy)
-        return [*super()._log_likelihoods(signals), theta]
+        return [*super().log_likelihoods(signals), theta]
 
 
 class BayesLabA(_BPRFamily):
@@ -349,9 +188,9 @@ class BayesLabA(_BPRFamily):
     name = "bayes-lab-a"
     needs = frozenset({"accuracy"})
 
-    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
         omega = self.models.accuracy.log_likelihood(signals.accuracy, signals.policy)
-        return [*super()._log_likelihoods(signals), omega]
+        return [*super().log_likelihoods(signals), omega]
 
 
 class BayesLabAAll(_BPRFamily):
@@ -364,12 +203,12 @@ class BayesLabAAll(_BPRFamily):
     name = "bayes-lab-a-all"
     needs = frozenset({"library_accuracy"})
 
-    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
         if signals.library_accuracy is None:
             raise ValueError("bayes-lab-a-all needs the reconstruction accuracy of every model")
         omega = self.models.library_accuracy.log_likelihood(signals.library_accuracy,
                                                             signals.policy)
-        return [*super()._log_likelihoods(signals), omega]
+        return [*super().log_likelihoods(signals), omega]
 
 
 class _RewardNovelty(_BPRFamily):
@@ -387,7 +226,7 @@ class _RewardNovelty(_BPRFamily):
         self.novelty_events = 0
         self._poorly_explained = 0
 
-    def _before_update(self, signals: EpisodeSignals) -> None:
+    def before_update(self, signals: EpisodeSignals) -> None:
         p = self.models.performance
         z = np.abs(signals.reward - p.mean[:, signals.policy]) / p.std[:, signals.policy]
         self._poorly_explained = self._poorly_explained + 1 if z.min() > self.novelty_z else 0
@@ -405,58 +244,40 @@ class BPRPlus(_RewardNovelty):
     name = "bpr-plus"
 
 
-def _none_of(signal: str) -> str:
-    """The field of a move signal's "none of these" likelihood: move_log_likelihood ->
-    move_none_log_likelihood."""
-    return signal.replace("_log_likelihood", "_none_log_likelihood")
-
-
 class _MoveNovelty(_BPRFamily):
     """The move-based novelty test (`detection.novelty`): a CUSUM per type of the seen moves'
     log-likelihood under "none of these" (`detection.planning.none_of_these`) against the
-    type's, over episodes here and over steps in the step forms (`_StepForm`); the flag when
-    every type's exceeds `novelty_nats`. Per episode the evidence also holds whether the prey
-    saw any predator move (`detection.novelty.saw_any_log_likelihoods`, with the library's
-    offline rates; left out for a library fitted before them)."""
+    type's, over episodes; the flag when every type's exceeds `novelty_nats`. The evidence
+    also holds whether the prey saw any predator move (`detection.novelty.
+    saw_any_log_likelihoods`, with the library's offline rates; left out for a library fitted
+    before them). A member names the signal it tests (`novelty_signal`: "moves" or "ideal")."""
 
     novelty_signal: ClassVar[str]
     novelty_nats: ClassVar[float] = NOVELTY_NATS
 
+    cusum: np.ndarray
+    """(n_tau,) the test's statistic of every type."""
+
     def reset(self) -> None:
         super().reset()
-        self._cusum = np.zeros(self.n_types)
+        self.cusum = np.zeros(self.n_types)
 
-    @classmethod
-    def _observe_novelty(cls, detectors: Sequence[_BPRFamily], log_types: np.ndarray,
-                         log_none: Sequence[float | None]) -> None:
-        none = np.array([np.nan if x is None else x for x in log_none], dtype=np.float64)
-        tested = np.flatnonzero(~np.isnan(none))  # no alternative given: no test
-        if len(tested):
-            statistics = cusum_update(np.array([detectors[i]._cusum for i in tested]),
-                                      none[tested, np.newaxis], log_types[tested],
-                                      cls.novelty_nats)
-            for i, statistic in zip(tested.tolist(), statistics, strict=True):
-                detectors[i]._cusum = statistic
-
-    def _after_update(self, signals: EpisodeSignals) -> None:
-        log_types = getattr(signals, self.novelty_signal)
-        log_none = getattr(signals, _none_of(self.novelty_signal))
+    def after_update(self, signals: EpisodeSignals) -> None:
+        evidence: MoveEvidence | None = getattr(signals, self.novelty_signal)
+        if evidence is None:
+            return
+        log_types, log_none = evidence.log_likelihood, evidence.none_log_likelihood
         unseen = self.models.unseen_probability
-        if log_types is not None and unseen is not None and signals.moves_seen is not None:
+        if unseen is not None and evidence.seen is not None:
             saw_types, saw_none = saw_any_log_likelihoods(unseen[:, signals.policy],
-                                                          signals.moves_seen == 0)
+                                                          evidence.seen == 0)
             log_types, log_none = log_types + saw_types, log_none + saw_none
-        if log_types is not None:
-            self._observe_novelty([self], np.asarray(log_types)[np.newaxis], [log_none])
+        if not math.isnan(log_none):  # no alternative given: no test
+            self.cusum = cusum_update(self.cusum[np.newaxis], np.array([[log_none]]),
+                                      np.asarray(log_types)[np.newaxis], self.novelty_nats)[0]
 
     def novel(self) -> bool:
-        return bool(novelty_flag(self._cusum, self.novelty_nats))
-
-    @classmethod
-    def novel_all(cls, detectors: Sequence[Detector]) -> np.ndarray:
-        if cls.novel is not _MoveNovelty.novel:
-            return super().novel_all(detectors)
-        return novelty_flag(np.array([d._cusum for d in detectors]), cls.novelty_nats)
+        return bool(novelty_flag(self.cusum, self.novelty_nats))
 
 
 class DeepBPRPlus(_RewardNovelty):
@@ -469,13 +290,19 @@ class DeepBPRPlus(_RewardNovelty):
     name = "deep-bpr-plus"
     needs = frozenset({"sightings"})
 
-    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
-        l_t = signals.sighting_log_likelihood
+    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        l_t = signals.sightings
         if l_t is None:
             raise ValueError("deep-bpr-plus needs the sighting log-likelihoods")
         top = l_t.max()
         log_softmax = l_t - top - math.log(np.exp(l_t - top).sum())
-        return [*super()._log_likelihoods(signals), log_softmax]
+        return [*super().log_likelihoods(signals), log_softmax]
+
+
+def _check_synced_models(models: OfflineModels) -> None:
+    if models.move_noise is None or models.move_models is None:
+        raise ValueError("the library's offline models have no synced planning models: "
+                         "run `bayeslab offline --library PATH` on it again")
 
 
 class BayesLabSync(_MoveNovelty):
@@ -488,7 +315,7 @@ class BayesLabSync(_MoveNovelty):
     Here env_p is put back where the prey sees things before every step and asked one step
     ahead (`detection.planning`): every predator move the prey saw, y_m, is scored against the
     planning world's prediction for each of the five moves, weighted by every type's move model
-    P_tau(a | o) (`detection.move_models`), on the same steps. Only the prey's observations and
+    P_tau(a | o) (`detection.move_networks`), on the same steps. Only the prey's observations and
     actions are read: no predator action, no predator observation, not even where the
     predators start. The planning noise and the move models are fitted offline
     (`OfflineModels.move_noise`, `.move_models`), and the likelihood is taken as it is,
@@ -501,74 +328,76 @@ class BayesLabSync(_MoveNovelty):
 
     name = "bayes-lab-sync"
     needs = frozenset({"moves"})
-    novelty_signal = "move_log_likelihood"
+    novelty_signal = "moves"
 
     def __init__(self, models: OfflineModels, *,
                  reward_likelihood: RewardLikelihood = "split") -> None:
-        if models.move_noise is None or models.move_models is None:
-            raise ValueError("the library's offline models have no synced planning models: "
-                             "run `bayeslab offline --library PATH` on it again")
+        _check_synced_models(models)
         super().__init__(models, reward_likelihood=reward_likelihood)
 
-    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
-        if signals.move_log_likelihood is None:
+    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        if signals.moves is None:
             raise ValueError("bayes-lab-sync needs the move log-likelihoods")
-        return [*super()._log_likelihoods(signals), signals.move_log_likelihood]
+        return [*super().log_likelihoods(signals), signals.moves.log_likelihood]
 
 
-class _StepForm(StepDetector, _BPRFamily):
+class _StepBPR(StepDetector):
     """The step-level form of a BPR-family detector whose evidence is per step: the belief takes
-    each step's log-likelihoods with the STEP_FLOOR, and the response is BPR-EI's choice on the
-    current belief at every step. The episode's end adds nothing: the reward model
-    P(u | tau, pi) is fitted to one response played through a whole episode, which these do
-    not do. (For `bayes-lab-sync-step` on 10 runs of interval 10, seed 42, with the VAE models'
-    move probabilities tempered by 1/2, adding the reward's split likelihood at the end gave
-    detection 0.963, 0.990 of the oracle's reward and a median switch latency of 68 steps,
-    against 0.973, 0.995 and 65 without.)"""
+    each step's log-likelihoods of the seen moves (`step_signal`: "moves" or "ideal") with the
+    STEP_FLOOR, the response is BPR-EI's choice on the current belief at every step, and the
+    move-based novelty test (as `_MoveNovelty`'s, over steps) runs on the same evidence. The
+    episode's end adds nothing: the reward model P(u | tau, pi) is fitted to one response
+    played through a whole episode, which these do not do. (For `bayes-lab-sync-step` on 10
+    runs of interval 10, seed 42, with the VAE models' move probabilities tempered by 1/2,
+    adding the reward's split likelihood at the end gave detection 0.963, 0.990 of the
+    oracle's reward and a median switch latency of 68 steps, against 0.973, 0.995 and 65
+    without.)"""
 
     step_signal: ClassVar[str]
     step_floor: ClassVar[float] = STEP_FLOOR
     novelty_nats: ClassVar[float] = STEP_NOVELTY_NATS
 
+    log_belief: np.ndarray
+    """(n_tau,) log beta(tau)."""
+    cusum: np.ndarray
+    """(n_tau,) the novelty test's statistic of every type."""
+    choice_cache: ChoiceCache
+    """BPR-EI's last choice and the log belief it was made on."""
+
+    def reset(self) -> None:
+        self.log_belief = uniform_log_belief(self.n_types)
+        self.cusum = np.zeros(self.n_types)
+        self.choice_cache = ChoiceCache()
+
     def choose(self) -> int:
         return self.choose_step()
 
     def choose_step(self) -> int:
-        return type(self).choose_steps([self])[0]
+        return cached_bpr_ei([self.choice_cache], self.log_belief[np.newaxis], self.models,
+                             from_log=True)[0]
 
     def update_step(self, signals: StepSignals) -> None:
-        type(self).update_steps([self], [signals])
-
-    # Each world's numbers come out with the bits they have alone (`update_log_beliefs`,
-    # `bpr_pi_choices`), so a world's episode does not depend on the worlds beside it.
-    @classmethod
-    def choose_steps(cls, detectors: Sequence[StepDetector]) -> list[int]:
-        return cls._bpr_ei_rows(detectors, [d._log_belief for d in detectors],
-                                lambda asked: cls.beliefs([detectors[i] for i in asked]))
-
-    @classmethod
-    def update_steps(cls, detectors: Sequence[StepDetector],
-                     signals: Sequence[StepSignals]) -> None:
-        log_likelihoods = [getattr(s, cls.step_signal) for s in signals]
-        if any(x is None for x in log_likelihoods):
-            raise ValueError(f"{cls.name} needs {cls.step_signal}")
-        evidence = np.array(log_likelihoods, dtype=np.float64)
-        rows = np.flatnonzero((evidence != 0.0).any(axis=1))  # no move seen: no evidence
-        if not len(rows):
-            return
-        updated = [detectors[i] for i in rows.tolist()]
-        posterior = update_log_beliefs(np.array([d._log_belief for d in updated]),
-                                       evidence[rows], cls.step_floor)
-        for detector, log_belief in zip(updated, posterior, strict=True):
-            detector._log_belief = log_belief
-        none = _none_of(cls.step_signal)
-        cls._observe_novelty(updated, evidence[rows], [getattr(signals[i], none) for i in rows])
+        evidence: MoveEvidence | None = getattr(signals, self.step_signal)
+        if evidence is None:
+            raise ValueError(f"{self.name} needs the step's {self.step_signal!r} signal")
+        log_belief, cusum = step_log_beliefs(
+            self.log_belief[np.newaxis], self.cusum[np.newaxis],
+            np.asarray(evidence.log_likelihood, dtype=np.float64)[np.newaxis],
+            np.array([evidence.none_log_likelihood], dtype=np.float64),
+            self.step_floor, self.novelty_nats)
+        self.log_belief, self.cusum = log_belief[0], cusum[0]
 
     def update(self, signals: EpisodeSignals) -> None:
         pass
 
+    def belief(self) -> np.ndarray:
+        return belief_probs(self.log_belief)
 
-class BayesLabSyncStep(_StepForm, BayesLabSync):
+    def novel(self) -> bool:
+        return bool(novelty_flag(self.cusum, self.novelty_nats))
+
+
+class BayesLabSyncStep(_StepBPR):
     """`bayes-lab-sync` at every step: each step's seen moves, scored in the synced planning
     world under every type's move model, update the belief at once, untempered, and the
     response follows the belief within the episode (STEP_FLOOR after every step).
@@ -579,10 +408,16 @@ class BayesLabSyncStep(_StepForm, BayesLabSync):
     """
 
     name = "bayes-lab-sync-step"
-    step_signal = "move_log_likelihood"
+    needs = frozenset({"moves"})
+    step_signal = "moves"
+
+    def __init__(self, models: OfflineModels, *,
+                 reward_likelihood: RewardLikelihood = "split") -> None:
+        _check_synced_models(models)
+        super().__init__(models, reward_likelihood=reward_likelihood)
 
 
-class BayesOKR(StepDetector, _BPRFamily):
+class BayesOKR(StepDetector):
     """The intra-episode belief of Bayes-OKR / CBPR (Chen et al., 2022), as its public code has
     it ([C] `algorithms/cbpr.py`, `_update_xi`, `_update_zeta`, `_update_beta`; baselines.md).
 
@@ -606,85 +441,39 @@ class BayesOKR(StepDetector, _BPRFamily):
     floor: ClassVar[float] = 0.001
 
     def reset(self) -> None:
-        super().reset()
+        self.log_belief = uniform_log_belief(self.n_types)
+        self.choice_cache = ChoiceCache()
         self._start_episode()
 
     def _start_episode(self) -> None:
-        self._beta = belief_probs(self._log_belief)
-        self._xi = self._beta.copy()
-        self._zeta = self._beta.copy()
-        self._queue: deque[np.ndarray] = deque(maxlen=self.queue)
-        self._t = 0
-
-    @classmethod
-    def _normalise_rows(cls, weights: np.ndarray) -> np.ndarray:
-        """(N, n_tau) rows of weights -> probabilities: eps added, floored, renormalised."""
-        n = weights.shape[1]
-        p = (weights + cls.eps) / (weights.sum(axis=1, keepdims=True) + n * cls.eps)
-        p = np.maximum(p, cls.floor)
-        return p / p.sum(axis=1, keepdims=True)
+        self.beta, self.xi, self.zeta, self.t = start_okr_episode(self.log_belief)
+        self.moves: deque[np.ndarray] = deque(maxlen=self.queue)
+        """The queue Q: the log rho_tau of the last `queue` seen moves."""
 
     def choose(self) -> int:
         return self.choose_step()  # `reset` or the last `update` started the episode
 
     def choose_step(self) -> int:
-        return type(self).choose_steps([self])[0]
-
-    @classmethod
-    def choose_steps(cls, detectors: Sequence[StepDetector]) -> list[int]:
-        zetas = [d._zeta for d in detectors]
-        return cls._bpr_ei_rows(detectors, zetas, lambda asked: np.array([zetas[i]
-                                                                          for i in asked]))
+        return cached_bpr_ei([self.choice_cache], self.zeta[np.newaxis], self.models)[0]
 
     def update_step(self, signals: StepSignals) -> None:
-        type(self).update_steps([self], [signals])
-
-    @classmethod
-    def update_steps(cls, detectors: Sequence[StepDetector],
-                     signals: Sequence[StepSignals]) -> None:
-        # All the worlds at once, each with the bits it gets alone: the queue's sum runs down
-        # its moves in order (zeros after the last add nothing), exp(-top) is math.exp's.
-        logps = [s.sighting_log_probs for s in signals]
-        if any(x is None for x in logps):
+        if signals.sightings is None:
             raise ValueError("bayes-okr needs the sightings' log-probabilities")
-        seen = [i for i, x in enumerate(logps) if len(x)]
-        if seen:
-            n = detectors[0].n_types
-            queues = np.zeros((len(seen), cls.queue, n))
-            for g, i in enumerate(seen):
-                detectors[i]._queue.extend(logps[i])
-                queues[g, :len(detectors[i]._queue)] = detectors[i]._queue
-            with np.errstate(over="ignore"):  # -1e308 + -1e308 -> -inf: a zero product
-                total = queues.sum(axis=1)
-            # prod_Q rho_tau divided by its largest entry, so that it cannot underflow; eps is
-            # divided by the same (capped where that overflows: still far above every weight,
-            # so P(Q | tau) is as uniform as uncapped).
-            top = total.max(axis=1)
-            finite = np.isfinite(top)
-            q = np.full(total.shape, 1.0 / n)  # every product 0: P(Q | tau) = eps / (n eps)
-            weights = np.exp(total[finite] - top[finite, None])
-            eps = np.array([cls.eps * math.exp(min(700.0, -x)) for x in top[finite].tolist()])
-            q[finite] = ((weights + eps[:, None])
-                         / (weights.sum(axis=1, keepdims=True) + n * eps[:, None]))
-            xi = cls._normalise_rows(q * np.array([detectors[i]._xi for i in seen]))
-            for g, i in enumerate(seen):
-                detectors[i]._xi = xi[g]
-        for d in detectors:
-            d._t += 1
-        r = np.array([cls.rho ** d._t for d in detectors])[:, None]
-        beta, xi = np.array([d._beta for d in detectors]), np.array([d._xi for d in detectors])
-        zeta = r * beta + (1.0 - r) * xi
-        for d, z in zip(detectors, zeta, strict=True):
-            d._zeta, d._xi = z, z.copy()
+        self.moves.extend(signals.sightings)
+        xi, zeta = okr_step([self.moves], [len(signals.sightings) > 0],
+                            self.xi[np.newaxis], self.beta[np.newaxis], [self.t + 1], type(self))
+        self.t += 1
+        self.xi, self.zeta = xi[0], zeta[0]
 
     def update(self, signals: EpisodeSignals) -> None:
-        self._log_belief = np.log(self._xi)
-        self._log_belief = update_log_belief(self._log_belief, self._log_likelihoods(signals),
-                                             self.floor)
+        self.log_belief = np.log(self.xi)
+        reward = self.models.reward_log_likelihood(signals.reward, signals.caught,
+                                                   signals.policy, self.reward_likelihood)
+        self.log_belief = update_log_belief(self.log_belief, [reward], self.floor)
         self._start_episode()
 
     def belief(self) -> np.ndarray:
-        return self._zeta.copy()
+        return self.zeta.copy()
 
 
 class BayesToMoP(Detector):
@@ -818,20 +607,21 @@ class IdealObserver(_MoveNovelty):
 
     name = "ideal-observer"
     needs = frozenset({"ideal"})
-    novelty_signal = "ideal_log_likelihood"
+    novelty_signal = "ideal"
 
-    def _log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
-        if signals.ideal_log_likelihood is None:
+    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        if signals.ideal is None:
             raise ValueError("ideal-observer needs the ideal move log-likelihoods")
-        return [signals.ideal_log_likelihood]
+        return [signals.ideal.log_likelihood]
 
 
-class IdealObserverStep(_StepForm, IdealObserver):
+class IdealObserverStep(_StepBPR):
     """Reference: `ideal-observer` at every step (STEP_FLOOR after every step), its response
     following the belief within the episode."""
 
     name = "ideal-observer-step"
-    step_signal = "ideal_log_likelihood"
+    needs = frozenset({"ideal"})
+    step_signal = "ideal"
 
 
 class Lag1Oracle(Oracle):
@@ -918,39 +708,6 @@ def _check_needs(cls: type[Detector]) -> None:
         raise ValueError(f"detector {cls.name!r} needs {forbidden[0]!r}, which is computed "
                          "from the opponents' own code: only the library's references "
                          f"({', '.join(sorted(c.name for c in IDEAL_READERS))}) may read it")
-
-
-def groups(detectors: Sequence[Detector]) -> list[tuple[type[Detector], list[int]]]:
-    """The detectors' indices by class and offline models, in order of first appearance: the
-    groups that the class methods (`Detector.choose_all`, `StepDetector.choose_steps`, ...)
-    take at once."""
-    by_key: dict[tuple[type, int], list[int]] = {}
-    for w, d in enumerate(detectors):
-        by_key.setdefault((type(d), id(d.models)), []).append(w)
-    return [(cls, rows) for (cls, _), rows in by_key.items()]
-
-
-def checked_choices(detectors: Sequence[Detector],
-                    by_class: list[tuple[type[Detector], list[int]]], *,
-                    per_step: bool = False) -> np.ndarray:
-    """(N,) every detector's choice, asked group by group (`groups`): `Detector.choose_all`,
-    or `StepDetector.choose_steps` with `per_step`, each checked (`checked_policy`)."""
-    out = np.empty(len(detectors), dtype=np.int64)
-    for cls, members in by_class:
-        group = [detectors[w] for w in members]
-        chosen = cls.choose_steps(group) if per_step else cls.choose_all(group)
-        out[members] = [checked_policy(d, c) for d, c in zip(group, chosen, strict=True)]
-    return out
-
-
-def checked_policy(detector: Detector, policy: object) -> int:
-    """`policy` as chosen by `detector`, or a one-line ValueError naming it when it is not one
-    of the library's policies 0..n_types-1 (it would play another run's episode)."""
-    if isinstance(policy, bool) or not isinstance(policy, int | np.integer) \
-            or not 0 <= policy < detector.n_types:
-        raise ValueError(f"detector {detector.name!r} chose policy {policy!r}; a policy is an "
-                         f"index 0..{detector.n_types - 1}")
-    return int(policy)
 
 
 def make_detector(name: str, models: OfflineModels, *,

@@ -30,17 +30,13 @@ from tqdm import tqdm
 from detection.detectors import (
     DETECTORS,
     REFERENCES,
-    SIGNALS,
     UNKNOWN,
     Detector,
-    EpisodeSignals,
     StepDetector,
-    checked_choices,
-    groups,
     make_detector,
 )
 from detection.ideal import move_probabilities
-from detection.models import OfflineModels, RewardLikelihood, check_reward_likelihood
+from detection.kernels import DetectorBatch
 from detection.offline import load_offline
 from detection.planning import candidate_moves, scored_moves, seen_moves
 from detection.results import ExperimentResults
@@ -54,14 +50,16 @@ from detection.rollouts import (
 )
 from detection.schedule import default_order, order_indices, schedule, step_schedule
 from detection.shards import Shard, ShardStore, auto_shard_runs, plan
-from detection.sighting_models import SightingModels
+from detection.sighting_networks import SightingModels
+from detection.signal_models import OfflineModels, RewardLikelihood, check_reward_likelihood
+from detection.signals import SIGNALS, EpisodeSignals, MoveEvidence
 from detection.step_metrics import novelty_summary, run_step_measures, step_summary
 from detection.step_play import first_choices, play_shared_episode
 from learning.agent import Agent
-from learning.cluster import ray_tasks
+from learning.infra.cluster import ray_tasks
+from learning.infra.processes import torch_threads, worker_pool
 from learning.library import Library
-from learning.processes import torch_threads, worker_pool
-from sim.garbage import collect_when_told
+from sim.garbage_collection import collect_when_told
 from sim.opponents import OPPONENTS
 from sim.plugins import load_plugins
 from sim.vector import VectorPredatorPrey
@@ -186,8 +184,8 @@ def _seed_tree(seed: int, *key: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(seed, spawn_key=key)
 
 
-@collect_when_told()  # the worlds are cyclic garbage: see sim.garbage
-@torch_threads(1)  # however it is called: see learning.processes.torch_threads
+@collect_when_told()  # the worlds are cyclic garbage: see sim.garbage_collection
+@torch_threads(1)  # however it is called: see learning.infra.processes.torch_threads
 def run_interval(
     library: Library,
     config: ExperimentConfig,
@@ -215,8 +213,8 @@ MEASURES = ("rewards", "detected", "right_policy", "detected_steps", "flagged", 
 for the `_steps` ones, (detectors, runs, episodes, steps)."""
 
 
-@collect_when_told()  # the worlds are cyclic garbage: see sim.garbage
-@torch_threads(1)  # however it is called: see learning.processes.torch_threads
+@collect_when_told()  # the worlds are cyclic garbage: see sim.garbage_collection
+@torch_threads(1)  # however it is called: see learning.infra.processes.torch_threads
 def play_runs(
     library: Library,
     config: ExperimentConfig,
@@ -232,7 +230,7 @@ def play_runs(
     alone, whichever other runs are played beside it, in this process or another: the seeds
     of a run's layouts and schedule come from its own index, and every network call pads its
     batch to the rows at which PyTorch's kernels round each row alike
-    (`learning.models.MIN_ROWS`). So blocks of runs played apart and concatenated in run
+    (`learning.networks.MIN_ROWS`). So blocks of runs played apart and concatenated in run
     order (`merge_runs`) give the arrays of all the runs played at once, bit for bit.
     """
     check_opponents(library, config)
@@ -257,9 +255,8 @@ def play_runs(
     stepwise = np.array([isinstance(d, StepDetector) for d in detectors], dtype=bool)
     ep = np.flatnonzero(~stepwise)  # played by episodes, shared between detectors
     st = np.flatnonzero(stepwise)  # played step by step, forking the shared worlds to switch
-    ep_detectors = [detectors[w] for w in ep]
-    ep_groups = groups(ep_detectors)
-    st_detectors = [detectors[w] for w in st]
+    ep_detectors = DetectorBatch([detectors[w] for w in ep])
+    st_detectors = DetectorBatch([detectors[w] for w in st])
     ep_detector_of = [detector_of[w] for w in ep]
     ep_run_of = run_of[ep]
     needs = np.array([sorted(DETECTORS[d].needs) for d in ep_detector_of], dtype=object)
@@ -282,14 +279,14 @@ def play_runs(
     for e in bar:
         true = truth[run_of, e, -1]  # the type that ends the episode (its only one, by default)
         ep_true = true[ep]
-        for det, tau in zip(ep_detectors, ep_true, strict=True):
+        for det, tau in zip(ep_detectors.detectors, ep_true, strict=True):
             if type(det) in REFERENCES:  # told the truth: the library's references only
                 det.reveal(int(tau))
         if len(ep):
-            held = _asked(ep_detectors, ep_groups, "beliefs")  # through the episode
+            held = ep_detectors.beliefs()  # through the episode
             detected_steps[ep, e] = held.argmax(axis=1)[:, None]
-            flagged_steps[ep, e] = _asked(ep_detectors, ep_groups, "novel_all")[:, None]
-        policies = checked_choices(ep_detectors, ep_groups)
+            flagged_steps[ep, e] = ep_detectors.novel()[:, None]
+        policies = ep_detectors.choices()
         first = first_choices(st_detectors) if len(st) else np.zeros(0, np.int64)
         # An episode is a function of (run, episode, policy) alone: the layout, the schedule
         # and the predators' noise come from the run's seeds and the agents are
@@ -325,26 +322,10 @@ def play_runs(
             signals = _signals(played, agents, key_policy, key_wants, key_fork, models, rho,
                                library, candidates)
             signals = _per_world(signals, ep_key_of, key_fork, wants)
-            episode_signals = [
-                EpisodeSignals(
-                    policy=int(policies[w]), reward=float(signals["reward"][w]),
-                    caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
-                    similarity=float(signals["similarity"][w]),
-                    library_accuracy=signals["library_accuracy"][w],
-                    sighting_log_likelihood=signals["sightings"][w],
-                    move_log_likelihood=signals["moves"][w],
-                    ideal_log_likelihood=signals["ideal"][w],
-                    move_none_log_likelihood=float(signals["moves_none"][w]),
-                    ideal_none_log_likelihood=float(signals["ideal_none"][w]),
-                    moves_seen=(None if math.isnan(signals["moves_seen"][w])
-                                else int(signals["moves_seen"][w])))
-                for w in range(len(ep))]
-            for cls, members in ep_groups:
-                cls.update_all([ep_detectors[w] for w in members],
-                               [episode_signals[w] for w in members])
-            beliefs = _asked(ep_detectors, ep_groups, "beliefs")
+            ep_detectors.update(episode_signals(signals, policies))
+            beliefs = ep_detectors.beliefs()
             rewards[ep, e] = signals["reward"]
-            flagged[ep, e] = _asked(ep_detectors, ep_groups, "novel_all")
+            flagged[ep, e] = ep_detectors.novel()
             detected[ep, e] = np.where(ep_true == UNKNOWN, flagged[ep, e],
                                        beliefs.argmax(axis=1) == ep_true)
             right_policy[ep, e] = (policies[:, None] == types[ep_run_of, e]).mean(axis=1)
@@ -456,16 +437,25 @@ def _true_types(config: ExperimentConfig, interval: int, names: Sequence[str],
     return np.stack(out)
 
 
-def _asked(detectors: Sequence[Detector], by_class: list[tuple[type[Detector], list[int]]],
-           question: str) -> np.ndarray:
-    """(N, ...) every detector's answer to a group form of `Detector` (`question`: "beliefs"
-    or "novel_all"), asked class by class (`groups`)."""
-    answers = [(members, getattr(cls, question)([detectors[w] for w in members]))
-               for cls, members in by_class]
-    out = np.empty((len(detectors), *answers[0][1].shape[1:]), dtype=answers[0][1].dtype)
-    for members, values in answers:
-        out[members] = values
-    return out
+def episode_signals(signals: dict[str, np.ndarray],
+                    policies: np.ndarray) -> list[EpisodeSignals]:
+    """Every world's `EpisodeSignals` from its columns of `_per_world`'s signals."""
+    return [EpisodeSignals(
+        policy=int(policies[w]), reward=float(signals["reward"][w]),
+        caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
+        similarity=float(signals["similarity"][w]),
+        library_accuracy=signals["library_accuracy"][w], sightings=signals["sightings"][w],
+        moves=_evidence(signals, "moves", w), ideal=_evidence(signals, "ideal", w))
+        for w in range(len(policies))]
+
+
+def _evidence(signals: dict[str, np.ndarray], signal: str, w: int) -> MoveEvidence | None:
+    """World w's `MoveEvidence` of "moves" or "ideal", if its detector needs it."""
+    if signals[signal][w] is None:
+        return None
+    seen = signals["moves_seen"][w]
+    return MoveEvidence(signals[signal][w], float(signals[f"{signal}_none"][w]),
+                        None if math.isnan(seen) else int(seen))
 
 
 def _signals(
@@ -636,7 +626,7 @@ def run_experiment(
     in this process (`workers=1`), in `workers` local processes, or as Ray tasks (`ray`: a
     cluster's address, or "" for a local Ray instance of `workers` CPUs); every way gives the
     same results, bit for bit (`play_runs`). A `pool` of `workers` processes (the caller's
-    `learning.processes.worker_pool`, to use it after) serves instead of one made here. With
+    `learning.infra.processes.worker_pool`, to use it after) serves instead of one made here. With
     a `store`, the shards it holds for this config and library are reused and every shard
     played is saved into it as it finishes, so that a killed run resumes. Observers
     (recording) need this process: each block is then played as one shard, and the store is

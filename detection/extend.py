@@ -33,8 +33,8 @@ import numpy as np
 from detection.offline import OfflineConfig, fit_offline
 from learning.config import TrainConfig
 from learning.evaluate import episode_returns
+from learning.infra.processes import worker_pool
 from learning.library import Library, TrainedPair
-from learning.processes import worker_pool
 from learning.train import WarmStart, check_checkpoints, train
 from sim.plugins import load_plugins
 

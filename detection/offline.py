@@ -9,7 +9,7 @@ reconstruction accuracy of every other x of the library is fitted too (Omega(W |
 all x: 64 Gaussians, for the `bayes-lab-a-all` detector). The same episodes
 train Deep BPR+'s opponent models on what the prey saw, and fit the synced planning world's move
 noise and its opponent models from the true moves of the predators the prey saw
-(`detection.planning`, `detection.move_models`), and how often the prey sees no predator move
+(`detection.planning`, `detection.move_networks`), and how often the prey sees no predator move
 in an episode (the novelty test's evidence). Everything is stored in the library's
 `extras["offline"]`.
 """
@@ -22,8 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from detection.gaussian import fit_gaussian
-from detection.models import OfflineModels, SignalModel
-from detection.move_models import MoveModels, fit_move_models
+from detection.move_networks import MoveModels, fit_move_models
 from detection.planning import (
     candidate_moves,
     fit_move_noise,
@@ -36,9 +35,10 @@ from detection.rollouts import (
     reconstructions,
     sightings,
 )
-from detection.sighting_models import SightingModels
+from detection.sighting_networks import SightingModels
+from detection.signal_models import OfflineModels, SignalModel
+from learning.infra.processes import torch_threads
 from learning.library import MAX_LAYER_WIDTH, Library
-from learning.processes import torch_threads
 from sim.actions import N_ACTIONS
 from sim.vector import VectorPredatorPrey
 

@@ -10,7 +10,7 @@ import torch
 
 from detection.gaussian import MIN_STD
 from learning.agent import Agent
-from learning.models import pad_rows
+from learning.networks import pad_rows
 
 _REFERENCE_ERFC = np.vectorize(math.erfc, otypes=[np.float64])
 

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from learning.agent import Agent
-from learning.models import OpponentModel, pad_rows
+from learning.networks import OpponentModel, pad_rows
 from sim.actions import STANDBY
 from sim.scenario import PREY_POSITION, predator_positions
 from sim.vector import VectorPredatorPrey
@@ -207,7 +207,7 @@ def decoded_actions(model: OpponentModel, means: torch.Tensor | np.ndarray) -> n
     """(T, N, 3) int64 x's most probable predator actions decoded from (T, N, latent) means
     of its q(z | phi)."""
     z = torch.as_tensor(means)
-    n = z.shape[1]  # the networks run on MIN_ROWS worlds at least (learning.models.MIN_ROWS)
+    n = z.shape[1]  # the networks run on MIN_ROWS worlds at least (learning.networks.MIN_ROWS)
     return (model.decode_actions(pad_rows(z, 1))[:, :n].argmax(-1).numpy()
             .astype(np.int64))
 
@@ -230,7 +230,7 @@ def reconstructions(
     """Each world's reconstruction by its own opponent model, and every model's accuracy.
 
     Each model x runs once, over the worlds that read it: a world's bits do not depend on the
-    worlds beside it in a batch (`learning.models.MIN_ROWS`). Where the play kept x's means
+    worlds beside it in a batch (`learning.networks.MIN_ROWS`). Where the play kept x's means
     (`PlayedEpisodes.means`: the model of the agent that played), x only decodes them: a GRU
     run over an episode rounds as the same steps one by one.
 

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learning.files import atomic_write, remove_made
+from learning.infra.files import atomic_write, remove_made
 from learning.library import Library
 
 FORMAT = 1

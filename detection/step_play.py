@@ -17,7 +17,7 @@ remember`, then `act_in`; each world with the bits it has among all), so an agen
 acts in a world never reads it. The one the world's response names acts (in the worlds that
 only episode-level detectors play, too). The step's signals are computed once per world and
 given to each detector there (only those it `needs`): the seen moves scored in the synced
-planning world (`detection.planning`) under every type's move model (`detection.move_models`)
+planning world (`detection.planning`) under every type's move model (`detection.move_networks`)
 or every scripted policy, and Deep BPR+'s models' log-probabilities of the moves read off the
 displacements. The synced planning world's predictions of the shared worlds that episode-level
 detectors score (`bayes-lab-sync`, `ideal-observer`) come from the same step-by-step prediction.
@@ -31,28 +31,16 @@ from itertools import groupby
 
 import numpy as np
 
-from detection.detectors import (
-    EpisodeSignals,
-    StepDetector,
-    StepSignals,
-    checked_choices,
-    checked_policy,
-    groups,
-)
 from detection.ideal import move_probabilities
-from detection.models import OfflineModels
+from detection.kernels import DetectorBatch, checked_policy
 from detection.planning import SyncedPlanner, scored_moves, seen_moves
 from detection.rollouts import EpisodeLog, PlayedEpisodes, sightings_in
-from detection.sighting_models import SightingModels
+from detection.sighting_networks import SightingModels
+from detection.signal_models import OfflineModels
+from detection.signals import STEP_SIGNALS, EpisodeSignals, MoveEvidence, StepSignals
 from learning.agent import Agent
 from learning.library import Library
 from sim.vector import VectorPredatorPrey
-
-_STEP_FIELDS = {"moves": "move_log_likelihood", "ideal": "ideal_log_likelihood",
-                "moves_none": "move_none_log_likelihood",
-                "ideal_none": "ideal_none_log_likelihood",
-                "sightings": "sighting_log_probs"}
-"""The `StepSignals` field of each step signal."""
 
 
 @dataclass(frozen=True)
@@ -91,12 +79,23 @@ class SharedEpisode:
     step: StepEpisode
 
 
-def first_choices(detectors: Sequence[StepDetector]) -> np.ndarray:
+def first_choices(detectors: DetectorBatch) -> np.ndarray:
     """(N,) the response each step-level detector starts the episode with: `choose` (its
-    episode-level choice, which starts its episode), then the first step's `choose_steps`."""
-    for d in detectors:
+    episode-level choice, which starts its episode), then the first step's `choose_step`."""
+    for d in detectors.detectors:
         checked_policy(d, d.choose())
-    return checked_choices(detectors, groups(detectors), per_step=True)
+    return detectors.choices(per_step=True)
+
+
+def _step_signals_of(needs: frozenset[str], t: int, policy: int, reward: float,
+                     step: dict[str, list], world: int) -> StepSignals:
+    """A detector's `StepSignals` from its world's column of `_step_signals`: only the signals
+    it `needs`."""
+    given: dict[str, object] = {}
+    for signal in needs & set(STEP_SIGNALS):
+        given[signal] = (step[signal][world] if signal == "sightings" else
+                         MoveEvidence(step[signal][world], step[f"{signal}_none"][world]))
+    return StepSignals(t, policy, reward, **given)
 
 
 def play_shared_episode(
@@ -105,7 +104,7 @@ def play_shared_episode(
     policies: np.ndarray,
     seeds: Sequence[int],
     types: np.ndarray,
-    detectors: Sequence[StepDetector],
+    detectors: DetectorBatch,
     starts: np.ndarray,
     first: np.ndarray,
     held: np.ndarray,
@@ -155,11 +154,8 @@ def play_shared_episode(
         agent.reset(k)
     # read[j, i]: the step whose observation agent j's memory of row i reads next.
     read = np.zeros((len(agents), k + n), dtype=np.int64)
-    need = {s: np.array([s in d.needs for d in detectors]) for s in ("moves", "ideal",
-                                                                      "sightings")}
+    need = {s: np.array([s in d.needs for d in detectors.detectors]) for s in STEP_SIGNALS}
     plans = need["moves"] | need["ideal"]
-    fields = [[(field, s) for s, field in _STEP_FIELDS.items()
-               if s.removesuffix("_none") in d.needs] for d in detectors]  # only what it needs
     planner = SyncedPlanner(world, obs) if plans.any() or len(planned) else None
     ep_candidates = np.full((steps, len(planned), 3, 5, 2), np.nan)
 
@@ -167,9 +163,8 @@ def play_shared_episode(
     beliefs = np.empty((n, steps, len(library.names)))
     novel = np.zeros((n, steps), dtype=bool)
     synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
-    det_groups = groups(detectors)
     for t in range(steps):
-        choice = first if t == 0 else checked_choices(detectors, det_groups, per_step=True)
+        choice = first if t == 0 else detectors.choices(per_step=True)
         chosen[:, t] = choice
         # Forks: detectors whose choice is not their world's response leave it.
         forks: list[tuple[int, int]] = []  # (source row, new row)
@@ -227,19 +222,16 @@ def play_shared_episode(
         step = _step_signals(followed, wants, plan_rows, candidates, log, t, models, rho,
                              library)
         rewards = log.rewards[t, row_of].tolist()
-        signals = [StepSignals(t, c, u, **{f: step[s][a] for f, s in given})
-                   for c, u, a, given in zip(choice.tolist(), rewards, at.tolist(), fields,
-                                             strict=True)]
-        for cls, members in det_groups:
-            group = [detectors[w] for w in members]
-            cls.update_steps(group, [signals[w] for w in members])
-            beliefs[members, t] = cls.beliefs(group)
-            novel[members, t] = cls.novel_all(group)
+        detectors.update_step([_step_signals_of(d.needs, t, c, u, step, a) for d, c, u, a
+                               in zip(detectors.detectors, choice.tolist(), rewards,
+                                      at.tolist(), strict=True)])
+        beliefs[:, t] = detectors.beliefs()
+        novel[:, t] = detectors.novel()
         if synced is not None:
             synced[plans, t] = candidates[np.searchsorted(plan_rows, row_of[plans])]
     played = log.played(count=rows)
     u, caught = played.episodic_rewards, played.caught
-    for w, d in enumerate(detectors):
+    for w, d in enumerate(detectors.detectors):
         d.update(EpisodeSignals(policy=int(chosen[w, -1]), reward=float(u[row_of[w]]),
                                 caught=bool(caught[row_of[w]])))
     shared = log.played(start, np.asarray(fork_worlds, dtype=np.int64), count=k)

@@ -11,7 +11,7 @@ from learning.agent import Agent, Reconstruction
 from learning.config import TrainConfig
 from learning.evaluate import episode_returns, random_prey
 from learning.library import FORMAT_VERSION, Library, TrainedPair, load_library, save_library
-from learning.models import ActorCritic, ModelConfig, OpponentModel, build_models
+from learning.networks import ActorCritic, ModelConfig, OpponentModel, build_models
 from learning.train import Observer, Trainer, train, train_library
 
 __all__ = [

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
-from learning.models import (
+from learning.networks import (
     FEATURE_DIM,
     POLICY_FEATURE_DIM,
     ActorCritic,
@@ -222,7 +222,7 @@ class Agent:
         """One encoder step of the worlds `rows` (R of them) on obs (R, 14) and prev (R,),
         their memory updated: mean (R, L), log-variance (R, L) (None without `logvar`) and
         the policy's features (R, 52). The networks run on MIN_ROWS rows at least
-        (`learning.models.MIN_ROWS`)."""
+        (`learning.networks.MIN_ROWS`)."""
         inputs, features = _inputs(self.model, self.policy, obs, prev)
         mean, log_var, state = self.model.encode_step_from(
             pad_rows(inputs, 1), pad_rows(self._state[:, rows], 1), logvar=logvar)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-from learning.models import ModelConfig
+from learning.networks import ModelConfig
 
 
 @dataclass(frozen=True)

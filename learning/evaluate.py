@@ -7,7 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from learning.agent import Agent
-from learning.processes import torch_threads
+from learning.infra.processes import torch_threads
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import seed_key
 from sim.vector import VectorPredatorPrey

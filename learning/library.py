@@ -34,14 +34,14 @@ from safetensors.torch import load_file, save_file
 
 from learning.agent import Agent
 from learning.config import TrainConfig
-from learning.files import atomic_path
-from learning.models import ActorCritic, ModelConfig, OpponentModel, build_models
+from learning.infra.files import atomic_path
+from learning.networks import ActorCritic, ModelConfig, OpponentModel, build_models
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAME
 
 FORMAT_VERSION = 2
 """Version of the on-disk layout; `load_library` accepts only this one (2: the policies read
-`learning.models.PolicyFeatures`, so format 1's weights have another input width)."""
+`learning.networks.PolicyFeatures`, so format 1's weights have another input width)."""
 
 MANIFEST = "manifest.json"
 

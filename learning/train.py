@@ -35,13 +35,13 @@ from torch.nn import functional as F
 from torch.nn.utils import clip_grad_norm_
 from tqdm.auto import tqdm
 
-from learning.cluster import ray_tasks
 from learning.config import TrainConfig
-from learning.files import atomic_path
+from learning.infra.cluster import ray_tasks
+from learning.infra.files import atomic_path
+from learning.infra.processes import worker_pool
 from learning.library import Library, TrainedPair
 from learning.losses import a2c_loss, gae, vae_loss
-from learning.models import build_models
-from learning.processes import worker_pool
+from learning.networks import build_models
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAMES, opponent, seed_key
 from sim.plugins import load_plugins
@@ -598,7 +598,7 @@ def _train_worker(config: TrainConfig, world: WorldConfig, checkpoint: str | Non
 
 def _train_task(world: WorldConfig, config: TrainConfig, checkpoint: str | None,
                 plugins: tuple[str, ...]) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
-    """`_train_worker` as a Ray task (`learning.cluster.ray_tasks`), without progress bars."""
+    """`_train_worker` as a Ray task (`learning.infra.cluster.ray_tasks`), without progress bars."""
     return _train_worker(config, world, checkpoint, False, 0, plugins)
 
 
@@ -645,7 +645,7 @@ def train_library(
         reuse: a library whose pairs trained with exactly this run's config (seed, steps and
             every hyper-parameter) and world are taken as they are instead of trained again:
             training is deterministic, so they are the pairs this run would train.
-        ray: train the pairs as Ray tasks (`learning.cluster.ray_tasks`) on the cluster at
+        ray: train the pairs as Ray tasks (`learning.infra.cluster.ray_tasks`) on the cluster at
             this address, or on a local Ray instance of `workers` CPUs if "": the same weights.
             Checkpoints are written by whichever node trains a pair, so a resume across nodes
             needs `checkpoint_dir` on a filesystem they share.

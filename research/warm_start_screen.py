@@ -51,10 +51,10 @@ from torch import nn
 from torch.nn import functional as F
 
 from detection.extend import run_record
-from learning.files import atomic_write
+from learning.infra.files import atomic_write
+from learning.infra.processes import torch_threads
 from learning.library import DEFAULT_LIBRARY, load_library
-from learning.models import _layer, build_models
-from learning.processes import torch_threads
+from learning.networks import _layer, build_models
 from learning.train import Trainer, WarmStart, steps_to_reach
 from sim.actions import N_ACTIONS
 from sim.plugins import load_plugins

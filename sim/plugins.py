@@ -9,8 +9,8 @@ Both are loaded the same way (this module sits in `sim`, below every layer that 
 
 A plugin file (a path ending in .py) is imported as a module named after its resolved path
 (`module_name`), so that two files of the same name in different folders are two modules, each
-of whose classes can be found by name. Its source is kept (`plugin_sources`): a Ray task
-carries the sources of the driver's plugin files (`learning.cluster.ray_tasks`), and the worker
+of whose classes can be found by name. Its source is kept (`plugin_sources`): a Ray task carries
+the sources of the driver's plugin files (`learning.infra.cluster.ray_tasks`), and the worker
 that runs it, on whatever machine and in whatever folder, loads each of them from that source
 (`receive_sources`) under the driver's path, which its tracebacks name.
 """

@@ -9,7 +9,7 @@ import sim
 from detection.offline import OfflineConfig, fit_offline
 from learning.config import TrainConfig
 from learning.library import Library, TrainedPair
-from learning.models import ModelConfig, build_models
+from learning.networks import ModelConfig, build_models
 
 # One thread: the tests' numbers must not depend on the machine, and small networks gain nothing.
 torch.set_num_threads(1)

@@ -9,7 +9,7 @@ import torch
 from detection.references import reference_act
 from learning.agent import Agent
 from learning.evaluate import episode_returns, random_prey
-from learning.models import (
+from learning.networks import (
     ModelConfig,
     build_models,
 )

@@ -6,14 +6,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from detection.detectors import (
-    DETECTORS,
-    BayesToMoP,
-    EpisodeSignals,
-    Reference,
-    make_detector,
-)
-from detection.models import OfflineModels, SignalModel
+from detection.detectors import DETECTORS, BayesToMoP, Reference, make_detector
+from detection.signal_models import OfflineModels, SignalModel
+from detection.signals import EpisodeSignals
 
 N = 4
 
@@ -51,7 +46,7 @@ def _signals(models: OfflineModels, tau: int, policy: int, rng) -> EpisodeSignal
                           accuracy=draw(models.accuracy), similarity=draw(models.similarity),
                           library_accuracy=rng.normal(library.mean[tau, policy],
                                                       library.std[tau, policy]),
-                          sighting_log_likelihood=np.zeros(N))
+                          sightings=np.zeros(N))
 
 
 def _play(name: str, models: OfflineModels, schedule: list[int], seed: int = 0) -> list[int]:
@@ -200,7 +195,7 @@ def test_schedule_paper_order_and_seeded_draws():
 
 
 def test_sighting_log_likelihoods_are_tempered_sums_per_world():
-    from detection.sighting_models import MAX_FACTORS, SightingModels
+    from detection.sighting_networks import MAX_FACTORS, SightingModels
 
     rho = SightingModels(N, scale=4.0, seed=0)
     rng = np.random.default_rng(1)
@@ -251,7 +246,7 @@ def test_the_belief_is_a_fresh_copy_that_follows_every_update(models):
     assert detector.belief() == pytest.approx(np.full(N, 0.25), abs=1e-12)
     detector.update(EpisodeSignals(policy=1, reward=10.0, caught=False))
     assert detector.belief() == pytest.approx(
-        np.exp(detector._log_belief) / np.exp(detector._log_belief).sum(), abs=1e-12)
+        np.exp(detector.log_belief) / np.exp(detector.log_belief).sum(), abs=1e-12)
     assert not np.allclose(detector.belief(), 0.25)
 
 

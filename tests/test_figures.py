@@ -8,7 +8,7 @@ from matplotlib.colors import to_rgba
 
 from detection.detectors import DETECTORS
 from detection.report import confidence_interval
-from learning.processes import worker_pool
+from learning.infra.processes import worker_pool
 from viz import figures
 
 NAMES = ("oracle", "deep-bpr-plus", "bayes-lab-a-all", "bpr-plus", "ideal-observer")

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from learning.files import (
+from learning.infra.files import (
     AtomicTarget,
     atomic_path,
     atomic_write,

@@ -20,7 +20,7 @@ from detection.detectors import Detector, StepDetector, register
 from detection.experiment import ExperimentConfig, run_experiment
 from detection.shards import PLAYING_PACKAGES, Shard, ShardStore, digest, tree_fingerprint
 from learning.config import TrainConfig
-from learning.files import folder_lock
+from learning.infra.files import folder_lock
 from learning.train import Trainer
 from sim.plugins import load_plugins
 
@@ -146,7 +146,7 @@ def _one_line(capsys, *words: str) -> str:
     return err[0]
 
 
-_HOLD = ("import sys, time\nfrom learning.files import folder_lock\n"
+_HOLD = ("import sys, time\nfrom learning.infra.files import folder_lock\n"
          "with folder_lock(sys.argv[1]):\n    print('held', flush=True)\n    time.sleep(120)\n")
 
 

@@ -13,11 +13,11 @@ import torch
 from safetensors.torch import load_file, save_file
 
 import bayeslab
-import detection.sighting_models
+import detection.sighting_networks
 import learning.library
-from detection.models import OfflineModels
 from detection.offline import load_offline
-from detection.sighting_models import SightingModels
+from detection.sighting_networks import SightingModels
+from detection.signal_models import OfflineModels
 from learning.config import TrainConfig
 from learning.library import (
     DEFAULT_LIBRARY,
@@ -28,7 +28,7 @@ from learning.library import (
     network_shapes,
     save_library,
 )
-from learning.models import ModelConfig, build_models
+from learning.networks import ModelConfig, build_models
 from sim.config import DEFAULT_CONFIG
 
 TINY_MODEL = ModelConfig(policy_hidden=16, embed_dim=8, encoder_hidden=8, latent_dim=4,
@@ -254,7 +254,7 @@ def test_offline_models_of_a_wrong_shape_are_refused_before_any_is_built(shipped
                                                                          edit):
     change, match = OFFLINE_EDITS[edit]
     library = _with_offline(shipped, change)
-    monkeypatch.setattr(detection.sighting_models, "_network",
+    monkeypatch.setattr(detection.sighting_networks, "_network",
                         lambda *a: pytest.fail("a network was built"))
     _offline_refused(library, match)
 

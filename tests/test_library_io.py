@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from learning.library import FORMAT_VERSION, Library, TrainedPair, load_library, save_library
-from learning.models import (
+from learning.networks import (
     build_models,
 )
 from sim.config import DEFAULT_CONFIG

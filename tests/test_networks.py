@@ -11,7 +11,7 @@ import torch
 
 from learning import agent as agent_module
 from learning.losses import a2c_loss, gae, vae_loss
-from learning.models import (
+from learning.networks import (
     FEATURE_DIM,
     POLICY_FEATURE_DIM,
     ModelConfig,

@@ -7,17 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from detection.detectors import (
-    UNKNOWN,
-    BayesLabSync,
-    BPRPlus,
-    EpisodeSignals,
-    Oracle,
-    make_detector,
-)
+from detection.detectors import UNKNOWN, BayesLabSync, BPRPlus, Oracle, make_detector
 from detection.experiment import ExperimentConfig, run_experiment
 from detection.novelty import cusum_update, novelty_flag, saw_any_log_likelihoods
 from detection.planning import none_of_these
+from detection.signals import EpisodeSignals, MoveEvidence
 from detection.step_metrics import novelty_delays, novelty_summary
 from learning.library import Library
 from sim.plugins import load_plugins
@@ -54,8 +48,7 @@ def test_novelty_delays_and_false_alarms_by_hand():
 
 def _signals(log_types, log_none) -> EpisodeSignals:
     return EpisodeSignals(policy=0, reward=9.5, caught=False,
-                          move_log_likelihood=np.array(log_types, dtype=float),
-                          move_none_log_likelihood=log_none)
+                          moves=MoveEvidence(np.array(log_types, dtype=float), log_none))
 
 
 def test_the_sync_detector_flags_when_every_type_explains_the_moves_worse(untrained_library):
@@ -90,24 +83,24 @@ def test_an_episode_without_a_seen_move_is_evidence_of_none_of_these(untrained_l
     detector = make_detector("bayes-lab-sync", models)
     h = detector.novelty_nats
     unseen = EpisodeSignals(policy=1, reward=10.0, caught=False,
-                            move_log_likelihood=np.zeros(4), move_none_log_likelihood=0.0,
-                            moves_seen=0)
+                            moves=MoveEvidence(np.zeros(4), 0.0, seen=0))
     detector.update(unseen)
     # Each type's statistic gains log(0.275 / 0.05) = 1.70 nats: below h = 3 once, above twice.
-    assert np.allclose(detector._cusum, np.log(0.275 / 0.05))
+    assert np.allclose(detector.cusum, np.log(0.275 / 0.05))
     assert not detector.novel()
     detector.update(unseen)
     assert detector.novel() and 2 * np.log(0.275 / 0.05) > h
-    seen = _replace(unseen, moves_seen=12)  # no move evidence, but some were seen
+    # no move evidence, but some were seen
+    seen = _replace(unseen, moves=_replace(unseen.moves, seen=12))
     detector.update(seen)
-    assert np.allclose(detector._cusum, 2 * np.log(0.275 / 0.05) + np.log(0.725 / 0.95))
+    assert np.allclose(detector.cusum, 2 * np.log(0.275 / 0.05) + np.log(0.725 / 0.95))
     # A library without the rates, or a step form, reads the moves alone.
     old = make_detector("bayes-lab-sync", _replace(models, unseen_probability=None))
     old.update(unseen)
-    assert not old._cusum.any()
+    assert not old.cusum.any()
     step = make_detector("bayes-lab-sync-step", models)
     step.update(unseen)
-    assert not step._cusum.any() and step.novelty_nats == 10.0
+    assert not step.cusum.any() and step.novelty_nats == 10.0
 
 
 def _models(lib):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from detection import planning
-from detection.detectors import EpisodeSignals, make_detector
+from detection.detectors import make_detector
 from detection.experiment import _move_signals
 from detection.ideal import move_probabilities
 from detection.offline import load_offline
@@ -19,6 +19,7 @@ from detection.planning import (
     seen_moves,
 )
 from detection.rollouts import PlayedEpisodes, planning_similarity, play_episodes
+from detection.signals import EpisodeSignals, MoveEvidence
 from sim.actions import STANDBY
 from sim.config import DEFAULT_CONFIG
 from sim.opponents import OPPONENT_NAMES
@@ -181,7 +182,7 @@ def _sync_belief(lib, models, episodes: PlayedEpisodes) -> bytes:
     detector = make_detector("bayes-lab-sync", models)
     for w in range(n):
         detector.update(EpisodeSignals(policy=0, reward=10.0, caught=False,
-                                       move_log_likelihood=moves[w]))
+                                       moves=MoveEvidence(moves[w], float("nan"))))
     return detector.belief().tobytes()
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -10,16 +11,9 @@ import pytest
 import torch
 
 import bayeslab
-from detection.detectors import (
-    DETECTORS,
-    SIGNALS,
-    WORLD_CODE_SIGNALS,
-    Detector,
-    EpisodeSignals,
-    Oracle,
-    register,
-)
+from detection.detectors import DETECTORS, WORLD_CODE_SIGNALS, Detector, Oracle, register
 from detection.experiment import ExperimentConfig, run_experiment
+from detection.signals import SIGNALS, EpisodeSignals, MoveEvidence
 from sim.plugins import load_plugins
 
 EXAMPLE = str(Path(__file__).parents[1] / "examples" / "custom_detector.py")
@@ -76,11 +70,6 @@ def test_a_policy_outside_the_library_is_refused_naming_the_detector(untrained_l
                                              detectors=("stray",)), progress=False)
 
 
-FIELDS = {"accuracy": "accuracy", "library_accuracy": "library_accuracy",
-          "similarity": "similarity", "sightings": "sighting_log_likelihood",
-          "moves": "move_log_likelihood", "ideal": "ideal_log_likelihood"}
-
-
 def test_a_detector_receives_exactly_the_signals_it_needs(untrained_library):
     """One recording detector per signal, and one that needs none: a signal not in `needs`
     arrives as NaN or None, one in it as a value."""
@@ -93,21 +82,23 @@ def test_a_detector_receives_exactly_the_signals_it_needs(untrained_library):
                                                   "update": update}))
 
     names = {signal: recorder(f"needs-{signal}", frozenset({signal})).name
-             for signal in FIELDS if signal not in WORLD_CODE_SIGNALS}
+             for signal in SIGNALS if signal not in WORLD_CODE_SIGNALS}
     recorder("needs-nothing", frozenset())
     lib, _ = untrained_library
     run_experiment(lib, ExperimentConfig(runs=1, intervals=(2,), episodes=2,
                                          detectors=(*names.values(), "needs-nothing")),
                    progress=False)
-    assert set(FIELDS) == set(SIGNALS)
+    assert set(SIGNALS) <= {f.name for f in dataclasses.fields(EpisodeSignals)}
     for name, episodes in seen.items():
         for signals in episodes:
-            for signal, field in FIELDS.items():
-                value = getattr(signals, field)
+            for signal in SIGNALS:
+                value = getattr(signals, signal)  # each signal is the field of its name
+                if isinstance(value, MoveEvidence):
+                    value = [*value.log_likelihood, value.none_log_likelihood, value.seen]
                 if name == names.get(signal):
-                    assert value is not None and np.all(np.isfinite(value)), (name, field)
+                    assert value is not None and np.all(np.isfinite(value)), (name, signal)
                 else:
-                    assert value is None or np.isnan(value), (name, field)
+                    assert value is None or np.isnan(value), (name, signal)
 
 
 def test_only_the_ideal_references_may_need_the_world_code(untrained_library):

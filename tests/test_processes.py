@@ -12,7 +12,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PARENT = """
 import sys, time
 sys.path.insert(0, {root!r})
-from learning.processes import worker_pool
+from learning.infra.processes import worker_pool
 with worker_pool(1) as pool:
     print(pool.submit(__import__("os").getpid).result(), flush=True)
     pool.submit(time.sleep, 120)

@@ -17,7 +17,7 @@ import torch
 
 import bayeslab
 from detection.experiment import ExperimentConfig, run_experiment
-from learning import cluster
+from learning.infra import cluster
 from learning.library import load_library
 from learning.train import train_library
 

@@ -17,7 +17,7 @@ from types import ModuleType
 
 import pytest
 
-from learning import cluster
+from learning.infra import cluster
 from sim import plugins
 from sim.plugins import load_plugins, plugin_files, plugin_sources
 

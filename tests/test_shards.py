@@ -29,7 +29,7 @@ from detection.shards import (
     plan,
 )
 from learning.library import load_library
-from learning.models import MIN_ROWS, pad_rows
+from learning.networks import MIN_ROWS, pad_rows
 from sim.vector import VectorPredatorPrey
 
 ROOT = Path(__file__).resolve().parents[1]

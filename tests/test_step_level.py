@@ -7,20 +7,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from detection.detectors import (
-    DETECTORS,
-    STEP_FLOOR,
-    BayesOKR,
-    EpisodeSignals,
-    StepDetector,
-    StepSignals,
-    make_detector,
-)
+from detection.detectors import DETECTORS, STEP_FLOOR, BayesOKR, StepDetector, make_detector
 from detection.experiment import MEASURES, ExperimentConfig, play_runs, run_experiment
-from detection.move_models import MoveModels
+from detection.kernels import KERNELS, DetectorBatch
+from detection.move_networks import MoveModels
 from detection.planning import MoveNoise
 from detection.report import table1
 from detection.schedule import step_schedule
+from detection.signals import EpisodeSignals, MoveEvidence, StepSignals
 from detection.step_metrics import (
     detection_after_switch,
     step_summary,
@@ -68,8 +62,9 @@ def _with_noise(offline):
 def _step(t: int, favoured: int, nats: float = 2.0) -> StepSignals:
     evidence = np.zeros(4)
     evidence[favoured] = nats
-    return StepSignals(t, 0, 0.1, move_log_likelihood=evidence, ideal_log_likelihood=evidence,
-                       sighting_log_probs=np.log(np.full((1, 4), 0.1) + 0.6 * np.eye(4)[favoured]))
+    moves = MoveEvidence(evidence, float("nan"))
+    return StepSignals(t, 0, 0.1, moves=moves, ideal=moves,
+                       sightings=np.log(np.full((1, 4), 0.1) + 0.6 * np.eye(4)[favoured]))
 
 
 @pytest.mark.parametrize("name", ["ideal-observer-step", "bayes-lab-sync-step"])
@@ -105,9 +100,9 @@ def test_step_level_beliefs_never_nan(models):  # noqa: F811
                 values = rng.choice(extremes, size=4)
                 values[rng.integers(4)] = 0.0  # never all -inf
                 sightings = rng.choice([-1e308, -50.0, -0.1], size=(int(rng.integers(3)), 4))
-                detector.update_step(StepSignals(t, policy, -1.0, move_log_likelihood=values,
-                                                 ideal_log_likelihood=values,
-                                                 sighting_log_probs=sightings))
+                moves = MoveEvidence(values, float(rng.choice(extremes)))
+                detector.update_step(StepSignals(t, policy, -1.0, moves=moves, ideal=moves,
+                                                 sightings=sightings))
                 belief = detector.belief()
                 assert np.isfinite(belief).all() and belief.sum() == pytest.approx(1.0)
             detector.update(EpisodeSignals(policy=policy, reward=-30.0, caught=True))
@@ -115,34 +110,33 @@ def test_step_level_beliefs_never_nan(models):  # noqa: F811
 
 
 def test_detectors_of_a_class_stepped_together_get_the_bits_each_gets_alone(models):  # noqa: F811
-    """`choose_steps` / `update_steps` / `beliefs` of a group: every detector's choices and
-    beliefs are the bits of the same detector stepped alone."""
+    """The batch kernel of every step-level class (`DetectorBatch`): every detector's choices,
+    beliefs and flags are the bits of its plain methods, the same detector stepped alone."""
     rng = np.random.default_rng(5)
+    assert all(DETECTORS[name] in KERNELS for name in STEP_LEVEL)
     for name in STEP_LEVEL:
-        together = [make_detector(name, _with_noise(models)) for _ in range(6)]
+        together = DetectorBatch([make_detector(name, _with_noise(models)) for _ in range(6)])
         alone = [make_detector(name, _with_noise(models)) for _ in range(6)]
-        cls = type(together[0])
-        for d in together + alone:
+        for d in together.detectors + alone:
             d.choose()
         for t in range(60):
             signals = []
-            for _ in together:
+            for _ in alone:
                 values = rng.normal(0.0, 3.0, 4) * (rng.random() < 0.7)  # some steps see nothing
                 sightings = rng.normal(-1.0, 1.0, (int(rng.integers(3)), 4))
                 if rng.random() < 0.1:  # a product that underflows, or overflows to -inf
                     sightings[:, rng.integers(4)] = rng.choice([-1e308, -np.inf, -800.0])
-                signals.append(StepSignals(t, 0, 0.1, move_log_likelihood=values,
-                                           ideal_log_likelihood=values,
-                                           sighting_log_probs=sightings,
-                                           move_none_log_likelihood=float(values.mean()),
-                                           ideal_none_log_likelihood=float(values.mean())))
-            assert cls.choose_steps(together) == [d.choose_step() for d in alone]
-            cls.update_steps(together, signals)
+                moves = MoveEvidence(values, float(values.mean()))
+                signals.append(StepSignals(t, 0, 0.1, moves=moves, ideal=moves,
+                                           sightings=sightings))
+            choices = together.choices(per_step=True).tolist()
+            assert choices == [d.choose_step() for d in alone]
+            together.update_step(signals)
             for d, step in zip(alone, signals, strict=True):
                 d.update_step(step)
             alone_beliefs = np.array([d.belief() for d in alone])
-            assert cls.beliefs(together).tobytes() == alone_beliefs.tobytes()
-            assert [d.novel() for d in together] == [d.novel() for d in alone]
+            assert together.beliefs().tobytes() == alone_beliefs.tobytes()
+            assert together.novel().tolist() == [d.novel() for d in alone]
 
 
 def test_bayes_okr_by_hand(models):  # noqa: F811
@@ -156,7 +150,7 @@ def test_bayes_okr_by_hand(models):  # noqa: F811
     xi = q / q.sum()  # the uniform prior cancels; eps 1e-7 is below the tolerance
     zeta = 0.1 * np.full(4, 0.25) + 0.9 * xi
     assert okr.belief() == pytest.approx(zeta, abs=1e-6)
-    okr.update_step(StepSignals(1, 0, 0.1, sighting_log_probs=np.zeros((0, 4))))
+    okr.update_step(StepSignals(1, 0, 0.1, sightings=np.zeros((0, 4))))
     assert okr.belief() == pytest.approx(0.01 * np.full(4, 0.25) + 0.99 * zeta, abs=1e-6)
     # No catch: the episode's reward multiplies xi by the win probabilities of the policy.
     policy = okr.choose_step()

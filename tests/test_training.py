@@ -13,7 +13,7 @@ import bayeslab
 from learning.config import TrainConfig
 from learning.evaluate import episode_returns, evaluation_seeds, random_prey
 from learning.library import load_library
-from learning.models import (
+from learning.networks import (
     build_models,
 )
 from learning.train import Trainer, derive_seed, train, train_library, world_seeds

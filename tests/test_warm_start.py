@@ -10,7 +10,7 @@ from torch.nn import functional as F
 
 from learning.config import TrainConfig
 from learning.library import TrainedPair
-from learning.models import ModelConfig, build_models
+from learning.networks import ModelConfig, build_models
 from learning.train import WARM_STARTS, Trainer, WarmStart, derive_seed
 from sim.opponents import seed_key
 

@@ -10,7 +10,7 @@ import torch
 from learning.agent import Agent
 from learning.config import TrainConfig
 from learning.library import TrainedPair
-from learning.models import ModelConfig, build_models
+from learning.networks import ModelConfig, build_models
 from learning.train import Trainer
 from sim.config import DEFAULT_CONFIG
 from sim.vector import VectorPredatorPrey

@@ -22,7 +22,7 @@ from matplotlib.patches import Patch
 
 from detection.detectors import DETECTORS
 from detection.report import block_order, confidence_interval
-from learning.files import atomic_path
+from learning.infra.files import atomic_path
 
 PAPER_FIGURE4 = {"vertical": 0.80, "horizontal": 0.80, "clockwise": 0.44,
                  "counterclockwise": 0.52}

@@ -111,7 +111,7 @@ def record(opponent: str, episodes: int, seed: int, out: str | Path | None = Non
         FileNotFoundError: the library folder does not exist.
     """
     # Imported here so that `bayeslab --help` does not pay for rerun's import.
-    from learning.provenance import provenance
+    from learning.infra.provenance import provenance
     from viz.recording import EpisodeBuffer, Recorder, run_episode
 
     if episodes < 1:

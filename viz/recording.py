@@ -46,7 +46,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 
-from learning.files import AtomicTarget
+from learning.infra.files import AtomicTarget
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.physics import N_AGENTS, N_BODIES, N_OBSTACLES, N_PREDATORS, radii
 
@@ -455,7 +455,7 @@ class Recorder:
                 self._send_pending(p, track)
 
     def send_provenance(self, provenance: dict[str, Any]) -> None:
-        """Store where the recording came from (`learning.provenance.provenance`) as the
+        """Store where the recording came from (`learning.infra.provenance.provenance`) as the
         recording's property `provenance` (one JSON string; `viz.replay.summarize` reads it)."""
         self._stream.send_property("provenance", rr.AnyValues(
             provenance=json.dumps(provenance, sort_keys=True)))

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from detection.detectors import Detector, EpisodeSignals, register
+from detection.detectors import Detector, register
+from detection.signals import EpisodeSignals
 
 
 @register

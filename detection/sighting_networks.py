@@ -15,7 +15,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from learning.models import pad_rows, run_layers
+from learning.networks import pad_rows, run_layers
 from sim.actions import N_ACTIONS
 
 MAX_FACTORS = 10.0

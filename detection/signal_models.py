@@ -8,7 +8,7 @@ from typing import Literal, get_args
 import numpy as np
 
 from detection.gaussian import log_pdf
-from detection.move_models import MoveModels
+from detection.move_networks import MoveModels
 from detection.planning import MoveNoise
 
 RewardLikelihood = Literal["split", "gaussian"]
@@ -81,7 +81,7 @@ class OfflineModels:
     """How far a seen predator move lands from the synced planning world's prediction
     (`detection.planning`); None in a library fitted before it existed."""
     move_models: MoveModels | None = None
-    """P_tau(a | o) of a seen predator's move (`detection.move_models`), scored in the synced
+    """P_tau(a | o) of a seen predator's move (`detection.move_networks`), scored in the synced
     planning world; None in a library fitted before they existed."""
     unseen_probability: np.ndarray | None = None
     """(n_tau, n_pi) P(the prey sees no predator move in an episode | tau, pi) by the rule of

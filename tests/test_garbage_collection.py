@@ -6,7 +6,7 @@ import pytest
 
 import sim.physics
 from sim.config import DEFAULT_CONFIG
-from sim.garbage import collect_when_told
+from sim.garbage_collection import collect_when_told
 from sim.physics import PhysicsWorld
 
 

@@ -5,8 +5,8 @@ from dataclasses import replace
 
 import numpy as np
 
-from detection.models import OfflineModels
-from detection.move_models import MoveModels, fit_move_models, offsets
+from detection.move_networks import MoveModels, fit_move_models, offsets
+from detection.signal_models import OfflineModels
 from sim.actions import DOWN, LEFT, RIGHT, UP
 from sim.scenario import OBS_DIM, PREDATORS, PREY_POSITION
 from tests.test_detectors import models  # noqa: F401  (the fixture)

@@ -19,7 +19,7 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
-from learning.processes import torch_threads
+from learning.infra.processes import torch_threads
 from sim.actions import N_ACTIONS
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.physics import N_OBSTACLES, N_PREDATORS

@@ -5,7 +5,7 @@ One small network per predator policy tau maps the offset from a predator the pr
 prey (from the prey's own observation o_t) to the probabilities of its five moves. Fitted by
 `bayeslab offline` on the offline episodes against tau, on the predators the prey saw in o_t
 and o_{t+1}, with their true moves as labels (known offline, as `fit_move_noise` knows them);
-online they read nothing but o_t. Unlike Deep BPR+'s rho_tau (`detection.sighting_models`),
+online they read nothing but o_t. Unlike Deep BPR+'s rho_tau (`detection.sighting_networks`),
 whose labels are moves read off displacements (a move blocked by a body reads as another),
 these learn the move the predator chose, which is what the planning world's f_k(a) scores.
 """
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from detection.sighting_models import SightingModels
+from detection.sighting_networks import SightingModels
 from sim.actions import N_ACTIONS
 from sim.scenario import PREY_POSITION, predator_positions
 
@@ -64,7 +64,7 @@ class MoveModels(SightingModels):
         observations (as `detection.ideal.move_probabilities` gives the scripted ones); only
         of the predators `where` (..., 3) says if given (the others' read 1/5: a move nobody
         scores), each with the bits it has among all (a row's bits do not depend on its
-        batch, `learning.models.MIN_ROWS`)."""
+        batch, `learning.networks.MIN_ROWS`)."""
         x = offsets(obs)
         out = np.full((len(self.networks), *x.shape[:-1], N_ACTIONS), 1.0 / N_ACTIONS)
         asked = (np.ones(x.shape[:-1], dtype=bool) if where is None

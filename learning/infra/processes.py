@@ -14,7 +14,7 @@ from multiprocessing import get_context
 import torch
 from tqdm import tqdm
 
-from learning.files import signals_held
+from learning.infra.files import signals_held
 
 
 @contextmanager

@@ -1,0 +1,216 @@
+"""How the runner asks many detectors at once.
+
+The runner plays every (detector, run) world side by side and asks the detectors of one class
+and one `models` together (`DetectorBatch`). A built-in class has a batch kernel (`KERNELS`)
+that does the work of all its instances on rows, each row with the bits of that instance's
+plain method; any other class, a subclass of a built-in one included, is asked one by one
+(`Kernel`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from detection.belief import belief_probs_rows, summed_log_likelihoods, update_log_beliefs
+from detection.detectors import (
+    BELIEF_FLOOR,
+    BayesLab,
+    BayesLabA,
+    BayesLabAAll,
+    BayesLabSync,
+    BayesLabSyncStep,
+    BayesOKR,
+    BPRPlus,
+    DeepBPRPlus,
+    Detector,
+    IdealObserver,
+    IdealObserverStep,
+    StepDetector,
+)
+from detection.novelty import novelty_flag
+from detection.selection import bpr_pi_choices
+from detection.signals import EpisodeSignals, StepSignals
+from detection.step_beliefs import cached_bpr_ei, okr_step, step_log_beliefs
+
+
+class Kernel:
+    """The plain methods of every detector of a group, one by one."""
+
+    def choose(self, detectors: Sequence[Detector]) -> list[int]:
+        return [d.choose() for d in detectors]
+
+    def update(self, detectors: Sequence[Detector], signals: Sequence[EpisodeSignals]) -> None:
+        for detector, episode in zip(detectors, signals, strict=True):
+            detector.update(episode)
+
+    def beliefs(self, detectors: Sequence[Detector]) -> np.ndarray:
+        return np.array([d.belief() for d in detectors])
+
+    def novel(self, detectors: Sequence[Detector]) -> np.ndarray:
+        return np.array([d.novel() for d in detectors], dtype=bool)
+
+    def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
+        return [d.choose_step() for d in detectors]
+
+    def update_step(self, detectors: Sequence[StepDetector],
+                    signals: Sequence[StepSignals]) -> None:
+        for detector, step in zip(detectors, signals, strict=True):
+            detector.update_step(step)
+
+
+class _BPRKernel(Kernel):
+    """The BPR family's episode forms on rows (`bpr_pi_choices`, `update_log_beliefs`,
+    `belief_probs_rows`)."""
+
+    def choose(self, detectors: Sequence[Detector]) -> list[int]:
+        models = detectors[0].models
+        p = models.performance
+        return bpr_pi_choices(self.beliefs(detectors), p.mean, p.std, models.u_max).tolist()
+
+    def update(self, detectors: Sequence[Detector], signals: Sequence[EpisodeSignals]) -> None:
+        for detector, episode in zip(detectors, signals, strict=True):
+            detector.before_update(episode)
+        evidence = np.array([summed_log_likelihoods(d.log_likelihoods(episode), d.n_types)
+                             for d, episode in zip(detectors, signals, strict=True)])
+        posterior = update_log_beliefs(np.array([d.log_belief for d in detectors]), evidence,
+                                       BELIEF_FLOOR)
+        for detector, log_belief, episode in zip(detectors, posterior, signals, strict=True):
+            detector.log_belief = log_belief
+            detector.after_update(episode)
+
+    def beliefs(self, detectors: Sequence[Detector]) -> np.ndarray:
+        return belief_probs_rows(np.array([d.log_belief for d in detectors]))
+
+
+class _MoveNoveltyKernel(_BPRKernel):
+    """`_BPRKernel` with the move-based novelty flags on rows."""
+
+    def novel(self, detectors: Sequence[Detector]) -> np.ndarray:
+        return novelty_flag(np.array([d.cusum for d in detectors]), detectors[0].novelty_nats)
+
+
+class _StepBPRKernel(Kernel):
+    """The step forms of the BPR family on rows (`detection.step_beliefs`)."""
+
+    beliefs = _BPRKernel.beliefs
+    novel = _MoveNoveltyKernel.novel
+
+    def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
+        return cached_bpr_ei([d.choice_cache for d in detectors],
+                             np.array([d.log_belief for d in detectors]), detectors[0].models,
+                             from_log=True)
+
+    def update_step(self, detectors: Sequence[StepDetector],
+                    signals: Sequence[StepSignals]) -> None:
+        first = detectors[0]
+        evidence = [getattr(s, first.step_signal) for s in signals]
+        if any(e is None for e in evidence):
+            raise ValueError(f"{first.name} needs the step's {first.step_signal!r} signal")
+        log_beliefs, cusums = step_log_beliefs(
+            np.array([d.log_belief for d in detectors]), np.array([d.cusum for d in detectors]),
+            np.array([e.log_likelihood for e in evidence], dtype=np.float64),
+            np.array([e.none_log_likelihood for e in evidence], dtype=np.float64),
+            first.step_floor, first.novelty_nats)
+        for d, log_belief, cusum in zip(detectors, log_beliefs, cusums, strict=True):
+            d.log_belief, d.cusum = log_belief, cusum
+
+
+class _OKRKernel(Kernel):
+    """Bayes-OKR's steps on rows (`detection.step_beliefs.okr_step`)."""
+
+    def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
+        return cached_bpr_ei([d.choice_cache for d in detectors],
+                             np.array([d.zeta for d in detectors]), detectors[0].models)
+
+    def update_step(self, detectors: Sequence[StepDetector],
+                    signals: Sequence[StepSignals]) -> None:
+        if any(s.sightings is None for s in signals):
+            raise ValueError("bayes-okr needs the sightings' log-probabilities")
+        for d, s in zip(detectors, signals, strict=True):
+            d.moves.extend(s.sightings)
+            d.t += 1
+        xi, zeta = okr_step([d.moves for d in detectors], [len(s.sightings) > 0 for s in signals],
+                            np.array([d.xi for d in detectors]),
+                            np.array([d.beta for d in detectors]), [d.t for d in detectors],
+                            BayesOKR)
+        for d, x, z in zip(detectors, xi, zeta, strict=True):
+            d.xi, d.zeta = x, z
+
+
+_PLAIN = Kernel()
+KERNELS: dict[type[Detector], Kernel] = {
+    **dict.fromkeys((BayesLab, BayesLabA, BayesLabAAll, BPRPlus, DeepBPRPlus), _BPRKernel()),
+    **dict.fromkeys((BayesLabSync, IdealObserver), _MoveNoveltyKernel()),
+    **dict.fromkeys((BayesLabSyncStep, IdealObserverStep), _StepBPRKernel()),
+    BayesOKR: _OKRKernel(),
+}
+"""The batch kernel of each built-in class, by its exact type: a subclass, which may override
+any method, is asked one by one."""
+
+
+def checked_policy(detector: Detector, policy: object) -> int:
+    """`policy` as chosen by `detector`, or a one-line ValueError naming it when it is not one
+    of the library's policies 0..n_types-1 (it would play another run's episode)."""
+    if isinstance(policy, bool) or not isinstance(policy, int | np.integer) \
+            or not 0 <= policy < detector.n_types:
+        raise ValueError(f"detector {detector.name!r} chose policy {policy!r}; a policy is an "
+                         f"index 0..{detector.n_types - 1}")
+    return int(policy)
+
+
+class DetectorBatch:
+    """N detectors asked together: grouped by class and offline models, in order of first
+    appearance, each group through its kernel (`KERNELS`); every answer comes back in the
+    detectors' order."""
+
+    def __init__(self, detectors: Sequence[Detector]) -> None:
+        self.detectors = list(detectors)
+        by_key: dict[tuple[type, int], list[int]] = {}
+        for w, d in enumerate(self.detectors):
+            by_key.setdefault((type(d), id(d.models)), []).append(w)
+        self._groups = [(KERNELS.get(cls, _PLAIN), rows) for (cls, _), rows in by_key.items()]
+
+    def __len__(self) -> int:
+        return len(self.detectors)
+
+    def _members(self, rows: list[int]) -> list:
+        return [self.detectors[w] for w in rows]
+
+    def choices(self, *, per_step: bool = False) -> np.ndarray:
+        """(N,) every detector's `choose` (`choose_step` with `per_step`), each checked
+        (`checked_policy`)."""
+        out = np.empty(len(self), dtype=np.int64)
+        for kernel, rows in self._groups:
+            group = self._members(rows)
+            chosen = kernel.choose_step(group) if per_step else kernel.choose(group)
+            out[rows] = [checked_policy(d, c) for d, c in zip(group, chosen, strict=True)]
+        return out
+
+    def update(self, signals: Sequence[EpisodeSignals]) -> None:
+        """Every detector's `update` with its episode's signals."""
+        for kernel, rows in self._groups:
+            kernel.update(self._members(rows), [signals[w] for w in rows])
+
+    def update_step(self, signals: Sequence[StepSignals]) -> None:
+        """Every (step-level) detector's `update_step` with its step's signals."""
+        for kernel, rows in self._groups:
+            kernel.update_step(self._members(rows), [signals[w] for w in rows])
+
+    def beliefs(self) -> np.ndarray:
+        """(N, n_tau) every detector's `belief`."""
+        return self._answers("beliefs")
+
+    def novel(self) -> np.ndarray:
+        """(N,) every detector's `novel` flag."""
+        return self._answers("novel")
+
+    def _answers(self, question: str) -> np.ndarray:
+        answers = [(rows, getattr(kernel, question)(self._members(rows)))
+                   for kernel, rows in self._groups]
+        first = answers[0][1]
+        out = np.empty((len(self), *first.shape[1:]), dtype=first.dtype)
+        for rows, values in answers:
+            out[rows] = values
+        return out
