@@ -18,7 +18,6 @@ at each step (an episode-level detector's, through the episode) against the true
 from __future__ import annotations
 
 import gc
-import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, as_completed
 from contextlib import nullcontext
@@ -35,26 +34,25 @@ from detection.detectors import (
     StepDetector,
     make_detector,
 )
-from detection.ideal import move_probabilities
+from detection.episode_signals import detector_signals, per_detector, world_signals
 from detection.kernels import DetectorBatch
-from detection.offline import load_offline
-from detection.planning import candidate_moves, scored_moves, seen_moves
+from detection.offline import OfflineContext
 from detection.results import ExperimentResults
 from detection.rollouts import (
     PlayedEpisodes,
-    planning_similarity,
-    play_episodes,
-    reconstruction_accuracy,
-    reconstructions,
-    sightings,
 )
 from detection.schedule import default_order, order_indices, schedule, step_schedule
 from detection.shards import Shard, ShardStore, auto_shard_runs, plan
-from detection.sighting_networks import SightingModels
-from detection.signal_models import OfflineModels, RewardLikelihood, check_reward_likelihood
-from detection.signals import SIGNALS, EpisodeSignals, MoveEvidence
+from detection.signal_models import RewardLikelihood, check_reward_likelihood
+from detection.signals import SIGNALS
 from detection.step_metrics import novelty_summary, run_step_measures, step_summary
-from detection.step_play import first_choices, play_shared_episode
+from detection.step_play import (
+    Followers,
+    SharedWorlds,
+    StepEpisode,
+    first_choices,
+    play_shared_episode,
+)
 from learning.agent import Agent
 from learning.infra.cluster import ray_tasks
 from learning.infra.processes import torch_threads, worker_pool
@@ -176,6 +174,18 @@ class EpisodeRecord:
     step_novel: np.ndarray | None = None
     """(N, T) the flag after every step (step-level worlds)."""
 
+    @classmethod
+    def of(cls, interval: int, episode: int, detectors: list[str], runs: np.ndarray,
+           true_types: np.ndarray, outcome: EpisodeOutcome) -> EpisodeRecord:
+        """The record of an `EpisodeOutcome` (its `played` kept for the observers)."""
+        step = outcome.step
+        return cls(interval, episode, detectors, runs, true_types, outcome.policies[:, -1],
+                   outcome.beliefs, outcome.played, outcome.signals,
+                   step_beliefs=None if step is None else step.beliefs,
+                   step_policies=None if step is None else step.policies,
+                   synced=None if step is None else step.synced, novel=outcome.flagged,
+                   step_novel=None if step is None else step.novel)
+
 
 Observer = Callable[[EpisodeRecord], None]
 
@@ -234,136 +244,212 @@ def play_runs(
     order (`merge_runs`) give the arrays of all the runs played at once, bit for bit.
     """
     check_opponents(library, config)
-    models, rho = load_offline(library)
-    names = library.names
-    n_types, episodes = len(names), config.episodes_at(interval)
-    steps = library.world.episode_steps
-    played_names = [*names, *config.novel]  # the types, then the opponents they do not hold
-    types = _true_types(config, interval, played_names, steps, runs)  # (runs, episodes, steps)
-    # The accounting's types: a novel opponent's segments are UNKNOWN.
-    truth = np.where(types < n_types, types, UNKNOWN)
-    layout_seeds = np.stack([
-        _seed_tree(config.seed, _WORLDS, interval, r).generate_state(episodes, np.uint32)
-        for r in runs]).astype(np.int64)
-
-    worlds = [(d, r) for d in config.detectors for r in range(len(runs))]
-    detector_of = [d for d, _ in worlds]
-    run_of = np.array([r for _, r in worlds])  # index into `runs`
-    detectors: list[Detector] = [make_detector(d, models,
-                                               reward_likelihood=config.reward_likelihood)
-                                 for d in detector_of]
-    stepwise = np.array([isinstance(d, StepDetector) for d in detectors], dtype=bool)
-    ep = np.flatnonzero(~stepwise)  # played by episodes, shared between detectors
-    st = np.flatnonzero(stepwise)  # played step by step, forking the shared worlds to switch
-    ep_detectors = DetectorBatch([detectors[w] for w in ep])
-    st_detectors = DetectorBatch([detectors[w] for w in st])
-    ep_detector_of = [detector_of[w] for w in ep]
-    ep_run_of = run_of[ep]
-    needs = np.array([sorted(DETECTORS[d].needs) for d in ep_detector_of], dtype=object)
-    wants = {s: np.array([s in n for n in needs], dtype=bool) for s in SIGNALS}
-    agents = [library[name].agent() for name in names]
-    n = len(worlds)
-    rewards = np.zeros((n, episodes))
-    detected = np.zeros((n, episodes), dtype=bool)
-    right_policy = np.zeros((n, episodes))
-    detected_steps = np.zeros((n, episodes, steps), dtype=np.int8)  # belief argmax at each step
-    flagged = np.zeros((n, episodes), dtype=bool)  # "none of these" after the episode
-    flagged_steps = np.zeros((n, episodes, steps), dtype=bool)  # ... at each step
-
+    offline = OfflineContext.of(library)
+    run_plan = _RunPlan.of(library, config, interval, runs)
+    # One world per (detector, run): each detector plays by episodes (the worlds they share)
+    # or step by step, following those worlds and forking them where it switches.
+    table = _DetectorTable.of(config, offline, len(runs))
+    agents = [library[name].agent() for name in library.names]
+    measures = _Measures(len(table.detectors), run_plan.types.shape[1], run_plan.types.shape[2])
     label = (f"interval {interval}" if config.switch_steps is None
              else f"switching every {interval} steps")
     part = len(runs) < config.runs
     if part:
         label += f", runs {runs.start}-{runs.stop - 1}"
-    bar = tqdm(range(episodes), desc=label, disable=not progress, leave=not part)
-    for e in bar:
-        true = truth[run_of, e, -1]  # the type that ends the episode (its only one, by default)
-        ep_true = true[ep]
-        for det, tau in zip(ep_detectors.detectors, ep_true, strict=True):
-            if type(det) in REFERENCES:  # told the truth: the library's references only
-                det.reveal(int(tau))
-        if len(ep):
-            held = ep_detectors.beliefs()  # through the episode
-            detected_steps[ep, e] = held.argmax(axis=1)[:, None]
-            flagged_steps[ep, e] = ep_detectors.novel()[:, None]
-        policies = ep_detectors.choices()
-        first = first_choices(st_detectors) if len(st) else np.zeros(0, np.int64)
-        # An episode is a function of (run, episode, policy) alone: the layout, the schedule
-        # and the predators' noise come from the run's seeds and the agents are
-        # deterministic. So the detectors of a run that choose the same policy share one
-        # played episode, the step-level ones until they switch (`detection.step_play`).
-        keys, key_of = np.unique(np.concatenate([ep_run_of, run_of[st]]) * n_types
-                                 + np.concatenate([policies, first]), return_inverse=True)
-        ep_key_of, st_key_of = key_of[:len(ep)], key_of[len(ep):]
-        key_run, key_policy = keys // n_types, keys % n_types
-        key_wants = {s: np.zeros(len(keys), dtype=bool) for s in wants}
-        for s, rows in wants.items():
-            np.logical_or.at(key_wants[s], ep_key_of, rows)
-        key_fork = np.flatnonzero(key_wants["similarity"])
-        vec = VectorPredatorPrey(len(keys), config=library.world)
-        key_seeds = layout_seeds[key_run, e].tolist()
-        candidates = None
-        if len(st):
-            shared = play_shared_episode(
-                vec, agents, key_policy, key_seeds, types[key_run, e], st_detectors, st_key_of,
-                first, np.bincount(ep_key_of, minlength=len(keys)) > 0, library, models, rho,
-                fork_worlds=key_fork, planned=np.flatnonzero(key_wants["moves"]
-                                                             | key_wants["ideal"]),
-                names=played_names, keep_synced=bool(observers))
-            played, candidates, episode = shared.played, shared.candidates, shared.step
-        else:
-            played = play_episodes(vec, agents, key_policy, key_seeds,
-                                   [played_names[t] for t in types[key_run, e, 0]],
-                                   fork_worlds=key_fork,
-                                   step_opponents=(None if config.switch_steps is None else
-                                                   [[played_names[t] for t in types[r, e]]
-                                                    for r in key_run]))
-        if len(ep):
-            signals = _signals(played, agents, key_policy, key_wants, key_fork, models, rho,
-                               library, candidates)
-            signals = _per_world(signals, ep_key_of, key_fork, wants)
-            ep_detectors.update(episode_signals(signals, policies))
-            beliefs = ep_detectors.beliefs()
-            rewards[ep, e] = signals["reward"]
-            flagged[ep, e] = ep_detectors.novel()
-            detected[ep, e] = np.where(ep_true == UNKNOWN, flagged[ep, e],
-                                       beliefs.argmax(axis=1) == ep_true)
-            right_policy[ep, e] = (policies[:, None] == types[ep_run_of, e]).mean(axis=1)
+    for e in tqdm(range(run_plan.types.shape[1]), desc=label, disable=not progress,
+                  leave=not part):
+        outcomes = _play_episode(e, run_plan, table, agents, offline, recorded=bool(observers))
+        for rows, outcome in outcomes:
+            true = run_plan.truth[table.run_of[rows], e, -1]  # the type that ends the episode
+            measures.add(e, rows, outcome, true, run_plan.types[table.run_of[rows], e])
             if observers:
-                record = EpisodeRecord(interval, e, ep_detector_of, runs.start + ep_run_of,
-                                       ep_true, policies,
-                                       beliefs, played.select(ep_key_of, wants["similarity"]),
-                                       signals, novel=flagged[ep, e])
+                record = EpisodeRecord.of(interval, e, [table.names[w] for w in rows],
+                                          runs.start + table.run_of[rows], true, outcome)
                 for observer in observers:
                     observer(record)
-        if len(st):
-            rewards[st, e] = episode.rewards
-            beliefs = np.array([detectors[w].belief() for w in st])
-            flagged[st, e] = episode.novel[:, -1]
-            detected[st, e] = np.where(true[st] == UNKNOWN, flagged[st, e],
-                                       beliefs.argmax(axis=1) == true[st])
-            right_policy[st, e] = (episode.policies == types[run_of[st], e]).mean(axis=1)
-            detected_steps[st, e] = episode.detected
-            flagged_steps[st, e] = episode.novel
-            if observers:
-                record = EpisodeRecord(interval, e, [detector_of[w] for w in st],
-                                       runs.start + run_of[st],
-                                       true[st], episode.policies[:, -1], beliefs,
-                                       episode.played,
-                                       {"reward": episode.rewards, "caught": episode.caught},
-                                       step_beliefs=episode.beliefs,
-                                       step_policies=episode.policies, synced=episode.synced,
-                                       novel=flagged[st, e], step_novel=episode.novel)
-                for observer in observers:
-                    observer(record)
-            del shared, episode
-        del vec, played  # this episode's worlds, freed by the next line
+                del record
+        del outcomes  # this episode's worlds, freed by the next line
         gc.collect()
+    return measures.by_detector(len(config.detectors), len(runs))
 
-    worlds_axis = (len(config.detectors), len(runs))  # the worlds were (detector, run) pairs
-    measured = (rewards, detected, right_policy, detected_steps, flagged, flagged_steps)
-    return {m: a.reshape(*worlds_axis, *a.shape[1:])
-            for m, a in zip(MEASURES, measured, strict=True)}
+
+@dataclass(frozen=True)
+class _RunPlan:
+    """The seeded plan of a block of runs: who plays when, and in which layouts."""
+
+    names: list[str]
+    """The library's types, then the opponents it does not hold (`config.novel`)."""
+    types: np.ndarray
+    """(runs, episodes, steps) the predators' policy (an index into `names`)."""
+    truth: np.ndarray
+    """The same for the accounting: a novel opponent's segments are UNKNOWN."""
+    layout_seeds: np.ndarray
+    """(runs, episodes) every episode's layout seed."""
+
+    @classmethod
+    def of(cls, library: Library, config: ExperimentConfig, interval: int,
+           runs: range) -> _RunPlan:
+        names = [*library.names, *config.novel]
+        steps, n_types = library.world.episode_steps, len(library.names)
+        types = _true_types(config, interval, names, steps, runs)
+        seeds = np.stack([
+            _seed_tree(config.seed, _WORLDS, interval, r).generate_state(
+                config.episodes_at(interval), np.uint32) for r in runs]).astype(np.int64)
+        return cls(names, types, np.where(types < n_types, types, UNKNOWN), seeds)
+
+
+@dataclass(frozen=True)
+class _DetectorTable:
+    """The (detector, run) worlds of a block: world w plays detector `names[w]` in run
+    `run_of[w]`, by episodes (`by_episode`) or step by step (`by_step`)."""
+
+    detectors: list[Detector]
+    names: list[str]
+    run_of: np.ndarray
+    by_episode: np.ndarray
+    by_step: np.ndarray
+    episode_level: DetectorBatch
+    step_level: DetectorBatch
+    wants: dict[str, np.ndarray]
+    """{signal: (len(by_episode),) whether the episode-level detector needs it}."""
+
+    @classmethod
+    def of(cls, config: ExperimentConfig, offline: OfflineContext, runs: int) -> _DetectorTable:
+        names = [d for d in config.detectors for _ in range(runs)]
+        detectors = [make_detector(d, offline.models, reward_likelihood=config.reward_likelihood)
+                     for d in names]
+        stepwise = np.array([isinstance(d, StepDetector) for d in detectors], dtype=bool)
+        by_episode, by_step = np.flatnonzero(~stepwise), np.flatnonzero(stepwise)
+        wants = {s: np.array([s in detectors[w].needs for w in by_episode], dtype=bool)
+                 for s in SIGNALS}
+        return cls(detectors, names, np.tile(np.arange(runs), len(config.detectors)),
+                   by_episode, by_step, DetectorBatch([detectors[w] for w in by_episode]),
+                   DetectorBatch([detectors[w] for w in by_step]), wants)
+
+
+def _play_episode(e: int, run_plan: _RunPlan, table: _DetectorTable, agents: Sequence[Agent],
+                  offline: OfflineContext, *,
+                  recorded: bool) -> list[tuple[np.ndarray, EpisodeOutcome]]:
+    """Episode e of every (detector, run) world: the detectors choose, the shared worlds play,
+    the detectors update; what each form of detector got (rows of `table`), with what each
+    detector played if it is `recorded`."""
+    by_episode, by_step = table.by_episode, table.by_step
+    run_of, n_types = table.run_of, len(offline.library.names)
+    for w in by_episode:  # told the truth: the library's references only
+        if type(table.detectors[w]) in REFERENCES:
+            table.detectors[w].reveal(int(run_plan.truth[run_of[w], e, -1]))
+    held = table.episode_level.beliefs(), table.episode_level.novel()  # through the episode
+    policies = table.episode_level.choices()
+    first = first_choices(table.step_level) if len(by_step) else np.zeros(0, np.int64)
+    # An episode is a function of (run, episode, policy) alone: the layout, the schedule
+    # and the predators' noise come from the run's seeds and the agents are deterministic.
+    # So the detectors of a run that choose the same policy share one played episode, the
+    # step-level ones until they switch (`detection.step_play`).
+    keys, world_of = np.unique(np.concatenate([run_of[by_episode], run_of[by_step]]) * n_types
+                               + np.concatenate([policies, first]), return_inverse=True)
+    ep_world, st_world = world_of[:len(by_episode)], world_of[len(by_episode):]
+    world_run, world_policy = keys // n_types, keys % n_types
+    world_wants = {s: np.zeros(len(keys), dtype=bool) for s in table.wants}
+    for s, rows in table.wants.items():
+        np.logical_or.at(world_wants[s], ep_world, rows)
+    worlds = SharedWorlds(world_policy, run_plan.layout_seeds[world_run, e].tolist(),
+                          run_plan.types[world_run, e], run_plan.names,
+                          held=np.bincount(ep_world, minlength=len(keys)) > 0,
+                          fork_worlds=np.flatnonzero(world_wants["similarity"]),
+                          planned=np.flatnonzero(world_wants["moves"] | world_wants["ideal"]))
+    vec = VectorPredatorPrey(len(keys), config=offline.library.world)
+    shared = play_shared_episode(vec, agents, worlds,
+                                 Followers(table.step_level, st_world, first), offline,
+                                 keep_synced=recorded)
+    outcomes = []
+    if len(by_episode):
+        signals = per_detector(world_signals(shared.played, agents, world_policy, world_wants,
+                                             worlds.fork_worlds, offline, shared.candidates),
+                               ep_world, worlds.fork_worlds, table.wants)
+        table.episode_level.update(detector_signals(signals, policies))
+        played = (shared.played.select(ep_world, table.wants["similarity"]) if recorded
+                  else None)
+        outcomes.append((by_episode, EpisodeOutcome.held(
+            policies, held, table.episode_level, played, signals, run_plan.types.shape[2])))
+    if len(by_step):
+        outcomes.append((by_step, EpisodeOutcome.stepped(shared.step, table.step_level)))
+    return outcomes
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """What one episode gave N detectors, the same for both forms. An episode-level detector
+    is lifted into the step form (`held`): its response, belief and flag hold through the
+    episode, and change between episodes only."""
+
+    rewards: np.ndarray
+    """(N,) u."""
+    policies: np.ndarray
+    """(N, T) the response that acted at every step."""
+    detected_steps: np.ndarray
+    """(N, T) the argmax of the belief held at every step."""
+    flagged_steps: np.ndarray
+    """(N, T) the "none of these" flag held at every step."""
+    beliefs: np.ndarray
+    """(N, n_types) the belief after the episode's update."""
+    flagged: np.ndarray
+    """(N,) the flag after the episode's update."""
+    played: PlayedEpisodes | None
+    """Each detector's episode (kept for a recording only)."""
+    signals: dict[str, np.ndarray]
+    step: StepEpisode | None = None
+    """The step-level detectors' steps (None for episode-level ones)."""
+
+    @classmethod
+    def held(cls, policies: np.ndarray, held: tuple[np.ndarray, np.ndarray],
+             detectors: DetectorBatch, played: PlayedEpisodes | None,
+             signals: dict[str, np.ndarray],
+             steps: int) -> EpisodeOutcome:
+        """Episode-level detectors that held `held` (beliefs, flags) through the episode and
+        have just updated."""
+        beliefs, flags = held
+        return cls(signals["reward"], np.repeat(policies[:, None], steps, axis=1),
+                   np.repeat(beliefs.argmax(axis=1)[:, None], steps, axis=1),
+                   np.repeat(flags[:, None], steps, axis=1), detectors.beliefs(),
+                   detectors.novel(), played, signals)
+
+    @classmethod
+    def stepped(cls, episode: StepEpisode, detectors: DetectorBatch) -> EpisodeOutcome:
+        """Step-level detectors, after the episode's end."""
+        return cls(episode.rewards, episode.policies, episode.detected, episode.novel,
+                   np.array([d.belief() for d in detectors.detectors]), episode.novel[:, -1],
+                   episode.played, {"reward": episode.rewards, "caught": episode.caught},
+                   episode)
+
+
+class _Measures:
+    """The `MEASURES` of every world, filled episode by episode."""
+
+    def __init__(self, n: int, episodes: int, steps: int) -> None:
+        self.rewards = np.zeros((n, episodes))
+        self.detected = np.zeros((n, episodes), dtype=bool)
+        self.right_policy = np.zeros((n, episodes))
+        self.detected_steps = np.zeros((n, episodes, steps), dtype=np.int8)
+        self.flagged = np.zeros((n, episodes), dtype=bool)  # "none of these" after the episode
+        self.flagged_steps = np.zeros((n, episodes, steps), dtype=bool)  # ... at each step
+
+    def add(self, e: int, rows: np.ndarray, outcome: EpisodeOutcome, true: np.ndarray,
+            types: np.ndarray) -> None:
+        """Episode e of the worlds `rows`; `true` (N,) the type that ends it (UNKNOWN for a
+        novel opponent: then the flag is the right answer), `types` (N, T) the type at every
+        step."""
+        self.rewards[rows, e] = outcome.rewards
+        self.flagged[rows, e] = outcome.flagged
+        self.detected[rows, e] = np.where(true == UNKNOWN, outcome.flagged,
+                                          outcome.beliefs.argmax(axis=1) == true)
+        self.right_policy[rows, e] = (outcome.policies == types).mean(axis=1)
+        self.detected_steps[rows, e] = outcome.detected_steps
+        self.flagged_steps[rows, e] = outcome.flagged_steps
+
+    def by_detector(self, detectors: int, runs: int) -> dict[str, np.ndarray]:
+        """The measures with their worlds axis split into (detectors, runs)."""
+        return {m: getattr(self, m).reshape(detectors, runs, *getattr(self, m).shape[1:])
+                for m in MEASURES}
 
 
 def merge_runs(parts: Sequence[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
@@ -435,136 +521,6 @@ def _true_types(config: ExperimentConfig, interval: int, names: Sequence[str],
             out.append(step_schedule(config.episodes, steps, config.switch_steps, n_types, rng,
                                      order))
     return np.stack(out)
-
-
-def episode_signals(signals: dict[str, np.ndarray],
-                    policies: np.ndarray) -> list[EpisodeSignals]:
-    """Every world's `EpisodeSignals` from its columns of `_per_world`'s signals."""
-    return [EpisodeSignals(
-        policy=int(policies[w]), reward=float(signals["reward"][w]),
-        caught=bool(signals["caught"][w]), accuracy=float(signals["accuracy"][w]),
-        similarity=float(signals["similarity"][w]),
-        library_accuracy=signals["library_accuracy"][w], sightings=signals["sightings"][w],
-        moves=_evidence(signals, "moves", w), ideal=_evidence(signals, "ideal", w))
-        for w in range(len(policies))]
-
-
-def _evidence(signals: dict[str, np.ndarray], signal: str, w: int) -> MoveEvidence | None:
-    """World w's `MoveEvidence` of "moves" or "ideal", if its detector needs it."""
-    if signals[signal][w] is None:
-        return None
-    seen = signals["moves_seen"][w]
-    return MoveEvidence(signals[signal][w], float(signals[f"{signal}_none"][w]),
-                        None if math.isnan(seen) else int(seen))
-
-
-def _signals(
-    played: PlayedEpisodes,
-    agents: Sequence[Agent],
-    policies: np.ndarray,
-    wants: dict[str, np.ndarray],
-    similarity_rows: np.ndarray,
-    models: OfflineModels,
-    rho: SightingModels,
-    library: Library,
-    candidates: np.ndarray | None = None,
-) -> dict[str, np.ndarray]:
-    """The signals of every world's episode that some detector needs (NaN elsewhere; None for
-    the per-world arrays: sightings, library accuracies and move likelihoods); `candidates`,
-    the synced planning world's predictions of the worlds that want moves scored, if the
-    episode's player has them already (`_move_signals`)."""
-    n = len(policies)
-    signals: dict[str, np.ndarray] = {
-        "reward": played.episodic_rewards, "caught": played.caught,
-        "accuracy": np.full(n, math.nan), "similarity": np.full(n, math.nan),
-        "moves_none": np.full(n, math.nan), "ideal_none": np.full(n, math.nan),
-        "moves_seen": np.full(n, math.nan),
-        **{s: np.empty(n, dtype=object)
-           for s in ("sightings", "library_accuracy", "moves", "ideal")}}
-    own = wants["accuracy"] | wants["similarity"]  # read with x of the policy played
-    recon, library_accuracy = reconstructions(agents, played, np.where(own, policies, -1),
-                                              wants["library_accuracy"])
-    if own.any():
-        accuracy = reconstruction_accuracy(played, recon)
-        signals["accuracy"] = np.where(wants["accuracy"], accuracy, math.nan)
-        if len(similarity_rows):
-            q, predicted = planning_similarity(played, recon)
-            signals["similarity"][similarity_rows] = q
-            signals["planning_prey_positions"] = predicted  # (T, len(similarity_rows), 2)
-    for w in np.flatnonzero(wants["library_accuracy"]).tolist():
-        signals["library_accuracy"][w] = library_accuracy[w]
-    if wants["sightings"].any():
-        world = library.world
-        owner, features, actions = sightings(played, world.predator_speed * world.dt)
-        mine = wants["sightings"][owner]  # only the Deep BPR+ worlds' sightings
-        l_t = rho.log_likelihoods(owner[mine], features[mine], actions[mine], n)
-        for w in np.flatnonzero(wants["sightings"]).tolist():
-            signals["sightings"][w] = l_t[w]
-    for signal, values in _move_signals(played, wants, models, library, candidates).items():
-        for w, v in values.items():
-            signals[signal][w] = v[0] if signal.endswith("_none") else v
-    return signals
-
-
-def _move_signals(
-    played: PlayedEpisodes,
-    wants: dict[str, np.ndarray],
-    models: OfflineModels,
-    library: Library,
-    candidates: np.ndarray | None = None,
-) -> dict[str, dict[int, np.ndarray | float]]:
-    """The move log-likelihoods in the synced planning world, {signal: {world: (n,)}}: under
-    every type's move model ("moves", `OfflineModels.move_models`) and every type's scripted
-    policy ("ideal"), each for the worlds that want it, with their "none of these" ("moves_none",
-    "ideal_none": floats), and how many predator moves the prey saw ("moves_seen": a count for
-    each of those worlds). All score the same planned moves: `candidates` (T, M, 3, 5, 2), of
-    those M worlds in order, or `candidate_moves` of their episodes."""
-    rows = np.flatnonzero(wants["moves"] | wants["ideal"])
-    if not len(rows):
-        return {}
-    world = library.world
-    obs, actions = played.obs[:, rows], played.actions[:, rows]
-    moves = seen_moves(obs, world)  # (T, M, 3) the moves that are scored
-    learned = (models.move_models.move_probabilities(obs[:-1], moves)
-               if wants["moves"][rows].any() else None)
-    exact = (move_probabilities(obs[:-1], library.names, world)
-             if wants["ideal"][rows].any() else None)
-    if candidates is None:
-        candidates = candidate_moves(obs, actions, world)
-    scored = scored_moves(candidates, obs, models.move_noise, world,
-                          learned=learned, exact=exact)
-    seen = moves.sum(axis=(0, 2))
-    return {"moves_seen": {int(w): float(seen[m]) for m, w in enumerate(rows)},
-            **{signal: {int(w): _over_steps(per_step[:, :, m])
-                        for m, w in enumerate(rows) if wants[signal.removesuffix("_none")][w]}
-               for signal, per_step in scored.items()}}
-
-
-def _over_steps(values: np.ndarray) -> np.ndarray:
-    """(n,) sums of (n, T) per-step values, in the same order whatever the batch's width."""
-    return np.ascontiguousarray(values).sum(axis=1)
-
-
-def _per_world(
-    signals: dict[str, np.ndarray], key_of: np.ndarray, key_fork: np.ndarray,
-    wants: dict[str, np.ndarray],
-) -> dict[str, np.ndarray]:
-    """The signals of the played (run, policy) episodes, given to every world that played one;
-    a signal a world's detector does not need is NaN (None for sightings) there."""
-    out = {"reward": signals["reward"][key_of], "caught": signals["caught"][key_of],
-           "accuracy": np.where(wants["accuracy"], signals["accuracy"][key_of], math.nan),
-           "similarity": np.where(wants["similarity"], signals["similarity"][key_of], math.nan),
-           "sightings": np.where(wants["sightings"], signals["sightings"][key_of], None),
-           **{f"{s}_none": np.where(wants[s], signals[f"{s}_none"][key_of], math.nan)
-              for s in ("moves", "ideal")},
-           "moves_seen": np.where(wants["moves"] | wants["ideal"],
-                                  signals["moves_seen"][key_of], math.nan),
-           **{s: np.where(wants[s], signals[s][key_of], None)
-              for s in ("library_accuracy", "moves", "ideal")}}
-    if "planning_prey_positions" in signals:
-        forked = np.searchsorted(key_fork, key_of[wants["similarity"]])
-        out["planning_prey_positions"] = signals["planning_prey_positions"][:, forked]
-    return out
 
 
 def check_opponents(library: Library, config: ExperimentConfig) -> None:

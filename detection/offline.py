@@ -235,6 +235,21 @@ def check_offline_shapes(entry: dict, n_types: int) -> None:
                     "extras.offline.sightings")
 
 
+@dataclass(frozen=True)
+class OfflineContext:
+    """What the online stage reads of the offline one: the library, its offline models and
+    Deep BPR+'s sighting networks."""
+
+    library: Library
+    models: OfflineModels
+    sightings: SightingModels
+
+    @classmethod
+    def of(cls, library: Library) -> OfflineContext:
+        """The context of a library, its offline models loaded and checked (`load_offline`)."""
+        return cls(library, *load_offline(library))
+
+
 def load_offline(library: Library) -> tuple[OfflineModels, SightingModels]:
     """The offline models stored in a library, their shapes checked first against the
     library's number of types (`check_offline_shapes`); a clear one-line ValueError when it has

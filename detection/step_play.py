@@ -33,13 +33,11 @@ import numpy as np
 
 from detection.ideal import move_probabilities
 from detection.kernels import DetectorBatch, checked_policy
+from detection.offline import OfflineContext
 from detection.planning import SyncedPlanner, scored_moves, seen_moves
-from detection.rollouts import EpisodeLog, PlayedEpisodes, sightings_in
-from detection.sighting_networks import SightingModels
-from detection.signal_models import OfflineModels
+from detection.rollouts import EpisodeLog, PlayedEpisodes, play_episodes, sightings_in
 from detection.signals import STEP_SIGNALS, EpisodeSignals, MoveEvidence, StepSignals
 from learning.agent import Agent
-from learning.library import Library
 from sim.vector import VectorPredatorPrey
 
 
@@ -73,10 +71,11 @@ class SharedEpisode:
 
     played: PlayedEpisodes
     """The K shared worlds' episodes (with the fork of their start, if asked for)."""
-    candidates: np.ndarray
+    candidates: np.ndarray | None
     """(T, M, 3, 5, 2) the synced planning world's predictions (`SyncedPlanner.predict`) of
-    the shared worlds `planned` at every step."""
-    step: StepEpisode
+    the shared worlds `planned` at every step (None without step-level detectors)."""
+    step: StepEpisode | None
+    """What the step-level detectors did (None without them)."""
 
 
 def first_choices(detectors: DetectorBatch) -> np.ndarray:
@@ -98,146 +97,201 @@ def _step_signals_of(needs: frozenset[str], t: int, policy: int, reward: float,
     return StepSignals(t, policy, reward, **given)
 
 
-def play_shared_episode(
-    vec: VectorPredatorPrey,
-    agents: Sequence[Agent],
-    policies: np.ndarray,
-    seeds: Sequence[int],
-    types: np.ndarray,
-    detectors: DetectorBatch,
-    starts: np.ndarray,
-    first: np.ndarray,
-    held: np.ndarray,
-    library: Library,
-    models: OfflineModels,
-    rho: SightingModels,
-    *,
-    fork_worlds: np.ndarray,
-    planned: np.ndarray,
-    names: Sequence[str],
-    keep_synced: bool = False,
-) -> SharedEpisode:
-    """Play one episode in the K worlds of `vec` and in the forks the step-level detectors
-    take; update each step-level detector at every step and at the end.
+@dataclass(frozen=True)
+class SharedWorlds:
+    """The K worlds of one episode: one per (run, response) that some detector of the run
+    starts the episode with."""
 
-    Args:
-        vec: K worlds (reset here with `seeds` and the predators of `types`' first column).
-        agents: one agent per library policy.
-        policies: (K,) the response each world starts with (`agents` index).
-        seeds: (K,) the worlds' layout seeds.
-        types: (K, T) the predators' policy (index into `names`) at every step.
-        detectors: the N step-level detectors, each started by `first_choices`.
-        starts: (N,) the world each starts in, and first (N,) its first choice: the response
-            of that world.
-        held: (K,) the worlds that episode-level detectors play: their response never changes.
-        fork_worlds: these worlds are also forked at the start (env_p, as `play_episodes`).
-        planned: the worlds whose synced planning episode-level detectors read (`candidates`).
-        names: the opponents `types` index: the library's types, then any it does not hold.
-        keep_synced: keep the synced planning world's predictions (for a recording).
+    policies: np.ndarray
+    """(K,) the response each world starts with (an `agents` index)."""
+    seeds: list[int]
+    """(K,) the worlds' layout seeds."""
+    types: np.ndarray
+    """(K, T) the predators' policy (index into `names`) at every step."""
+    names: Sequence[str]
+    """The opponents `types` index: the library's types, then any it does not hold."""
+    held: np.ndarray
+    """(K,) the worlds that episode-level detectors play: their response never changes."""
+    fork_worlds: np.ndarray
+    """The worlds also forked at the start (env_p, as `play_episodes`)."""
+    planned: np.ndarray
+    """The worlds whose synced planning the episode-level detectors read (`candidates`)."""
+
+
+@dataclass(frozen=True)
+class Followers:
+    """The N step-level detectors of an episode and where each starts (`first_choices`)."""
+
+    detectors: DetectorBatch
+    starts: np.ndarray
+    """(N,) the world each starts in."""
+    first: np.ndarray
+    """(N,) its first choice: the response of that world."""
+
+
+def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds: SharedWorlds,
+                        followers: Followers, offline: OfflineContext, *,
+                        keep_synced: bool = False) -> SharedEpisode:
+    """Play one episode in the K worlds of `vec` (reset here) and in the forks the step-level
+    detectors take; update each step-level detector at every step and at the end. Without
+    step-level detectors the worlds play as `play_episodes` plays them.
+
+    `agents` holds one agent per library policy; `keep_synced` keeps the synced planning
+    world's predictions (for a recording).
     """
-    world = library.world
-    k, steps = types.shape
-    n = len(detectors)
-    obs, info = vec.reset(seed=list(seeds), options={"opponent": [names[x] for x in types[:, 0]]})
-    start = vec.fork(fork_worlds) if len(fork_worlds) else None
+    if not len(followers.detectors):
+        types, names = worlds.types, worlds.names
+        switching = (types != types[:, :1]).any()
+        played = play_episodes(vec, agents, worlds.policies, worlds.seeds,
+                               [names[x] for x in types[:, 0]], fork_worlds=worlds.fork_worlds,
+                               step_opponents=([[names[x] for x in row] for row in types]
+                                               if switching else None))
+        return SharedEpisode(played, None, None)
+    k, steps = worlds.types.shape
+    n = len(followers.detectors)
+    obs, info = vec.reset(seed=list(worlds.seeds),
+                          options={"opponent": [worlds.names[x] for x in worlds.types[:, 0]]})
+    start = vec.fork(worlds.fork_worlds) if len(worlds.fork_worlds) else None
     log = EpisodeLog(vec, obs, info["vision"], capacity=k + n)  # each detector forks once at most
-    # Row i of the log is world i: the K shared ones (`vec`), then the forks in the order
-    # taken (`forked`, row k + j its world j).
-    forked: VectorPredatorPrey | None = None
-    row_policy = np.concatenate([policies, np.zeros(n, dtype=np.int64)])
-    # The shared world each row descends from: its run's predators and obstacles.
-    root = np.concatenate([np.arange(k), np.zeros(n, dtype=np.int64)])
-    held = np.concatenate([held, np.zeros(n, dtype=bool)])  # a fork is held by no one
-    rows = k
-    row_of = np.asarray(starts, dtype=np.int64).copy()
+    rows = _Rows(vec, worlds, followers.starts, len(agents))
     for agent in agents:  # every agent may act in every world, row i of the log
         agent.reset(k)
-    # read[j, i]: the step whose observation agent j's memory of row i reads next.
-    read = np.zeros((len(agents), k + n), dtype=np.int64)
-    need = {s: np.array([s in d.needs for d in detectors.detectors]) for s in STEP_SIGNALS}
+    need = {s: np.array([s in d.needs for d in followers.detectors.detectors])
+            for s in STEP_SIGNALS}
     plans = need["moves"] | need["ideal"]
-    planner = SyncedPlanner(world, obs) if plans.any() or len(planned) else None
-    ep_candidates = np.full((steps, len(planned), 3, 5, 2), np.nan)
-
-    chosen = np.zeros((n, steps), dtype=np.int64)
-    beliefs = np.empty((n, steps, len(library.names)))
-    novel = np.zeros((n, steps), dtype=bool)
-    synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
+    planner = (SyncedPlanner(offline.library.world, obs) if plans.any() or len(worlds.planned)
+               else None)
+    trace = StepTrace(n, steps, len(offline.library.names), keep_synced)
+    ep_candidates = np.full((steps, len(worlds.planned), 3, 5, 2), np.nan)
     for t in range(steps):
-        choice = first if t == 0 else detectors.choices(per_step=True)
-        chosen[:, t] = choice
-        # Forks: detectors whose choice is not their world's response leave it.
-        forks: list[tuple[int, int]] = []  # (source row, new row)
-        for row in np.unique(row_of[choice != row_policy[row_of]]).tolist():
-            members = np.flatnonzero(row_of == row)
-            wanted = choice[members]
-            if not held[row] and not (wanted == row_policy[row]).any():
-                row_policy[row] = wanted[0]  # one of them takes the world over
-            for q in np.unique(wanted[wanted != row_policy[row]]).tolist():
-                row_of[members[wanted == q]] = rows
-                row_policy[rows], root[rows] = q, root[row]
-                forks.append((row, rows))
-                rows += 1
-        if forks:
-            sources = np.array([s for s, _ in forks])
-            new = np.array([r for _, r in forks])
-            log.fork(sources, new, t)
-            for agent in agents:
-                agent.fork(sources)
-            read[:, new] = read[:, sources]
-            for is_fork, run in groupby(sources.tolist(), key=lambda r: r >= k):
-                origin = forked if is_fork else vec
-                local = [r - k if is_fork else r for r in run]
-                if forked is None:
-                    forked = origin.fork(local)
-                else:
-                    forked.append_forks(origin, local)
-        actions = np.empty(rows, dtype=np.int64)
-        for j, agent in enumerate(agents):
-            mine = np.flatnonzero(row_policy[:rows] == j)
-            if len(mine):
-                actions[mine] = _act_in(agent, read[j], mine, log, t)
-        log.actions[t, :rows] = actions
-        for part, part_rows in ((vec, np.arange(k)), (forked, np.arange(k, rows))):
-            if part is None:
-                continue
-            now = types[root[part_rows], t]
-            if t and (now != types[root[part_rows], t - 1]).any():
-                part.switch_opponents([names[x] for x in now])
-            log.step(part, t, part_rows)
+        choice = followers.first if t == 0 else followers.detectors.choices(per_step=True)
+        trace.policies[:, t] = choice
+        rows.follow(choice, t, log, agents)
+        actions = rows.act(agents, log, t)
+        rows.step(log, t)
         # The synced planning world, once per world: the followed worlds whose detectors plan,
         # and the shared worlds the episode-level detectors score.
-        plan_rows = np.union1d(row_of[plans], planned).astype(np.int64)
+        plan_rows = np.union1d(rows.of[plans], worlds.planned).astype(np.int64)
         candidates = np.full((len(plan_rows), 3, 5, 2), np.nan)
         if planner is not None:
             candidates = planner.predict(log.obs[t, plan_rows], actions[plan_rows],
-                                         log.obs[t + 1, plan_rows],
-                                         worlds=root[plan_rows])
-            ep_candidates[t] = candidates[np.searchsorted(plan_rows, planned)]
-        followed = np.unique(row_of)
-        at = np.searchsorted(followed, row_of)
-        wants = {s: np.zeros(len(followed), dtype=bool) for s in need}
-        for s, rows_needing in need.items():
-            np.logical_or.at(wants[s], at, rows_needing)
-        step = _step_signals(followed, wants, plan_rows, candidates, log, t, models, rho,
-                             library)
-        rewards = log.rewards[t, row_of].tolist()
-        detectors.update_step([_step_signals_of(d.needs, t, c, u, step, a) for d, c, u, a
-                               in zip(detectors.detectors, choice.tolist(), rewards,
-                                      at.tolist(), strict=True)])
-        beliefs[:, t] = detectors.beliefs()
-        novel[:, t] = detectors.novel()
-        if synced is not None:
-            synced[plans, t] = candidates[np.searchsorted(plan_rows, row_of[plans])]
-    played = log.played(count=rows)
+                                         log.obs[t + 1, plan_rows], worlds=rows.root[plan_rows])
+            ep_candidates[t] = candidates[np.searchsorted(plan_rows, worlds.planned)]
+        _update_followers(followers.detectors, rows.of, need, (plan_rows, candidates), log, t,
+                          offline, trace)
+        if trace.synced is not None:
+            trace.synced[plans, t] = candidates[np.searchsorted(plan_rows, rows.of[plans])]
+    played = log.played(count=rows.count)
     u, caught = played.episodic_rewards, played.caught
-    for w, d in enumerate(detectors.detectors):
-        d.update(EpisodeSignals(policy=int(chosen[w, -1]), reward=float(u[row_of[w]]),
-                                caught=bool(caught[row_of[w]])))
-    shared = log.played(start, np.asarray(fork_worlds, dtype=np.int64), count=k)
-    mine = StepEpisode(u[row_of], beliefs.argmax(axis=2), chosen, beliefs, caught[row_of],
-                       played.select(row_of), synced, novel)
+    for w, d in enumerate(followers.detectors.detectors):
+        d.update(EpisodeSignals(policy=int(trace.policies[w, -1]), reward=float(u[rows.of[w]]),
+                                caught=bool(caught[rows.of[w]])))
+    shared = log.played(start, np.asarray(worlds.fork_worlds, dtype=np.int64), count=k)
+    mine = StepEpisode(u[rows.of], trace.beliefs.argmax(axis=2), trace.policies, trace.beliefs,
+                       caught[rows.of], played.select(rows.of), trace.synced, trace.novel)
     return SharedEpisode(shared, ep_candidates, mine)
+
+
+class StepTrace:
+    """What the step-level detectors did at every step of an episode, detector-major."""
+
+    def __init__(self, n: int, steps: int, n_types: int, keep_synced: bool) -> None:
+        self.policies = np.zeros((n, steps), dtype=np.int64)
+        self.beliefs = np.empty((n, steps, n_types))
+        self.novel = np.zeros((n, steps), dtype=bool)
+        self.synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
+
+
+def _update_followers(detectors: DetectorBatch, row_of: np.ndarray,
+                      need: dict[str, np.ndarray], plan: tuple[np.ndarray, np.ndarray],
+                      log: EpisodeLog, t: int, offline: OfflineContext,
+                      trace: StepTrace) -> None:
+    """Step t's signals, computed once per followed world, to every step-level detector in it
+    (only those it needs); their beliefs and flags into `trace`."""
+    followed = np.unique(row_of)
+    at = np.searchsorted(followed, row_of)
+    wants = {s: np.zeros(len(followed), dtype=bool) for s in need}
+    for s, needing in need.items():
+        np.logical_or.at(wants[s], at, needing)
+    step = _step_signals(followed, wants, plan, log, t, offline)
+    rewards = log.rewards[t, row_of].tolist()
+    detectors.update_step([_step_signals_of(d.needs, t, c, u, step, a) for d, c, u, a
+                           in zip(detectors.detectors, trace.policies[:, t].tolist(), rewards,
+                                  at.tolist(), strict=True)])
+    trace.beliefs[:, t] = detectors.beliefs()
+    trace.novel[:, t] = detectors.novel()
+
+
+class _Rows:
+    """The worlds of an episode as rows of its log: the K shared ones (`vec`), then the forks
+    the step-level detectors take, in the order taken (`forked`, row k + j its world j)."""
+
+    def __init__(self, vec: VectorPredatorPrey, worlds: SharedWorlds, starts: np.ndarray,
+                 n_agents: int) -> None:
+        k, n = len(worlds.policies), len(starts)
+        self.vec, self.forked, self.k, self.count = vec, None, k, k
+        self.types, self.names = worlds.types, worlds.names
+        self.policy = np.concatenate([worlds.policies, np.zeros(n, dtype=np.int64)])
+        # The shared world each row descends from: its run's predators and obstacles.
+        self.root = np.concatenate([np.arange(k), np.zeros(n, dtype=np.int64)])
+        self.held = np.concatenate([worlds.held, np.zeros(n, dtype=bool)])  # a fork: no one
+        self.of = np.asarray(starts, dtype=np.int64).copy()
+        """(N,) the row each step-level detector is in."""
+        self.read = np.zeros((n_agents, k + n), dtype=np.int64)
+        """read[j, i]: the step whose observation agent j's memory of row i reads next."""
+
+    def follow(self, choice: np.ndarray, t: int, log: EpisodeLog,
+               agents: Sequence[Agent]) -> None:
+        """Detectors whose choice is not their world's response leave it for a fork, taken
+        before step t; detectors in one world that choose alike stay together, and a world
+        no episode-level detector plays switches in place for one of them."""
+        forks: list[tuple[int, int]] = []  # (source row, new row)
+        for row in np.unique(self.of[choice != self.policy[self.of]]).tolist():
+            members = np.flatnonzero(self.of == row)
+            wanted = choice[members]
+            if not self.held[row] and not (wanted == self.policy[row]).any():
+                self.policy[row] = wanted[0]  # one of them takes the world over
+            for q in np.unique(wanted[wanted != self.policy[row]]).tolist():
+                self.of[members[wanted == q]] = self.count
+                self.policy[self.count], self.root[self.count] = q, self.root[row]
+                forks.append((row, self.count))
+                self.count += 1
+        if not forks:
+            return
+        sources = np.array([s for s, _ in forks])
+        new = np.array([r for _, r in forks])
+        log.fork(sources, new, t)
+        for agent in agents:
+            agent.fork(sources)
+        self.read[:, new] = self.read[:, sources]
+        for is_fork, run in groupby(sources.tolist(), key=lambda r: r >= self.k):
+            origin = self.forked if is_fork else self.vec
+            local = [r - self.k if is_fork else r for r in run]
+            if self.forked is None:
+                self.forked = origin.fork(local)
+            else:
+                self.forked.append_forks(origin, local)
+
+    def act(self, agents: Sequence[Agent], log: EpisodeLog, t: int) -> np.ndarray:
+        """Step t's prey actions in every row, by the agent of its response (into `log`)."""
+        actions = np.empty(self.count, dtype=np.int64)
+        for j, agent in enumerate(agents):
+            mine = np.flatnonzero(self.policy[:self.count] == j)
+            if len(mine):
+                actions[mine] = _act_in(agent, self.read[j], mine, log, t)
+        log.actions[t, :self.count] = actions
+        return actions
+
+    def step(self, log: EpisodeLog, t: int) -> None:
+        """Step every world, its predators switched first where their type changes at t."""
+        for part, part_rows in ((self.vec, np.arange(self.k)),
+                                (self.forked, np.arange(self.k, self.count))):
+            if part is None:
+                continue
+            now = self.types[self.root[part_rows], t]
+            if t and (now != self.types[self.root[part_rows], t - 1]).any():
+                part.switch_opponents([self.names[x] for x in now])
+            log.step(part, t, part_rows)
 
 
 def _act_in(agent: Agent, read: np.ndarray, rows: np.ndarray, log: EpisodeLog,
@@ -260,21 +314,14 @@ def _previous(log: EpisodeLog, start: int, stop: int, rows: np.ndarray) -> np.nd
     return prev if start else np.concatenate([np.full((1, len(rows)), -1), prev])
 
 
-def _step_signals(
-    followed: np.ndarray,
-    wants: dict[str, np.ndarray],
-    plan_rows: np.ndarray,
-    candidates: np.ndarray,
-    log: EpisodeLog,
-    t: int,
-    models: OfflineModels,
-    rho: SightingModels,
-    library: Library,
-) -> dict[str, list]:
+def _step_signals(followed: np.ndarray, wants: dict[str, np.ndarray],
+                  plan: tuple[np.ndarray, np.ndarray], log: EpisodeLog, t: int,
+                  offline: OfflineContext) -> dict[str, list]:
     """{step signal: one value per world of `followed`} of the signals that some detector in
-    that world `wants` (None where none does); `candidates` are the planning world's
-    predictions of the worlds `plan_rows`."""
-    world = library.world
+    that world `wants` (None where none does); `plan` is (plan_rows, candidates): the planning
+    world's predictions of the worlds `plan_rows`."""
+    world, models = offline.library.world, offline.models
+    plan_rows, candidates = plan
     obs, next_obs = log.obs[t, followed], log.obs[t + 1, followed]
     out: dict[str, list] = {}
     planning = np.flatnonzero(wants["moves"] | wants["ideal"])
@@ -283,7 +330,7 @@ def _step_signals(
         learned = (models.move_models.move_probabilities(obs[planning],
                                                          seen_moves(pair, world)[0])[:, None]
                    if wants["moves"].any() else None)  # only the moves that are scored
-        exact = (move_probabilities(obs[planning], library.names, world)[:, None]
+        exact = (move_probabilities(obs[planning], offline.library.names, world)[:, None]
                  if wants["ideal"].any() else None)
         scored = scored_moves(candidates[np.searchsorted(plan_rows, followed[planning])][None],
                               pair, models.move_noise, world, learned=learned, exact=exact)
@@ -300,7 +347,8 @@ def _step_signals(
                                               np.stack([log.vision[t, followed],
                                                         log.vision[t + 1, followed]]),
                                               world.predator_speed * world.dt)
-        logp = rho.log_probs(features)[:, np.arange(len(moves)), moves].T  # (M, n_tau)
+        # (M, n_tau) log rho_tau(a | o) of every sighting
+        logp = offline.sightings.log_probs(features)[:, np.arange(len(moves)), moves].T
         # The sightings come world by world (`sightings_in`): one slice per world.
         out["sightings"] = np.split(logp, np.searchsorted(owner, np.arange(1, len(followed))))
     return out

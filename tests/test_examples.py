@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -34,3 +35,13 @@ def test_the_opponent_examples_play_in_the_demo(tmp_path):
                "--opponent-plugin", str(EXAMPLES / "chaser.py"),
                "--opponent-plugin", str(EXAMPLES / "ambush.py"), cwd=tmp_path)
     assert "chaser" in out and "ambush" in out
+
+
+def test_the_custom_step_detector_plays_step_by_step(tmp_path):
+    out = _run("-m", "bayeslab", "evaluate", "--plugin",
+               str(EXAMPLES / "custom_step_detector.py"), "--detectors", "forgetful-moves",
+               "--runs", "1", "--episodes", "2", "--intervals", "2", "--workers", "1",
+               "--out", "out", cwd=tmp_path)
+    assert "| forgetful-moves |" in out
+    steps = json.loads((tmp_path / "out" / "results.json").read_text())["steps"]["2"]
+    assert steps["forgetful-moves"]["step_detection_accuracy"]["mean"] > 0.0

@@ -8,9 +8,9 @@ import pytest
 
 from detection import planning
 from detection.detectors import make_detector
-from detection.experiment import _move_signals
+from detection.episode_signals import move_signals
 from detection.ideal import move_probabilities
-from detection.offline import load_offline
+from detection.offline import OfflineContext, load_offline
 from detection.planning import (
     MoveNoise,
     candidate_moves,
@@ -178,7 +178,8 @@ def test_the_ideal_observer_names_the_type_that_played(played):
 def _sync_belief(lib, models, episodes: PlayedEpisodes) -> bytes:
     n = episodes.actions.shape[1]
     wants = {"moves": np.ones(n, dtype=bool), "ideal": np.zeros(n, dtype=bool)}
-    moves = _move_signals(episodes, wants, models, lib)["moves"]
+    offline = OfflineContext(lib, models, None)
+    moves = move_signals(episodes, wants, offline)["moves"]
     detector = make_detector("bayes-lab-sync", models)
     for w in range(n):
         detector.update(EpisodeSignals(policy=0, reward=10.0, caught=False,
