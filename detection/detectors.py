@@ -79,6 +79,9 @@ class Detector(ABC):
 
     def __init__(self, models: OfflineModels, *,
                  reward_likelihood: RewardLikelihood = "split") -> None:
+        if "moves" in self.needs and (models.move_noise is None or models.move_models is None):
+            raise ValueError("the library's offline models have no synced planning models: "
+                             "run `bayeslab offline --library PATH` on it again")
         self.models = models
         self.n_types = models.performance.mean.shape[0]
         # How the BPR family's belief update reads u; Bayes-ToMoP keeps its paper's Gaussian.
@@ -169,31 +172,39 @@ class _BPRFamily(Detector):
         """What a member reads of the signals after the belief's update."""
 
 
-class BayesLab(_BPRFamily):
+class _SignalModelFamily(_BPRFamily):
+    """P with one more signal under its offline Gaussian model: the signal and the model of
+    `OfflineModels` share the name `signal`, which is what the detector `needs`."""
+
+    signal: ClassVar[str]
+
+    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        value = getattr(signals, self.signal)
+        if value is None:
+            raise ValueError(f"{self.name} needs the {self.signal!r} signal")
+        model = getattr(self.models, self.signal)
+        return [*super().log_likelihoods(signals), model.log_likelihood(value, signals.policy)]
+
+
+class BayesLab(_SignalModelFamily):
     """Bayes-Lab: P with the planning similarity model Theta, equation (10). Uses neither the
     predators' actions nor their observations online."""
 
     name = "bayes-lab"
-    needs = frozenset({"similarity"})
-
-    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
-        theta = self.models.similarity.log_likelihood(signals.similarity, signals.policy)
-        return [*super().log_likelihoods(signals), theta]
+    signal = "similarity"
+    needs = frozenset({signal})
 
 
-class BayesLabA(_BPRFamily):
+class BayesLabA(_SignalModelFamily):
     """Bayes-Lab (A): P with the reconstruction accuracy model Omega, equation (9). The
     predators' actions are observed, their observations are not."""
 
     name = "bayes-lab-a"
-    needs = frozenset({"accuracy"})
-
-    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
-        omega = self.models.accuracy.log_likelihood(signals.accuracy, signals.policy)
-        return [*super().log_likelihoods(signals), omega]
+    signal = "accuracy"
+    needs = frozenset({signal})
 
 
-class BayesLabAAll(_BPRFamily):
+class BayesLabAAll(_SignalModelFamily):
     """Bayes-Lab (A) with every opponent model: P with Omega(W | tau, pi, x) for all x of the
     library, not only the x paired with the policy played (this project's variant, not the
     paper's equation (9)). Each x_i reconstructs tau_i's actions best whatever the prey plays,
@@ -201,14 +212,8 @@ class BayesLabAAll(_BPRFamily):
     response. Needs the predators' actions, as Bayes-Lab (A) does."""
 
     name = "bayes-lab-a-all"
-    needs = frozenset({"library_accuracy"})
-
-    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
-        if signals.library_accuracy is None:
-            raise ValueError("bayes-lab-a-all needs the reconstruction accuracy of every model")
-        omega = self.models.library_accuracy.log_likelihood(signals.library_accuracy,
-                                                            signals.policy)
-        return [*super().log_likelihoods(signals), omega]
+    signal = "library_accuracy"
+    needs = frozenset({signal})
 
 
 class _RewardNovelty(_BPRFamily):
@@ -250,9 +255,12 @@ class _MoveNovelty(_BPRFamily):
     type's, over episodes; the flag when every type's exceeds `novelty_nats`. The evidence
     also holds whether the prey saw any predator move (`detection.novelty.
     saw_any_log_likelihoods`, with the library's offline rates; left out for a library fitted
-    before them). A member names the signal it tests (`novelty_signal`: "moves" or "ideal")."""
+    before them). A member names the seen moves' evidence its belief and test read
+    (`move_signal`: "moves" or "ideal"), and whether its belief also reads the reward
+    (`with_reward`)."""
 
-    novelty_signal: ClassVar[str]
+    move_signal: ClassVar[str]
+    with_reward: ClassVar[bool] = True
     novelty_nats: ClassVar[float] = NOVELTY_NATS
 
     cusum: np.ndarray
@@ -262,8 +270,15 @@ class _MoveNovelty(_BPRFamily):
         super().reset()
         self.cusum = np.zeros(self.n_types)
 
+    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
+        evidence: MoveEvidence | None = getattr(signals, self.move_signal)
+        if evidence is None:
+            raise ValueError(f"{self.name} needs the {self.move_signal!r} signal")
+        reward = super().log_likelihoods(signals) if self.with_reward else []
+        return [*reward, evidence.log_likelihood]
+
     def after_update(self, signals: EpisodeSignals) -> None:
-        evidence: MoveEvidence | None = getattr(signals, self.novelty_signal)
+        evidence: MoveEvidence | None = getattr(signals, self.move_signal)
         if evidence is None:
             return
         log_types, log_none = evidence.log_likelihood, evidence.none_log_likelihood
@@ -299,12 +314,6 @@ class DeepBPRPlus(_RewardNovelty):
         return [*super().log_likelihoods(signals), log_softmax]
 
 
-def _check_synced_models(models: OfflineModels) -> None:
-    if models.move_noise is None or models.move_models is None:
-        raise ValueError("the library's offline models have no synced planning models: "
-                         "run `bayeslab offline --library PATH` on it again")
-
-
 class BayesLabSync(_MoveNovelty):
     """Bayes-Lab with a planning world that keeps up (this project's method, not the paper's):
     beta(tau) ∝ P(u | tau, pi) prod_m p(y_m | tau) beta(tau), with the BPR family's belief
@@ -327,23 +336,13 @@ class BayesLabSync(_MoveNovelty):
     """
 
     name = "bayes-lab-sync"
-    needs = frozenset({"moves"})
-    novelty_signal = "moves"
-
-    def __init__(self, models: OfflineModels, *,
-                 reward_likelihood: RewardLikelihood = "split") -> None:
-        _check_synced_models(models)
-        super().__init__(models, reward_likelihood=reward_likelihood)
-
-    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
-        if signals.moves is None:
-            raise ValueError("bayes-lab-sync needs the move log-likelihoods")
-        return [*super().log_likelihoods(signals), signals.moves.log_likelihood]
+    move_signal = "moves"
+    needs = frozenset({move_signal})
 
 
 class _StepBPR(StepDetector):
     """The step-level form of a BPR-family detector whose evidence is per step: the belief takes
-    each step's log-likelihoods of the seen moves (`step_signal`: "moves" or "ideal") with the
+    each step's log-likelihoods of the seen moves (`move_signal`: "moves" or "ideal") with the
     STEP_FLOOR, the response is BPR-EI's choice on the current belief at every step, and the
     move-based novelty test (as `_MoveNovelty`'s, over steps) runs on the same evidence. The
     episode's end adds nothing: the reward model P(u | tau, pi) is fitted to one response
@@ -353,7 +352,7 @@ class _StepBPR(StepDetector):
     oracle's reward and a median switch latency of 68 steps, against 0.973, 0.995 and 65
     without.)"""
 
-    step_signal: ClassVar[str]
+    move_signal: ClassVar[str]
     step_floor: ClassVar[float] = STEP_FLOOR
     novelty_nats: ClassVar[float] = STEP_NOVELTY_NATS
 
@@ -377,9 +376,9 @@ class _StepBPR(StepDetector):
                              from_log=True)[0]
 
     def update_step(self, signals: StepSignals) -> None:
-        evidence: MoveEvidence | None = getattr(signals, self.step_signal)
+        evidence: MoveEvidence | None = getattr(signals, self.move_signal)
         if evidence is None:
-            raise ValueError(f"{self.name} needs the step's {self.step_signal!r} signal")
+            raise ValueError(f"{self.name} needs the step's {self.move_signal!r} signal")
         log_belief, cusum = step_log_beliefs(
             self.log_belief[np.newaxis], self.cusum[np.newaxis],
             np.asarray(evidence.log_likelihood, dtype=np.float64)[np.newaxis],
@@ -409,12 +408,7 @@ class BayesLabSyncStep(_StepBPR):
 
     name = "bayes-lab-sync-step"
     needs = frozenset({"moves"})
-    step_signal = "moves"
-
-    def __init__(self, models: OfflineModels, *,
-                 reward_likelihood: RewardLikelihood = "split") -> None:
-        _check_synced_models(models)
-        super().__init__(models, reward_likelihood=reward_likelihood)
+    move_signal = "moves"
 
 
 class BayesOKR(StepDetector):
@@ -603,16 +597,12 @@ class IdealObserver(_MoveNovelty):
     exact likelihood of the predator moves the prey saw under each type's true scripted policy
     and noise (`detection.ideal`, scored in the synced planning world), untempered, with the
     BPR family's floor so that it can follow a switch, and it chooses with BPR-EI. It reads the
-    world's code; no detector may."""
+    world's code; no detector may. Its belief reads the moves alone."""
 
     name = "ideal-observer"
-    needs = frozenset({"ideal"})
-    novelty_signal = "ideal"
-
-    def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
-        if signals.ideal is None:
-            raise ValueError("ideal-observer needs the ideal move log-likelihoods")
-        return [signals.ideal.log_likelihood]
+    move_signal = "ideal"
+    needs = frozenset({move_signal})
+    with_reward = False
 
 
 class IdealObserverStep(_StepBPR):
@@ -621,7 +611,7 @@ class IdealObserverStep(_StepBPR):
 
     name = "ideal-observer-step"
     needs = frozenset({"ideal"})
-    step_signal = "ideal"
+    move_signal = "ideal"
 
 
 class Lag1Oracle(Oracle):

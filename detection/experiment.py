@@ -194,8 +194,6 @@ def _seed_tree(seed: int, *key: int) -> np.random.SeedSequence:
     return np.random.SeedSequence(seed, spawn_key=key)
 
 
-@collect_when_told()  # the worlds are cyclic garbage: see sim.garbage_collection
-@torch_threads(1)  # however it is called: see learning.infra.processes.torch_threads
 def run_interval(
     library: Library,
     config: ExperimentConfig,
@@ -338,15 +336,17 @@ def _play_episode(e: int, run_plan: _RunPlan, table: _DetectorTable, agents: Seq
     for w in by_episode:  # told the truth: the library's references only
         if type(table.detectors[w]) in REFERENCES:
             table.detectors[w].reveal(int(run_plan.truth[run_of[w], e, -1]))
-    held = table.episode_level.beliefs(), table.episode_level.novel()  # through the episode
+    through_episode = table.episode_level.beliefs(), table.episode_level.novel()
     policies = table.episode_level.choices()
-    first = first_choices(table.step_level) if len(by_step) else np.zeros(0, np.int64)
+    first_responses = (first_choices(table.step_level) if len(by_step)
+                       else np.zeros(0, np.int64))
     # An episode is a function of (run, episode, policy) alone: the layout, the schedule
     # and the predators' noise come from the run's seeds and the agents are deterministic.
     # So the detectors of a run that choose the same policy share one played episode, the
     # step-level ones until they switch (`detection.step_play`).
     keys, world_of = np.unique(np.concatenate([run_of[by_episode], run_of[by_step]]) * n_types
-                               + np.concatenate([policies, first]), return_inverse=True)
+                               + np.concatenate([policies, first_responses]),
+                               return_inverse=True)
     ep_world, st_world = world_of[:len(by_episode)], world_of[len(by_episode):]
     world_run, world_policy = keys // n_types, keys % n_types
     world_wants = {s: np.zeros(len(keys), dtype=bool) for s in table.wants}
@@ -354,12 +354,12 @@ def _play_episode(e: int, run_plan: _RunPlan, table: _DetectorTable, agents: Seq
         np.logical_or.at(world_wants[s], ep_world, rows)
     worlds = SharedWorlds(world_policy, run_plan.layout_seeds[world_run, e].tolist(),
                           run_plan.types[world_run, e], run_plan.names,
-                          held=np.bincount(ep_world, minlength=len(keys)) > 0,
+                          episode_level=np.bincount(ep_world, minlength=len(keys)) > 0,
                           fork_worlds=np.flatnonzero(world_wants["similarity"]),
                           planned=np.flatnonzero(world_wants["moves"] | world_wants["ideal"]))
     vec = VectorPredatorPrey(len(keys), config=offline.library.world)
     shared = play_shared_episode(vec, agents, worlds,
-                                 Followers(table.step_level, st_world, first), offline,
+                                 Followers(table.step_level, st_world, first_responses), offline,
                                  keep_synced=recorded)
     outcomes = []
     if len(by_episode):
@@ -369,8 +369,9 @@ def _play_episode(e: int, run_plan: _RunPlan, table: _DetectorTable, agents: Seq
         table.episode_level.update(detector_signals(signals, policies))
         played = (shared.played.select(ep_world, table.wants["similarity"]) if recorded
                   else None)
-        outcomes.append((by_episode, EpisodeOutcome.held(
-            policies, held, table.episode_level, played, signals, run_plan.types.shape[2])))
+        outcomes.append((by_episode, EpisodeOutcome.lifted(
+            policies, through_episode, table.episode_level, played, signals,
+            run_plan.types.shape[2])))
     if len(by_step):
         outcomes.append((by_step, EpisodeOutcome.stepped(shared.step, table.step_level)))
     return outcomes
@@ -379,7 +380,7 @@ def _play_episode(e: int, run_plan: _RunPlan, table: _DetectorTable, agents: Seq
 @dataclass(frozen=True)
 class EpisodeOutcome:
     """What one episode gave N detectors, the same for both forms. An episode-level detector
-    is lifted into the step form (`held`): its response, belief and flag hold through the
+    is lifted into the step form (`lifted`): its response, belief and flag hold through the
     episode, and change between episodes only."""
 
     rewards: np.ndarray
@@ -401,13 +402,13 @@ class EpisodeOutcome:
     """The step-level detectors' steps (None for episode-level ones)."""
 
     @classmethod
-    def held(cls, policies: np.ndarray, held: tuple[np.ndarray, np.ndarray],
+    def lifted(cls, policies: np.ndarray, through_episode: tuple[np.ndarray, np.ndarray],
              detectors: DetectorBatch, played: PlayedEpisodes | None,
              signals: dict[str, np.ndarray],
              steps: int) -> EpisodeOutcome:
-        """Episode-level detectors that held `held` (beliefs, flags) through the episode and
-        have just updated."""
-        beliefs, flags = held
+        """Episode-level detectors that held `through_episode` (beliefs, flags) through the
+        episode and have just updated."""
+        beliefs, flags = through_episode
         return cls(signals["reward"], np.repeat(policies[:, None], steps, axis=1),
                    np.repeat(beliefs.argmax(axis=1)[:, None], steps, axis=1),
                    np.repeat(flags[:, None], steps, axis=1), detectors.beliefs(),
@@ -539,9 +540,9 @@ def check_opponents(library: Library, config: ExperimentConfig) -> None:
     if unknown:
         raise ValueError(f"opponent {unknown[0]!r} is not a registered opponent policy; load "
                          "the module that registers it with --opponent-plugin")
-    held = [name for name in config.novel if name in names]
-    if held:
-        raise ValueError(f"--novel {held[0]!r}: the library holds a pair for it (a novel "
+    known = [name for name in config.novel if name in names]
+    if known:
+        raise ValueError(f"--novel {known[0]!r}: the library holds a pair for it (a novel "
                          "opponent is one it has never met)")
     if config.order is not None:
         order_indices(config.order, [*names, *config.novel])

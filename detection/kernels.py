@@ -105,9 +105,9 @@ class _StepBPRKernel(Kernel):
     def update_step(self, detectors: Sequence[StepDetector],
                     signals: Sequence[StepSignals]) -> None:
         first = detectors[0]
-        evidence = [getattr(s, first.step_signal) for s in signals]
+        evidence = [getattr(s, first.move_signal) for s in signals]
         if any(e is None for e in evidence):
-            raise ValueError(f"{first.name} needs the step's {first.step_signal!r} signal")
+            raise ValueError(f"{first.name} needs the step's {first.move_signal!r} signal")
         log_beliefs, cusums = step_log_beliefs(
             np.array([d.log_belief for d in detectors]), np.array([d.cusum for d in detectors]),
             np.array([e.log_likelihood for e in evidence], dtype=np.float64),
@@ -209,6 +209,8 @@ class DetectorBatch:
     def _answers(self, question: str) -> np.ndarray:
         answers = [(rows, getattr(kernel, question)(self._members(rows)))
                    for kernel, rows in self._groups]
+        if not answers:
+            return np.zeros(0)
         first = answers[0][1]
         out = np.empty((len(self), *first.shape[1:]), dtype=first.dtype)
         for rows, values in answers:

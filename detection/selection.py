@@ -153,18 +153,10 @@ def bpr_ei_scores(
     a = (U_max - mu) / sigma and phi the standard normal density. Like equation (8), it
     integrates over (U_bar, U_max) only: utility above U_max counts for nothing. With
     U_max = inf it is the classic EI, sum_tau beta(tau) ((mu - U_bar) (1 - Phi(b)) + sigma phi(b)).
-
-    Args:
-        belief: (n_tau,) probabilities beta(tau) (normalised here if they do not sum to 1).
-        means: (n_tau, n_pi) means mu[tau, pi] of the performance models.
-        stds: (n_tau, n_pi) stds sigma[tau, pi]; below MIN_STD (zero included) raised to it.
-        u_max: the largest achievable utility, >= U_bar; math.inf for none.
+    Its arguments and errors are `bpr_pi_scores`'s.
 
     Returns:
         (n_pi,) float64 scores, >= 0, in utility units.
-
-    Raises:
-        ValueError: on bad shapes or values, or u_max < U_bar.
     """
     beta, mu, sigma = _check(belief, means, stds)
     u_bar, lo, hi = _standardised_bounds(beta, mu, sigma, u_max)
@@ -239,16 +231,7 @@ def _row_products(beta: np.ndarray, m: np.ndarray) -> np.ndarray:
 def bpr_ei(
     belief: ArrayLike, means: ArrayLike, stds: ArrayLike, u_max: float = math.inf
 ) -> tuple[int, np.ndarray]:
-    """The true-EI choice: pi* = argmax_pi `bpr_ei_scores`, ties to the lowest index.
-
-    Args:
-        belief: (n_tau,) probabilities beta(tau).
-        means: (n_tau, n_pi) means of the performance models.
-        stds: (n_tau, n_pi) stds of the performance models.
-        u_max: the largest achievable utility, >= U_bar; math.inf for none.
-
-    Returns:
-        (index of pi*, the (n_pi,) scores).
-    """
+    """The true-EI choice: pi* = argmax_pi `bpr_ei_scores`, ties to the lowest index; its
+    arguments and what it returns as `bpr_pi`'s."""
     scores = bpr_ei_scores(belief, means, stds, u_max)
     return select(scores), scores

@@ -110,7 +110,7 @@ class SharedWorlds:
     """(K, T) the predators' policy (index into `names`) at every step."""
     names: Sequence[str]
     """The opponents `types` index: the library's types, then any it does not hold."""
-    held: np.ndarray
+    episode_level: np.ndarray
     """(K,) the worlds that episode-level detectors play: their response never changes."""
     fork_worlds: np.ndarray
     """The worlds also forked at the start (env_p, as `play_episodes`)."""
@@ -125,7 +125,7 @@ class Followers:
     detectors: DetectorBatch
     starts: np.ndarray
     """(N,) the world each starts in."""
-    first: np.ndarray
+    first_responses: np.ndarray
     """(N,) its first choice: the response of that world."""
 
 
@@ -164,7 +164,7 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
     trace = StepTrace(n, steps, len(offline.library.names), keep_synced)
     ep_candidates = np.full((steps, len(worlds.planned), 3, 5, 2), np.nan)
     for t in range(steps):
-        choice = followers.first if t == 0 else followers.detectors.choices(per_step=True)
+        choice = followers.first_responses if t == 0 else followers.detectors.choices(per_step=True)
         trace.policies[:, t] = choice
         rows.follow(choice, t, log, agents)
         actions = rows.act(agents, log, t)
@@ -234,7 +234,8 @@ class _Rows:
         self.policy = np.concatenate([worlds.policies, np.zeros(n, dtype=np.int64)])
         # The shared world each row descends from: its run's predators and obstacles.
         self.root = np.concatenate([np.arange(k), np.zeros(n, dtype=np.int64)])
-        self.held = np.concatenate([worlds.held, np.zeros(n, dtype=bool)])  # a fork: no one
+        # A world an episode-level detector plays keeps its response; a fork has none.
+        self.keeps_response = np.concatenate([worlds.episode_level, np.zeros(n, dtype=bool)])
         self.of = np.asarray(starts, dtype=np.int64).copy()
         """(N,) the row each step-level detector is in."""
         self.read = np.zeros((n_agents, k + n), dtype=np.int64)
@@ -249,7 +250,7 @@ class _Rows:
         for row in np.unique(self.of[choice != self.policy[self.of]]).tolist():
             members = np.flatnonzero(self.of == row)
             wanted = choice[members]
-            if not self.held[row] and not (wanted == self.policy[row]).any():
+            if not self.keeps_response[row] and not (wanted == self.policy[row]).any():
                 self.policy[row] = wanted[0]  # one of them takes the world over
             for q in np.unique(wanted[wanted != self.policy[row]]).tolist():
                 self.of[members[wanted == q]] = self.count

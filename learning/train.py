@@ -282,7 +282,7 @@ class Trainer:
             o = torch.from_numpy(obs)
             buf_pobs.append(torch.from_numpy(self.envs.predator_observations()))
             mean, logvar, state = self.model.encode_step(o, prev, state)
-            z = self._policy_z(self.model.sample(mean, logvar, self.act_gen), o, prev)
+            z = self.model.sample(mean, logvar, self.act_gen)
             logits, _ = self.policy(o, z)
             actions = torch.multinomial(F.softmax(logits, -1), 1, generator=self.act_gen)[:, 0]
             next_obs, rewards, _, _, infos = self.envs.step(actions.numpy())
@@ -303,22 +303,12 @@ class Trainer:
             obs, prev = next_obs, actions
         o = torch.from_numpy(obs)
         mean, logvar, _ = self.model.encode_step(o, prev, state)
-        _, next_value = self.policy(o, self._policy_z(self.model.sample(mean, logvar,
-                                                                          self.act_gen),
-                                                      o, prev, last=True))
+        _, next_value = self.policy(o, self.model.sample(mean, logvar, self.act_gen))
         rollout = _Rollout(torch.stack(buf_obs), torch.stack(buf_prev), torch.stack(buf_z),
                            torch.stack(buf_act), torch.stack(buf_rew), torch.stack(buf_pobs),
                            torch.stack(buf_pact), start_state, next_value)
         assert rollout.obs.shape[:2] == (T, N)
         return rollout, obs, state, prev
-
-    def _policy_z(self, z: torch.Tensor, obs: torch.Tensor, prev: torch.Tensor, *,
-                  last: bool = False) -> torch.Tensor:
-        """What the policy reads beside o at a step of `_collect` (and stores in the rollout):
-        z itself. A subclass may add inputs of the step's obs and prev; `last`: the value
-        bootstrap after the rollout's last step, which the next rollout begins with again.
-        (`research/warm_start_screen.py`'s "advice" start adds the old policies' advice.)"""
-        return z
 
     def _update_vae(self, r: _Rollout) -> dict[str, float]:
         """One Adam step of x_i on equation (4)."""

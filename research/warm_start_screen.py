@@ -55,7 +55,7 @@ from learning.infra.files import atomic_write
 from learning.infra.processes import torch_threads
 from learning.library import DEFAULT_LIBRARY, load_library
 from learning.networks import _layer, build_models
-from learning.train import Trainer, WarmStart, steps_to_reach
+from learning.train import Trainer, WarmStart, _Rollout, steps_to_reach
 from sim.actions import N_ACTIONS
 from sim.plugins import load_plugins
 from viz import figures
@@ -63,7 +63,8 @@ from viz import figures
 
 class Advised(Trainer):
     """The "advice" variant: the policy's z is followed by every library policy's action
-    probabilities (`Trainer._policy_z`), each adviser's GRU carried through the episode."""
+    probabilities (`_policy_z`, read by its own `_collect`), each adviser's GRU carried
+    through the episode."""
 
     def __init__(self, config, library) -> None:
         super().__init__(config, world=library.world)
@@ -80,6 +81,35 @@ class Advised(Trainer):
     def _run_batch(self):
         self._states = [model.initial_state(self.config.num_envs) for _, model in self.advisers]
         return super()._run_batch()
+
+    @torch.no_grad()
+    def _collect(self, obs, state, prev, t0):
+        """`Trainer._collect` with the advice after z (no observers)."""
+        steps = {k: [] for k in ("obs", "prev", "z", "act", "rew", "pobs", "pact")}
+        start_state = state
+        for _ in range(self.config.rollout_steps):
+            o = torch.from_numpy(obs)
+            steps["pobs"].append(torch.from_numpy(self.envs.predator_observations()))
+            mean, logvar, state = self.model.encode_step(o, prev, state)
+            z = self._policy_z(self.model.sample(mean, logvar, self.act_gen), o, prev)
+            logits, _ = self.policy(o, z)
+            actions = torch.multinomial(F.softmax(logits, -1), 1, generator=self.act_gen)[:, 0]
+            next_obs, rewards, _, _, infos = self.envs.step(actions.numpy())
+            for key, value in (("obs", o), ("prev", prev), ("z", z), ("act", actions),
+                               ("rew", torch.from_numpy(rewards.astype(np.float32))),
+                               ("pact", torch.from_numpy(
+                                   infos["predator_actions"].astype(np.int64)))):
+                steps[key].append(value)
+            obs, prev = next_obs, actions
+        o = torch.from_numpy(obs)
+        mean, logvar, _ = self.model.encode_step(o, prev, state)
+        _, next_value = self.policy(o, self._policy_z(self.model.sample(mean, logvar,
+                                                                          self.act_gen),
+                                                      o, prev, last=True))
+        rollout = _Rollout(*(torch.stack(steps[k]) for k in
+                             ("obs", "prev", "z", "act", "rew", "pobs", "pact")),
+                           start_state, next_value)
+        return rollout, obs, state, prev
 
     def _policy_z(self, z, obs, prev, *, last=False):
         probs, states = [], []
