@@ -219,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="world steps of training (default: the library pairs' own)")
     extend.add_argument("--warm-episodes", type=sample_size, metavar="N",
                         help="episodes each library pair plays against the opponent to choose "
-                             "the warm start (default: detection.extend.ExtendConfig's)")
+                             "the warm start (default: learning.extend.ExtendConfig's)")
     extend.add_argument("--episodes", type=positive_int, default=100,
                         help="offline episodes per (tau, pi) of the bigger library")
     extend.add_argument("--seed", type=seed_int, default=0,

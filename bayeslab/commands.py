@@ -194,8 +194,8 @@ def extend(args: argparse.Namespace) -> int:
     import time
 
     from bayeslab.arguments import load_opponent_plugins
-    from detection.extend import ExtendConfig, extend_library, speedup
-    from detection.offline import OfflineConfig
+    from detection.offline import OfflineConfig, fit_offline
+    from learning.extend import ExtendConfig, extend_library, speedup
     from learning.infra.files import (
         atomic_write,
         check_output_folder,
@@ -228,17 +228,16 @@ def extend(args: argparse.Namespace) -> int:
     checkpoints.mkdir(exist_ok=True)
     args.kept = f"the checkpoints are kept in {checkpoints}: rerun the same command to resume"
     config = ExtendConfig(opponent=args.opponent, total_timesteps=args.steps,
-                          seed=args.seed, cold=args.cold,
-                          offline=OfflineConfig(episodes=args.episodes, seed=args.seed),
-                          warm=warm, train_seed=args.train_seed,
+                          seed=args.seed, cold=args.cold, warm=warm, train_seed=args.train_seed,
                           **({} if args.warm_episodes is None
                              else {"warm_episodes": args.warm_episodes}))
     print(f"extend {where} with a pair for {args.opponent} ({args.warm_start} warm start)"
           + (" (and a cold start beside it, for the comparison)" if args.cold else ""))
     start = time.perf_counter()
     bigger, report = extend_library(library, config, checkpoint_dir=checkpoints,
-                                    workers=args.workers, plugins=plugins,
-                                    progress=progress(args))
+                                    workers=args.workers, plugins=plugins)
+    fit_offline(bigger, OfflineConfig(episodes=args.episodes, seed=args.seed),
+                progress=progress(args))
     wall = time.perf_counter() - start
     bigger.save(target)
     remove_made(checkpoints, [f"{args.opponent}.{run}.pt" for run in report["runs"]])

@@ -50,7 +50,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from detection.extend import run_record
+from learning.extend import run_record
 from learning.infra.files import atomic_write
 from learning.infra.processes import torch_threads
 from learning.library import DEFAULT_LIBRARY, load_library

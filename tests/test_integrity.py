@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 
 import bayeslab
-from detection import extend
 from detection.detectors import Detector, StepDetector, register
 from detection.experiment import ExperimentConfig, run_experiment
 from detection.shards import PLAYING_PACKAGES, Shard, ShardStore, digest, tree_fingerprint
+from learning import extend
 from learning.config import TrainConfig
 from learning.infra.files import folder_lock
 from learning.train import Trainer

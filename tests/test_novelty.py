@@ -220,17 +220,18 @@ def test_steps_to_reach_a_reward_over_a_window_by_hand():
 def test_extend_adds_a_warm_started_pair_and_fits_the_bigger_library(untrained_library):
     from dataclasses import replace as _replace
 
-    from detection.extend import ExtendConfig, extend_library, warm_start_scores
-    from detection.offline import OfflineConfig, load_offline
+    from detection.offline import OfflineConfig, fit_offline, load_offline
     from learning.evaluate import episode_returns
+    from learning.extend import ExtendConfig, extend_library, warm_start_scores
 
     lib, _ = untrained_library
     load_plugins([AMBUSH])
     small = Library({n: _replace(p, config=_replace(p.config, num_envs=4, rollout_steps=50))
                      for n, p in lib.pairs.items()}, lib.world, lib.extras)
-    config = ExtendConfig("ambush", total_timesteps=400, warm_episodes=8, seed=1, cold=True,
-                          offline=OfflineConfig(episodes=2, seed=1))
-    bigger, report = extend_library(small, config, plugins=[AMBUSH], progress=False)
+    config = ExtendConfig("ambush", total_timesteps=400, warm_episodes=8, seed=1, cold=True)
+    bigger, report = extend_library(small, config, plugins=[AMBUSH])
+    assert "offline" not in bigger.extras  # the old library's models do not fit the new one
+    fit_offline(bigger, OfflineConfig(episodes=2, seed=1), progress=False)
     assert bigger.names == [*lib.names, "ambush"]
     assert report["warm_start"] == max(report["warm_start_scores"],
                                        key=report["warm_start_scores"].get)
@@ -244,7 +245,7 @@ def test_extend_adds_a_warm_started_pair_and_fits_the_bigger_library(untrained_l
     models, _ = load_offline(bigger)
     assert models.performance.mean.shape == (5, 5)
     with pytest.raises(ValueError, match="already holds a pair"):
-        extend_library(bigger, config, progress=False)
+        extend_library(bigger, config)
     with pytest.raises(ValueError, match="a standard error needs at least 2 episodes, got 1"):
         warm_start_scores(small, "ambush", episodes=1)
 

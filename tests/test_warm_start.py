@@ -153,8 +153,7 @@ def test_extend_refuses_a_bad_warm_start_in_one_line(tmp_path, capsys):
 def test_extend_kickstarts_with_its_own_training_seed(untrained_library):
     from pathlib import Path
 
-    from detection.extend import ExtendConfig, extend_library
-    from detection.offline import OfflineConfig
+    from learning.extend import ExtendConfig, extend_library
     from learning.library import Library
     from sim.plugins import load_plugins
 
@@ -165,8 +164,8 @@ def test_extend_kickstarts_with_its_own_training_seed(untrained_library):
                      for n, p in lib.pairs.items()}, lib.world, lib.extras)
     config = ExtendConfig("ambush", total_timesteps=400, warm_episodes=4, seed=1, cold=True,
                           warm=WarmStart("kickstart", kickstart_lambda=0.5, kickstart_steps=200),
-                          train_seed=5, offline=OfflineConfig(episodes=1, seed=1))
-    bigger, report = extend_library(small, config, plugins=[ambush], progress=False)
+                          train_seed=5)
+    bigger, report = extend_library(small, config, plugins=[ambush])
     method = {"method": "kickstart", "kickstart_lambda": 0.5, "kickstart_steps": 200}
     assert report["warm_start_method"] == method and report["train_seed"] == 5
     pair = bigger["ambush"]

@@ -14,7 +14,8 @@ Deep BPR+ learn the new policy from scratch once they detect a new opponent; her
    and opponent model both, with fresh optimisers; or "kickstart" (Schmitt et al. 2018), a
    fresh policy taught by the chosen one through a distillation term that decays to 0, the
    opponent model from its weights;
-3. the bigger library's offline models are fitted (`detection.offline.fit_offline`).
+3. the bigger library is returned without offline models: fit them with
+   `detection.offline.fit_offline` (`bayeslab extend` does).
 
 Optionally a cold start (the seeded initialisation of `train`) trains beside it, for the
 comparison: world steps until the mean episodic reward first reaches 9, and both curves.
@@ -30,7 +31,6 @@ from typing import Any
 
 import numpy as np
 
-from detection.offline import OfflineConfig, fit_offline
 from learning.config import TrainConfig
 from learning.evaluate import episode_returns
 from learning.infra.processes import worker_pool
@@ -59,15 +59,10 @@ class ExtendConfig:
     """Also train a cold start beside the warm one, for the comparison."""
     warm: WarmStart = field(default_factory=WarmStart)
     """How the new pair begins from the chosen one (`learning.train.WarmStart`): "copy", its
-    weights (the default), or "kickstart", Kickstarting (Schmitt et al. 2018). The copy stays
-    the default: Kickstarting reached 9 against `ambush` in 89,600 steps (the copy 64,000, the
-    cold start 224,000) and neither reached it against `chaser` in 8M steps
-    (docs/opponents.md, "A new response from the old ones")."""
+    weights (the default), or "kickstart", Kickstarting (Schmitt et al. 2018)."""
     train_seed: int | None = None
     """Run seed of the new pair's training (`TrainConfig.seed`; the cold start's too); default
     the library pairs' own."""
-    offline: OfflineConfig = field(default_factory=OfflineConfig)
-    """How the bigger library's offline models are fitted."""
 
 
 def warm_start_scores(library: Library, opponent: str, *, episodes: int = 4096,
@@ -99,12 +94,11 @@ def extend_library(
     checkpoint_dir: str | os.PathLike[str] | None = None,
     workers: int = 1,
     plugins: Sequence[str] = (),
-    progress: bool = True,
 ) -> tuple[Library, dict[str, Any]]:
     """A library with one more pair, for `config.opponent`, warm-started (see the module).
 
     Returns:
-        The bigger library (offline models fitted; not yet saved) and a JSON-ready report: the
+        The bigger library (without offline models; not yet saved) and a JSON-ready report: the
         warm-start scores and choice, and per run ("warm", and "cold" if asked) the world steps
         to a mean reward of 9 (`learning.train.steps_to_reach`), the final mean reward and the
         learning curve.
@@ -144,7 +138,6 @@ def extend_library(
     trained = dict(zip(runs, pairs, strict=True))
     bigger = Library({**library.pairs, name: trained["warm"]}, library.world,
                      {k: v for k, v in library.extras.items() if k != "offline"})
-    fit_offline(bigger, config.offline, progress=progress)
     report = {
         "opponent": name, "warm_start": start, "warm_start_method": warm.to_dict(),
         "warm_start_scores": scores,
