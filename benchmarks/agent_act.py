@@ -1,8 +1,8 @@
-"""What `learning.agent.Agent.act` costs, against the plain module calls it replaced, same run.
+"""What `learning.agent.Agent.act` costs, against the plain module calls, in the same run.
 
-The reference is the straightforward step (`tests.test_learning.reference_act`, the code as it
-was): the encoder's `encode_step` and the policy's `logits` through nn.Module calls, each
-computing the observation features itself.
+The reference is the straightforward step (`detection.references.reference_act`): the
+encoder's `encode_step` and the policy's `logits` through nn.Module calls, each computing the
+observation features itself.
 Both are timed on the shipped library as `detection.rollouts.play_episodes` plays: each agent
 acts on its own worlds (N worlds in all).
 
@@ -72,16 +72,16 @@ def main() -> None:
     torch.set_num_threads(1)
     library = load_library(args.library)
     agents = [library[name].agent() for name in library.names]
-    new = Agent.act
+    fast = Agent.act
     for n in args.worlds:
         obs = observations(n, args.steps)
-        old_s, old_a = timed(grouped, agents, obs, reference_act, args.repeat)
-        new_s, new_a = timed(grouped, agents, obs, new, args.repeat)
-        if not np.array_equal(old_a, new_a):
+        ref_s, ref_a = timed(grouped, agents, obs, reference_act, args.repeat)
+        fast_s, fast_a = timed(grouped, agents, obs, fast, args.repeat)
+        if not np.array_equal(ref_a, fast_a):
             raise SystemExit(f"{n} worlds: the actions differ")
         print(f"{n:4d} worlds, {min(n, len(agents))} agents: reference "
-              f"{old_s * 1e3:6.3f} ms a step, Agent.act {new_s * 1e3:6.3f} ms; "
-              f"speedup {old_s / new_s:4.2f}x (same actions)")
+              f"{ref_s * 1e3:6.3f} ms a step, Agent.act {fast_s * 1e3:6.3f} ms; "
+              f"reference / Agent.act {ref_s / fast_s:4.2f} (same actions)")
 
 
 if __name__ == "__main__":

@@ -10,11 +10,8 @@ experiment / reference is the cost of everything that is not physics (the agents
 signals, the detectors).
 
 The time does not scale linearly down from the paper's 500 runs: small runs pay the networks'
-per-call overhead on small batches (10 runs cost 3.8 s a run on the format 1 library; the
-500-run experiment at 4 intervals took 23.4 and 26.7 minutes on 2 processes with the shipped one,
-1.4-1.6 s a run and interval, once its worlds' garbage was collected once an episode), so time
-the paper's scale itself with `bayeslab evaluate --runs 500`. Most of a run's time is the physics
-of the worlds it plays.
+per-call overhead on small batches, so time the paper's scale itself with
+`bayeslab evaluate --runs 500` (or `benchmarks/paper_scale.py`).
 
 `--split` also times, within the experiment, the networks' own kernels (every `torch.gru`,
 linear layer, tanh and relu call) and Chipmunk's (the C loops' `step_worlds`, `build_world`

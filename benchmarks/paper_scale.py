@@ -2,10 +2,9 @@
 
 Times `detection.experiment.run_experiment` (the experiment alone: no figures, no files but the
 results) of `--runs` runs at the paper's four intervals with `--workers` processes, and writes
-its results.json content to `--out`. To compare two versions of the code, copy this file into
-an older checkout (a `git worktree`) and run it there and here, one right after the other,
-with the same Python: the calls it makes exist since the experiment had `--workers`, before
-`bayeslab evaluate` had `--episodes`.
+its results.json content to `--out`. Its reference is another run of it, one right after the
+other on the same machine: `--detectors eight` against `--detectors all`, or the same command
+in another checkout (a `git worktree`).
 
 Usage:
     .venv/bin/python benchmarks/paper_scale.py [--runs 500] [--episodes 20] [--seed 5000]
@@ -34,8 +33,10 @@ def main() -> None:
                              "checkout) or names")
     parser.add_argument("--out", required=True, help="where the results go (JSON)")
     args = parser.parse_args()
-    names = {"eight": EIGHT_DETECTORS, "all": tuple(DETECTORS)}.get(args.detectors[0],
-                                                           tuple(args.detectors))
+    named = {"eight": EIGHT_DETECTORS, "all": tuple(DETECTORS)}
+    if args.detectors[0] in named and len(args.detectors) > 1:
+        parser.error(f"--detectors {args.detectors[0]} takes no other name")
+    names = named.get(args.detectors[0], tuple(args.detectors))
     config = ExperimentConfig(runs=args.runs, episodes=args.episodes, seed=args.seed,
                               detectors=names)
     library = load_library(DEFAULT_LIBRARY)

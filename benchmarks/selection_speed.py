@@ -1,10 +1,11 @@
-"""What one BPR-EI choice (`detection.selection.bpr_pi`) costs, against the code it replaced.
+"""What one BPR-EI choice (`detection.selection.bpr_pi`) costs, against a plain one.
 
-The reference is `tests.test_detection_math.reference_bpr_pi`: the first version, which took
-erfc through np.vectorize and evaluated all three tails of every (tau, pi) pair. Both run on the
-shipped library's performance models (4 types x 4 policies, U_max = its largest reward) and on
-beliefs drawn at random, in the same run; the choices and scores are checked to be equal first.
-About 1.2M such calls are made at the paper's scale (500 runs, 4 intervals, 8 detectors).
+The reference is `detection.references.reference_bpr_pi`, which takes erfc through
+np.vectorize and evaluates all three tails of every (tau, pi) pair. Both run on the shipped
+library's performance models (4 types x 4 policies, U_max = its largest reward) and on beliefs
+drawn at random, in the same run; the choices and scores are checked to be equal first. A
+detector asked alone chooses so; the built-in detectors' batch kernels choose on rows
+(`bpr_pi_choices`).
 
 Usage:
     .venv/bin/python benchmarks/selection_speed.py [--calls 20000] [--repeat 5]
@@ -35,8 +36,8 @@ def main() -> None:
     rng = np.random.default_rng(0)
     beliefs = [belief_probs(b) for b in rng.normal(0, 3, (args.calls, p.mean.shape[0]))]
     for b in beliefs[:1000]:
-        new, old = bpr_pi(b, p.mean, p.std, u_max), reference_bpr_pi(b, p.mean, p.std, u_max)
-        if new[0] != old[0] or new[1].tobytes() != old[1].tobytes():
+        fast, ref = bpr_pi(b, p.mean, p.std, u_max), reference_bpr_pi(b, p.mean, p.std, u_max)
+        if fast[0] != ref[0] or fast[1].tobytes() != ref[1].tobytes():
             raise SystemExit("bpr_pi differs from the reference")
 
     def per_call(rule) -> float:
@@ -48,10 +49,11 @@ def main() -> None:
             best = min(best, (time.perf_counter() - start) / len(beliefs))
         return best
 
-    old_s, new_s = per_call(reference_bpr_pi), per_call(bpr_pi)
+    ref_s, fast_s = per_call(reference_bpr_pi), per_call(bpr_pi)
     print(f"bpr_pi, {p.mean.shape} models, U_max {u_max:g}, best of {args.repeat} x "
-          f"{args.calls} calls: reference {old_s * 1e6:.1f} us a call, now {new_s * 1e6:.1f} us; "
-          f"speedup {old_s / new_s:.2f}x (same choices and scores)")
+          f"{args.calls} calls: reference {ref_s * 1e6:.1f} us a call, bpr_pi "
+          f"{fast_s * 1e6:.1f} us; reference / bpr_pi {ref_s / fast_s:.2f} (same choices and "
+          "scores)")
 
 
 if __name__ == "__main__":

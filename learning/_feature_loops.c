@@ -1,4 +1,4 @@
-/* The networks' fixed input features (`learning.models.ObservationFeatures`, `PolicyFeatures`,
+/* The networks' fixed input features (`learning.networks.ObservationFeatures`, `PolicyFeatures`,
  * `OpponentModel.embed_inputs`) in C for the rows an agent acts on: the same float32
  * operations, each correctly rounded, in the same order as the numpy code beside them
  * (`ObservationFeatures.numpy`, `PolicyFeatures.extend_numpy`), without numpy's cost per call,

@@ -201,7 +201,7 @@ MIN_ROWS = 8
 runs on at least this many rows, the missing ones zeros (`pad_rows`): PyTorch's CPU kernels
 round a row of a small batch otherwise than the same row in a wider batch (torch 2.13 on one
 thread: batches of 1 to 3 rows on this project's AVX2 machine, where 4 to 700 rows agree bit
-for bit; below 6 rows on the machine of an earlier session), so without it a world's numbers
+for bit; below 6 rows on another machine), so without it a world's numbers
 would depend on how many worlds share its batch."""
 
 
