@@ -90,8 +90,8 @@ def add_evaluate_record_arguments(parser: argparse.ArgumentParser) -> None:
         parser: the parser (or sub-parser) of the experiment command.
     """
     parser.add_argument("--record", metavar="FILE.rrd", default=None,
-                        help="also record the experiment into this rerun file (needs "
-                             "--workers 1)")
+                        help="also record the experiment into this rerun file (it is "
+                             "then played in this process, whatever --workers says)")
     parser.add_argument("--record-runs", metavar="K", type=positive_int, default=1,
                         help="with --record: record the first K runs of every detector and "
                              "interval (default: %(default)s)")

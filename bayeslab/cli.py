@@ -353,15 +353,16 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError) as error:
         plugin = _plugin_in(error)
         own = _raised_where(error).startswith(_OWN_CODE)
-        if getattr(args, "debug", False) or plugin is not None \
-                or not (own or isinstance(error, OSError)):
+        if getattr(args, "debug", False) or not (own or isinstance(error, OSError)):
             traceback.print_exception(error)
             where = (f"in plugin {plugin!r}" if plugin is not None
                      else "outside bayes-lab's checks of its input (a bug?)")
             print(f"bayeslab: error {where}: {error}", file=sys.stderr)
             return 1
-        # bad input or an unwritable path: one line
-        print(f"bayeslab: error: {error}", file=sys.stderr)
+        # bad input (a plugin's too, refused by bayes-lab's own checks) or an unwritable
+        # path: one line
+        where = "" if plugin is None else f" in plugin {plugin!r}"
+        print(f"bayeslab: error{where}: {error}", file=sys.stderr)
         return 2
     finally:
         locks.close()

@@ -32,8 +32,8 @@ reward of 9 and the mean reward of its last 20 batches of 64 episodes.
               run, fresh optimisers and schedule: a start at the old pair's level with the
               networks of the cold start itself; its steps to 9 are counted from there
 
-Usage (the runs of docs/opponents.md: training seed 1, 1,408,000 steps of the 8M-step schedule):
-    .venv/bin/python examples/warm_start_screen.py sp50 --seed 1 --batches 220
+Usage (training seed 1, 1,408,000 steps of the 8M-step schedule):
+    .venv/bin/python research/warm_start_screen.py sp50 --seed 1 --batches 220
 """
 
 from __future__ import annotations

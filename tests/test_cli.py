@@ -236,3 +236,15 @@ def _wait_for_children(pid: int, count: int, timeout: float = 120.0) -> None:
     while len(children.read_text().split()) < count:
         assert time.monotonic() < deadline, f"no {count} children of {pid}"
         time.sleep(0.01)
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_a_plugin_that_registers_a_taken_name_gets_one_line(tmp_path, capsys):
+    """A refusal by bayes-lab's own checks, while a plugin loads, is bad input: one line
+    naming the plugin, exit 2."""
+    plugin = tmp_path / "taken.py"
+    plugin.write_text("import bayeslab\n\n\n@bayeslab.register_opponent\nclass Taken:\n"
+                      "    name = 'vertical'\n")
+    assert bayeslab.main(["demo", "--episodes", "1", "--opponent-plugin", str(plugin)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"bayeslab: error in plugin {str(plugin)!r}: ")
