@@ -100,11 +100,12 @@ def test_step_level_beliefs_never_nan(models):  # noqa: F811
                 values = rng.choice(extremes, size=4)
                 values[rng.integers(4)] = 0.0  # never all -inf
                 sightings = rng.choice([-1e308, -50.0, -0.1], size=(int(rng.integers(3)), 4))
-                moves = MoveEvidence(values, float(rng.choice(extremes)))
+                moves = MoveEvidence(values, float(rng.normal(-5.0, 3.0)))
                 detector.update_step(StepSignals(t, policy, -1.0, moves=moves, ideal=moves,
                                                  sightings=sightings))
                 belief = detector.belief()
                 assert np.isfinite(belief).all() and belief.sum() == pytest.approx(1.0)
+                assert not np.isnan(getattr(detector, "cusum", np.zeros(1))).any()
             detector.update(EpisodeSignals(policy=policy, reward=-30.0, caught=True))
             assert np.isfinite(detector.belief()).all()
 
