@@ -10,6 +10,7 @@ plain method; any other class, a subclass of a built-in one included, is asked o
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,8 +32,53 @@ from detection.detectors import (
 )
 from detection.novelty import novelty_flag
 from detection.selection import bpr_pi_choices
-from detection.signals import EpisodeSignals, StepSignals
+from detection.signals import STEP_SIGNALS, EpisodeSignals, MoveEvidence, StepSignals
 from detection.step_beliefs import cached_bpr_ei, okr_step, step_log_beliefs
+
+
+@dataclass(frozen=True)
+class StepColumns:
+    """One step's signals of N step-level detectors as columns: detector i played `policies[i]`
+    and earned `rewards[i]` in world `world[i]`, whose signals are `values[signal][world[i]]`
+    (`detection.step_play`: "moves", "moves_none", "ideal", "ideal_none", "sightings"). The
+    kernels read the columns; a detector asked by its own methods gets its `StepSignals`."""
+
+    step: int
+    policies: np.ndarray
+    rewards: np.ndarray
+    values: dict[str, list]
+    world: np.ndarray
+
+    @classmethod
+    def of(cls, signals: Sequence[StepSignals]) -> StepColumns:
+        """The columns of N detectors' own `StepSignals` (of one step), each its own world."""
+        values: dict[str, list] = {s: [getattr(x, s) for x in signals] for s in STEP_SIGNALS}
+        for s in ("moves", "ideal"):
+            values[f"{s}_none"] = [None if e is None else e.none_log_likelihood
+                                   for e in values[s]]
+            values[s] = [None if e is None else e.log_likelihood for e in values[s]]
+        return cls(signals[0].step, np.array([x.policy for x in signals]),
+                   np.array([x.reward for x in signals]), values, np.arange(len(signals)))
+
+    def rows(self, rows: Sequence[int]) -> StepColumns:
+        """The columns of the detectors `rows`."""
+        return StepColumns(self.step, self.policies[rows], self.rewards[rows], self.values,
+                           self.world[rows])
+
+    def column(self, signal: str) -> list:
+        """Every detector's value of `signal`."""
+        values = self.values[signal]
+        return [values[w] for w in self.world.tolist()]
+
+    def signals(self, i: int, needs: frozenset[str]) -> StepSignals:
+        """Detector i's `StepSignals`: only the signals it `needs`."""
+        given: dict[str, object] = {}
+        w = int(self.world[i])
+        for signal in needs & set(STEP_SIGNALS):
+            value = self.values[signal][w]
+            given[signal] = (value if signal == "sightings" or value is None
+                             else MoveEvidence(value, self.values[f"{signal}_none"][w]))
+        return StepSignals(self.step, int(self.policies[i]), float(self.rewards[i]), **given)
 
 
 class Kernel:
@@ -54,10 +100,9 @@ class Kernel:
     def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
         return [d.choose_step() for d in detectors]
 
-    def update_step(self, detectors: Sequence[StepDetector],
-                    signals: Sequence[StepSignals]) -> None:
-        for detector, step in zip(detectors, signals, strict=True):
-            detector.update_step(step)
+    def update_step(self, detectors: Sequence[StepDetector], columns: StepColumns) -> None:
+        for i, detector in enumerate(detectors):
+            detector.update_step(columns.signals(i, detector.needs))
 
 
 class _BPRKernel(Kernel):
@@ -102,16 +147,15 @@ class _StepBPRKernel(Kernel):
                              np.array([d.log_belief for d in detectors]), detectors[0].models,
                              from_log=True)
 
-    def update_step(self, detectors: Sequence[StepDetector],
-                    signals: Sequence[StepSignals]) -> None:
+    def update_step(self, detectors: Sequence[StepDetector], columns: StepColumns) -> None:
         first = detectors[0]
-        evidence = [getattr(s, first.move_signal) for s in signals]
+        evidence = columns.column(first.move_signal)
         if any(e is None for e in evidence):
             raise ValueError(f"{first.name} needs the step's {first.move_signal!r} signal")
         log_beliefs, cusums = step_log_beliefs(
             np.array([d.log_belief for d in detectors]), np.array([d.cusum for d in detectors]),
-            np.array([e.log_likelihood for e in evidence], dtype=np.float64),
-            np.array([e.none_log_likelihood for e in evidence], dtype=np.float64),
+            np.array(evidence, dtype=np.float64),
+            np.array(columns.column(f"{first.move_signal}_none"), dtype=np.float64),
             first.step_floor, first.novelty_nats)
         for d, log_belief, cusum in zip(detectors, log_beliefs, cusums, strict=True):
             d.log_belief, d.cusum = log_belief, cusum
@@ -124,14 +168,14 @@ class _OKRKernel(Kernel):
         return cached_bpr_ei([d.choice_cache for d in detectors],
                              np.array([d.zeta for d in detectors]), detectors[0].models)
 
-    def update_step(self, detectors: Sequence[StepDetector],
-                    signals: Sequence[StepSignals]) -> None:
-        if any(s.sightings is None for s in signals):
+    def update_step(self, detectors: Sequence[StepDetector], columns: StepColumns) -> None:
+        sightings = columns.column("sightings")
+        if any(x is None for x in sightings):
             raise ValueError("bayes-okr needs the sightings' log-probabilities")
-        for d, s in zip(detectors, signals, strict=True):
-            d.moves.extend(s.sightings)
+        for d, x in zip(detectors, sightings, strict=True):
+            d.moves.extend(x)
             d.t += 1
-        xi, zeta = okr_step([d.moves for d in detectors], [len(s.sightings) > 0 for s in signals],
+        xi, zeta = okr_step([d.moves for d in detectors], [len(x) > 0 for x in sightings],
                             np.array([d.xi for d in detectors]),
                             np.array([d.beta for d in detectors]), [d.t for d in detectors],
                             BayesOKR)
@@ -185,7 +229,10 @@ class DetectorBatch:
         for kernel, rows in self._groups:
             group = self._members(rows)
             chosen = kernel.choose_step(group) if per_step else kernel.choose(group)
-            out[rows] = [checked_policy(d, c) for d, c in zip(group, chosen, strict=True)]
+            # A built-in kernel chooses on BPR-EI's rows: only a detector's own methods are
+            # checked.
+            out[rows] = chosen if kernel is not _PLAIN else [
+                checked_policy(d, c) for d, c in zip(group, chosen, strict=True)]
         return out
 
     def update(self, signals: Sequence[EpisodeSignals]) -> None:
@@ -193,10 +240,10 @@ class DetectorBatch:
         for kernel, rows in self._groups:
             kernel.update(self._members(rows), [signals[w] for w in rows])
 
-    def update_step(self, signals: Sequence[StepSignals]) -> None:
+    def update_step(self, columns: StepColumns) -> None:
         """Every (step-level) detector's `update_step` with its step's signals."""
         for kernel, rows in self._groups:
-            kernel.update_step(self._members(rows), [signals[w] for w in rows])
+            kernel.update_step(self._members(rows), columns.rows(rows))
 
     def beliefs(self) -> np.ndarray:
         """(N, n_tau) every detector's `belief`."""

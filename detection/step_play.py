@@ -32,11 +32,11 @@ from itertools import groupby
 import numpy as np
 
 from detection.ideal import move_probabilities
-from detection.kernels import DetectorBatch, checked_policy
+from detection.kernels import DetectorBatch, StepColumns, checked_policy
 from detection.offline import OfflineContext
 from detection.planning import SyncedPlanner, scored_moves, seen_moves
 from detection.rollouts import EpisodeLog, PlayedEpisodes, play_episodes, sightings_in
-from detection.signals import STEP_SIGNALS, EpisodeSignals, MoveEvidence, StepSignals
+from detection.signals import STEP_SIGNALS, EpisodeSignals
 from learning.agent import Agent
 from sim.vector import VectorPredatorPrey
 
@@ -84,17 +84,6 @@ def first_choices(detectors: DetectorBatch) -> np.ndarray:
     for d in detectors.detectors:
         checked_policy(d, d.choose())
     return detectors.choices(per_step=True)
-
-
-def _step_signals_of(needs: frozenset[str], t: int, policy: int, reward: float,
-                     step: dict[str, list], world: int) -> StepSignals:
-    """A detector's `StepSignals` from its world's column of `_step_signals`: only the signals
-    it `needs`."""
-    given: dict[str, object] = {}
-    for signal in needs & set(STEP_SIGNALS):
-        given[signal] = (step[signal][world] if signal == "sightings" else
-                         MoveEvidence(step[signal][world], step[f"{signal}_none"][world]))
-    return StepSignals(t, policy, reward, **given)
 
 
 @dataclass(frozen=True)
@@ -214,10 +203,7 @@ def _update_followers(detectors: DetectorBatch, row_of: np.ndarray,
     for s, needing in need.items():
         np.logical_or.at(wants[s], at, needing)
     step = _step_signals(followed, wants, plan, log, t, offline)
-    rewards = log.rewards[t, row_of].tolist()
-    detectors.update_step([_step_signals_of(d.needs, t, c, u, step, a) for d, c, u, a
-                           in zip(detectors.detectors, trace.policies[:, t].tolist(), rewards,
-                                  at.tolist(), strict=True)])
+    detectors.update_step(StepColumns(t, trace.policies[:, t], log.rewards[t, row_of], step, at))
     trace.beliefs[:, t] = detectors.beliefs()
     trace.novel[:, t] = detectors.novel()
 

@@ -9,7 +9,7 @@ import pytest
 
 from detection.detectors import DETECTORS, STEP_FLOOR, BayesOKR, StepDetector, make_detector
 from detection.experiment import MEASURES, ExperimentConfig, play_runs, run_experiment
-from detection.kernels import KERNELS, DetectorBatch
+from detection.kernels import KERNELS, DetectorBatch, StepColumns
 from detection.move_networks import MoveModels
 from detection.planning import MoveNoise
 from detection.report import table1
@@ -132,7 +132,7 @@ def test_detectors_of_a_class_stepped_together_get_the_bits_each_gets_alone(mode
                                            sightings=sightings))
             choices = together.choices(per_step=True).tolist()
             assert choices == [d.choose_step() for d in alone]
-            together.update_step(signals)
+            together.update_step(StepColumns.of(signals))
             for d, step in zip(alone, signals, strict=True):
                 d.update_step(step)
             alone_beliefs = np.array([d.belief() for d in alone])
