@@ -7,6 +7,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 
@@ -45,3 +47,20 @@ def test_the_custom_step_detector_plays_step_by_step(tmp_path):
     assert "| forgetful-moves |" in out
     steps = json.loads((tmp_path / "out" / "results.json").read_text())["steps"]["2"]
     assert steps["forgetful-moves"]["step_detection_accuracy"]["mean"] > 0.0
+
+
+def test_a_team_trained_on_pettingzoo_plays_as_an_opponent(tmp_path):
+    pytest.importorskip("pettingzoo")
+    example = str(EXAMPLES / "pettingzoo_team.py")
+    for folder in ("a", "b"):  # the same file name: torch.save writes the name into the file
+        (tmp_path / folder).mkdir()
+        out = _run(example, "--episodes", "4", "--seed", "3", "--out", "team.pt",
+                   cwd=tmp_path / folder)
+        assert "mean predator return" in out
+    weights = tmp_path / "a" / "team.pt"
+    assert weights.read_bytes() == (tmp_path / "b" / "team.pt").read_bytes()
+    with pytest.MonkeyPatch.context() as env:  # the demo's process inherits the variable
+        env.setenv("BAYESLAB_TEAM_WEIGHTS", str(weights))
+        out = _run("-m", "bayeslab", "demo", "--episodes", "1", "--opponent-plugin", example,
+                   cwd=tmp_path)
+    assert "pettingzoo-team" in out
