@@ -17,7 +17,7 @@ from typing import Any
 
 from learning.library import MANIFEST, package_versions
 
-PROJECT = Path(__file__).resolve().parents[1]
+PROJECT = Path(__file__).resolve().parents[2]
 
 
 def library_digest(folder: Path) -> str:
