@@ -74,6 +74,26 @@ def build_parser() -> argparse.ArgumentParser:
     add_opponent_plugin_argument(demo)
     demo.set_defaults(run=commands.demo)
 
+    diversity = subcommands.add_parser(
+        "diversity", help="how different the predator teams are (OMIS's measure)",
+        formatter_class=_Help,
+        description="The KL divergence of every two predator teams' move distributions, mean "
+                    "per predator over the states of a shared set of episodes (every team's "
+                    "episodes against a uniformly random prey); the share of pairs above 1 "
+                    "nat, as OMIS reports it. Writes diversity.json and diversity.png.")
+    diversity.add_argument("--opponents", nargs="+", metavar="NAME", default=None,
+                           help="the teams, each stating its move probabilities (default: "
+                                "every registered one)")
+    diversity.add_argument("--episodes", type=positive_int, default=20,
+                           help="episodes against each team whose states are pooled")
+    diversity.add_argument("--seed", type=seed_int, default=0,
+                           help="seed of the layouts and the prey's moves")
+    diversity.add_argument("--out", default="runs/diversity", help="folder for the outputs")
+    add_opponent_plugin_argument(diversity)
+    diversity.add_argument("--overwrite", action="store_true",
+                           help="replace the outputs of an earlier run in --out")
+    diversity.set_defaults(run=commands.diversity)
+
     train = subcommands.add_parser(
         "train", help="train the policy library (offline stage)", formatter_class=_Help,
         description="Train the library: for each predator policy, a response policy pi and a "

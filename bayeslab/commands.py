@@ -187,6 +187,7 @@ def train(args: argparse.Namespace) -> int:
 
 
 EXTEND_OUTPUTS = ("extend.json", "provenance.json", "learning_curves.png")
+DIVERSITY_OUTPUTS = ("diversity.json", "provenance.json", "diversity.png")
 
 
 def extend(args: argparse.Namespace) -> int:
@@ -354,6 +355,48 @@ def evaluate(args: argparse.Namespace) -> int:
     print(f"wrote {out / 'results.json'}, {out / 'table1.md'}, {out / 'runs.csv'} (one row per "
           f"run), {out / 'provenance.json'} (how it was made) and "
           + ", ".join(p.name for p in written[4:]))
+    return 0
+
+
+def diversity(args: argparse.Namespace) -> int:
+    """OMIS's diversity of the predator teams: the KL divergence of every two teams' moves."""
+    import time
+
+    from bayeslab.arguments import load_opponent_plugins
+    from learning.infra.files import atomic_write, check_output_folder, folder_lock, publish_outputs
+    from learning.infra.provenance import provenance
+    from sim import DEFAULT_CONFIG
+    from sim import diversity as measure
+    from sim.opponents import opponent_names
+    from viz import figures
+
+    load_opponent_plugins(args, *(args.opponents or ()))
+    names = list(args.opponents or opponent_names())
+    if len(names) < 2 or len(set(names)) < len(names):
+        raise ValueError("--opponents must name two or more teams, each once")
+    args.locks.enter_context(folder_lock(args.out))
+    out = check_output_folder(args.out, DIVERSITY_OUTPUTS, overwrite=args.overwrite,
+                              command="diversity")
+    start = time.perf_counter()
+    view = measure.shared_states(names, DEFAULT_CONFIG, args.episodes, args.seed)
+    matrix = measure.divergence_matrix(measure.move_distributions(names, view, DEFAULT_CONFIG))
+    share = measure.share_above(matrix)
+    report = {"opponents": names, "episodes": args.episodes, "seed": args.seed,
+              "states": len(view.positions), "divergence": matrix.tolist(),
+              "rows": "P_i, the team whose moves are the reference", "columns": "P_j",
+              "threshold": measure.THRESHOLD, "share_above_threshold": share}
+    made = provenance(library=None, wall_s=time.perf_counter() - start, processes=1,
+                      argv=args.argv)
+
+    def write(folder: Path) -> list[Path]:
+        return [atomic_write(folder / "diversity.json", json.dumps(report, indent=2)),
+                atomic_write(folder / "provenance.json", json.dumps(made, indent=2)),
+                figures.divergence_matrix(matrix, share, folder / "diversity.png", names)]
+
+    publish_outputs(out, DIVERSITY_OUTPUTS, write)
+    print(f"diversity of {len(names)} teams on {report['states']} shared states: "
+          f"{share:.3f} of the ordered pairs diverge by more than {measure.THRESHOLD:g} "
+          f"(nats); wrote {out}")
     return 0
 
 

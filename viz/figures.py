@@ -98,6 +98,26 @@ def reward_matrix(mean: np.ndarray, std: np.ndarray, path: Path, names: Sequence
     return _save(fig, path)
 
 
+def divergence_matrix(matrix: np.ndarray, share: float, path: Path,
+                      names: Sequence[str]) -> Path:
+    """The n x n divergence of every two teams' moves (`sim.diversity`), each cell written."""
+    n = len(names)
+    fig, ax = plt.subplots(figsize=(1.0 + 0.62 * n, 0.8 + 0.55 * n))
+    image = ax.imshow(matrix, cmap="viridis")
+    for i in range(n):
+        for j in range(n):
+            ax.text(j, i, f"{matrix[i, j]:.2f}", ha="center", va="center", fontsize=7,
+                    color="white" if matrix[i, j] < 0.6 * matrix.max() else "black")
+    ax.set_xticks(range(n), names, rotation=60, ha="right", fontsize=8)
+    ax.set_yticks(range(n), names, fontsize=8)
+    ax.set_xlabel("P_j")
+    ax.set_ylabel("P_i")
+    ax.set_title(f"KL(P_i || P_j), mean per predator and step\n"
+                 f"{share:.1%} of the pairs above 1 nat", fontsize=9)
+    fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04, label="nats")
+    return _save(fig, path)
+
+
 def learning_curves(report: dict, path: Path) -> Path:
     """`bayeslab extend`'s warm and cold starts: mean episodic reward against world steps, with
     the target of 9 and where each first reached it."""
