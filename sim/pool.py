@@ -1,0 +1,133 @@
+"""Parametric scripted predator teams, for a pool of opponents beside the paper's four.
+
+Load it as an opponent plugin by its module name, `--opponent-plugin sim.pool` (with
+`examples/chaser.py` and `examples/ambush.py`, for every member of `POOL`). Every team is a
+`ScriptedTeam`, so it states its move probabilities (the ideal observer and
+`bayeslab diversity` read them), and each reads positions only. The families:
+
+- `pool-orbit-*`: pursuit along the line to the prey turned by a fixed angle, each predator
+  taking the move closest to that heading (the paper's `clockwise` and `counterclockwise` turn
+  it by +35 and -35 degrees); random moves with probability `ORBIT_NOISE`.
+- `pool-vertical-noisy`, `pool-horizontal-noisy`: the paper's greedy teams with random moves
+  with probability `NOISY`.
+- `pool-surround-*`: coordinated: predator k closes in on the point at a fixed radius from the
+  prey in the direction 90 + 120 k degrees, so the three close in from three sides.
+- `pool-roles-*`: independent predators with different rules: each predator of the team plays
+  another rule (a paper team's, or the longer axis to the prey).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from sim.config import WorldConfig
+from sim.opponents import (
+    OPPONENT_NAMES,
+    OPPONENTS,
+    PredatorView,
+    ScriptedTeam,
+    longer_axis_move,
+    register_opponent,
+)
+
+ORBIT_NOISE = 0.05
+"""Random-move probability of the orbit family."""
+NOISY = 0.25
+"""Random-move probability of the noisy greedy teams."""
+FORMATION_NOISE = 0.05
+"""Random-move probability of the surround and roles families."""
+
+Choose = Callable[[PredatorView, WorldConfig], np.ndarray]
+"""What the predators see -> (..., 3) int64 the move each picks."""
+
+
+def turned(offsets: np.ndarray, degrees: float) -> np.ndarray:
+    """(..., 2) offsets turned by `degrees`, as the paper's circling teams turn them
+    (`clockwise` turns by +`circling_angle_deg`)."""
+    a = math.radians(degrees)
+    c, s = math.cos(a), math.sin(a)
+    return np.stack([c * offsets[..., 0] - s * offsets[..., 1],
+                     s * offsets[..., 0] + c * offsets[..., 1]], axis=-1)
+
+
+def orbit(degrees: float) -> Choose:
+    """The move closest to the line to the prey turned by `degrees`."""
+    return lambda view, config: longer_axis_move(turned(view.offsets, degrees))
+
+
+def surround(radius: float) -> Choose:
+    """Predator k closes in on the prey plus `radius` metres at 90 + 120 k degrees."""
+    angles = np.radians(90.0 + 120.0 * np.arange(3))
+    points = radius * np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (3, 2)
+    return lambda view, config: longer_axis_move(view.offsets + points)
+
+
+def paper(name: str) -> Choose:
+    """The move each predator of the paper's team `name` picks."""
+    return lambda view, config: OPPONENTS[name].choose(view, config)
+
+
+def roles(rules: Sequence[Choose]) -> Choose:
+    """Predator k plays `rules[k]`."""
+    def choose(view: PredatorView, config: WorldConfig) -> np.ndarray:
+        return np.stack([rules[k](view, config)[..., k] for k in range(3)], axis=-1)
+    return choose
+
+
+def _team(name: str, rule: Choose, eps: float, doc: str) -> type[ScriptedTeam]:
+    """Register the `ScriptedTeam` `name` that plays `rule` with random moves at `eps`."""
+
+    def choose(self: ScriptedTeam, view: PredatorView, config: WorldConfig) -> np.ndarray:
+        return rule(view, config)
+
+    def random_move_probability(self: ScriptedTeam, config: WorldConfig) -> float:
+        return eps
+
+    cls = type(f"Pool[{name}]", (ScriptedTeam,), {
+        "name": name, "choose": choose, "random_move_probability": random_move_probability,
+        "__module__": __name__, "__doc__": doc})
+    return register_opponent(cls)
+
+
+FAMILIES: dict[str, tuple[Choose, float, str]] = {
+    "pool-orbit-20": (orbit(20.0), ORBIT_NOISE, "the line to the prey turned 20 degrees"),
+    "pool-orbit-60": (orbit(60.0), ORBIT_NOISE, "the line to the prey turned 60 degrees"),
+    "pool-orbit-neg20": (orbit(-20.0), ORBIT_NOISE, "the line to the prey turned -20 degrees"),
+    "pool-orbit-neg60": (orbit(-60.0), ORBIT_NOISE, "the line to the prey turned -60 degrees"),
+    "pool-vertical-noisy": (paper("vertical"), NOISY, "`vertical` with more random moves"),
+    "pool-horizontal-noisy": (paper("horizontal"), NOISY,
+                              "`horizontal` with more random moves"),
+    "pool-surround-1m": (surround(1.0), FORMATION_NOISE, "closing in from three sides, 1 m"),
+    "pool-surround-2m": (surround(2.0), FORMATION_NOISE, "closing in from three sides, 2 m"),
+    "pool-roles-vhc": (roles([paper("vertical"), paper("horizontal"), paper("clockwise")]),
+                       FORMATION_NOISE, "vertical, horizontal and clockwise predators"),
+    "pool-roles-ccl": (roles([paper("clockwise"), paper("counterclockwise"), orbit(0.0)]),
+                       FORMATION_NOISE, "clockwise, counterclockwise and longer-axis predators"),
+}
+"""Every family member: its rule, random-move probability and what it does."""
+
+
+
+def register_families() -> None:
+    """Register every family member not registered yet (the module's import does)."""
+    for name, (rule, eps, doc) in FAMILIES.items():
+        if name not in OPPONENTS:
+            _team(name, rule, eps, doc)
+
+
+register_families()
+
+POOL: tuple[str, ...] = (*OPPONENT_NAMES, "chaser", "ambush", *FAMILIES)
+"""The pool's members: the paper's four, the two example plugins and the families."""
+
+
+def split(names: Sequence[str], seed: int) -> tuple[list[str], list[str]]:
+    """(seen, unseen): `names` in the order of a permutation drawn from `seed`, cut in half
+    (the seen half the larger by one for an odd count); each half in `names`' order."""
+    order = np.random.default_rng(seed).permutation(len(names))
+    seen = set(order[:(len(names) + 1) // 2].tolist())
+    return ([n for i, n in enumerate(names) if i in seen],
+            [n for i, n in enumerate(names) if i not in seen])
