@@ -27,6 +27,9 @@ leaves the best team unchanged). Predators that move at random almost never touc
 the env's reward alone gives the gradient next to nothing to follow. The returns printed are the
 env's alone.
 
+The network reads the predators' observations without their own velocities
+(`positions_only`), so the team's moves are a function of the bodies' positions.
+
 Training is seeded by `--seed` alone: the network's initial weights and the predators' sampled
 moves come from PyTorch's generator, seeded inside `torch.random.fork_rng`, the layouts from
 `reset(seed=...)`, the prey's moves from `numpy.random.default_rng`; the same seed gives the
@@ -81,11 +84,22 @@ def mlp(n_out: int) -> nn.Sequential:
 
 # Training on the PettingZoo env ------------------------------------------------------------
 
+def positions_only(observations: np.ndarray) -> np.ndarray:
+    """(..., 14) predator observations with the predator's own velocity (entries 2 and 3)
+    zeroed: the team reads positions only, so its move probabilities are a function of where
+    the bodies are, which is what the ideal observer reads."""
+    out = np.array(observations, dtype=np.float32)
+    out[..., 2:4] = 0.0
+    return out
+
+
 def predator_observations(observations: list[dict[str, np.ndarray]]) -> torch.Tensor:
-    """(E, 3, 14) the predators' observations of E envs, from each env's dict."""
+    """(E, 3, 14) the predators' observations of E envs, from each env's dict (positions
+    only)."""
     from sim.multiagent import PREDATORS
 
-    return torch.as_tensor(np.stack([[obs[a] for a in PREDATORS] for obs in observations]))
+    return torch.as_tensor(positions_only(np.stack([[obs[a] for a in PREDATORS]
+                                                    for obs in observations])))
 
 
 def play_batch(envs: list[PredatorPreyParallelEnv], policy: nn.Sequential,
@@ -184,17 +198,30 @@ def train(episodes: int, seed: int) -> tuple[nn.Sequential, list[float]]:
     return policy, episode_returns
 
 
+def save(policy: nn.Sequential, path: str) -> None:
+    """The policy's weights at `path`: a `state_dict` (torch), or with a .npz suffix the
+    arrays w0, b0, w1, b1, w2, b2 of its three layers, as `sim.pool.TrainedTeam` reads them."""
+    if not path.endswith(".npz"):
+        torch.save(policy.state_dict(), path)
+        return
+    linear = [m for m in policy if isinstance(m, nn.Linear)]
+    np.savez(path, **{f"{kind}{k}": getattr(m, name).detach().numpy()
+                      for k, m in enumerate(linear) for kind, name in (("w", "weight"),
+                                                                       ("b", "bias"))})
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--episodes", type=int, default=4000, help="training episodes")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw")
-    parser.add_argument("--out", default=DEFAULT_WEIGHTS, help="where to save the weights")
+    parser.add_argument("--out", default=DEFAULT_WEIGHTS,
+                        help="where to save the weights (.npz: as sim.pool's trained teams)")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
     policy, returns = train(args.episodes, args.seed)
-    torch.save(policy.state_dict(), args.out)
+    save(policy, args.out)
     tenth = max(1, len(returns) // 10)
     print(f"mean predator return: first {tenth} episodes {np.mean(returns[:tenth]):.2f}, "
           f"last {tenth} episodes {np.mean(returns[-tenth:]):.2f}")
@@ -217,7 +244,7 @@ class Team:
     def __call__(self, observations: np.ndarray, noise: np.ndarray) -> np.ndarray:
         """(N, 3, 14) observations and (N, 3, 2) uniforms -> (N, 3) int64 moves, each sampled
         from the policy's probabilities by inverting their CDF at noise[..., 0]."""
-        x = torch.as_tensor(observations.reshape(-1, PREDATOR_OBS_DIM), dtype=torch.float32)
+        x = torch.as_tensor(positions_only(observations).reshape(-1, PREDATOR_OBS_DIM))
         with torch.no_grad(), torch_threads(1):
             logits = self.policy(pad_rows(x))[:len(x)]
             probabilities = torch.softmax(logits, -1).double().numpy()

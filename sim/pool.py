@@ -14,24 +14,33 @@ Load it as an opponent plugin by its module name, `--opponent-plugin sim.pool` (
   prey in the direction 90 + 120 k degrees, so the three close in from three sides.
 - `pool-roles-*`: independent predators with different rules: each predator of the team plays
   another rule (a paper team's, or the longer axis to the prey).
+- `pool-trained-*`: teams trained on the PettingZoo API of this world by
+  `examples/pettingzoo_team.py` (A2C, at the seeds and training lengths of `TRAINED`), their
+  networks shipped in `sim/pool_teams/` and run here in NumPy: each predator's move is drawn
+  from the network's probabilities by the world's noise, so the probabilities are stated
+  exactly.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 
+from sim.actions import N_ACTIONS
 from sim.config import WorldConfig
 from sim.opponents import (
     OPPONENT_NAMES,
     OPPONENTS,
+    Opponent,
     PredatorView,
     ScriptedTeam,
     longer_axis_move,
     register_opponent,
 )
+from sim.scenario import predator_observations
 
 ORBIT_NOISE = 0.05
 """Random-move probability of the orbit family."""
@@ -111,17 +120,70 @@ FAMILIES: dict[str, tuple[Choose, float, str]] = {
 
 
 
+TEAMS = Path(__file__).resolve().parent / "pool_teams"
+"""Where the trained teams' networks are (`<name>.npz`: w0, b0, w1, b1, w2, b2)."""
+
+TRAINED: dict[str, str] = {
+    "pool-trained-s1-e1000": "seed 1, 1000 training episodes",
+    "pool-trained-s2-e2000": "seed 2, 2000 training episodes",
+    "pool-trained-s3-e3000": "seed 3, 3000 training episodes",
+    "pool-trained-s4-e4000": "seed 4, 4000 training episodes",
+}
+"""Every trained team: `python examples/pettingzoo_team.py --seed S --episodes E`."""
+
+
+class TrainedTeam(Opponent):
+    """A team of `examples/pettingzoo_team.py`'s network (14 -> 64 -> 64 -> 5, tanh), on the
+    predators' observations without their own velocities, in float64 NumPy: P(a | view) is
+    its softmax, and predator k moves by the inverse CDF at noise[..., k, 0]."""
+
+    layers: tuple[tuple[np.ndarray, np.ndarray], ...]
+
+    def move_probabilities(self, view: PredatorView, config: WorldConfig) -> np.ndarray:
+        lead = view.positions.shape[:-2]
+        positions = view.positions.reshape(-1, 4, 2)
+        x = predator_observations(positions, np.zeros_like(positions),  # positions only
+                                  view.obstacles.reshape(-1, 2, 2))
+        h = x.reshape(-1, x.shape[-1]).astype(np.float64)
+        for k, (w, b) in enumerate(self.layers):
+            # einsum's own loops: each row's sums in one order, whatever the batch
+            h = np.einsum("ni,ji->nj", h, w) + b
+            if k < len(self.layers) - 1:
+                h = np.tanh(h)
+        e = np.exp(h - h.max(axis=-1, keepdims=True))
+        return (e / e.sum(axis=-1, keepdims=True)).reshape(*lead, 3, N_ACTIONS)
+
+    def act(self, view: PredatorView, noise: np.ndarray, config: WorldConfig) -> np.ndarray:
+        cdf = np.cumsum(self.move_probabilities(view, config), axis=-1)
+        moves = (noise[..., :1] * cdf[..., -1:] >= cdf).sum(axis=-1)
+        return np.minimum(moves, N_ACTIONS - 1).astype(np.int64)
+
+
+def _trained(name: str, doc: str) -> type[Opponent]:
+    with np.load(TEAMS / f"{name}.npz") as data:
+        layers = tuple((data[f"w{k}"].astype(np.float64), data[f"b{k}"].astype(np.float64))
+                       for k in range(3))
+    cls = type(f"Pool[{name}]", (TrainedTeam,), {"name": name, "layers": layers,
+                                                 "__module__": __name__, "__doc__": doc})
+    return register_opponent(cls)
+
+
 def register_families() -> None:
-    """Register every family member not registered yet (the module's import does)."""
+    """Register every member of the families and every trained team not registered yet (the
+    module's import does)."""
     for name, (rule, eps, doc) in FAMILIES.items():
         if name not in OPPONENTS:
             _team(name, rule, eps, doc)
+    for name, doc in TRAINED.items():
+        if name not in OPPONENTS:
+            _trained(name, doc)
 
 
 register_families()
 
-POOL: tuple[str, ...] = (*OPPONENT_NAMES, "chaser", "ambush", *FAMILIES)
-"""The pool's members: the paper's four, the two example plugins and the families."""
+POOL: tuple[str, ...] = (*OPPONENT_NAMES, "chaser", "ambush", *FAMILIES, *TRAINED)
+"""The pool's 20 members: the paper's four, the two example plugins, the scripted families and
+the trained teams."""
 
 
 def split(names: Sequence[str], seed: int) -> tuple[list[str], list[str]]:

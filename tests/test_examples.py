@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,6 +60,10 @@ def test_a_team_trained_on_pettingzoo_plays_as_an_opponent(tmp_path):
         assert "mean predator return" in out
     weights = tmp_path / "a" / "team.pt"
     assert weights.read_bytes() == (tmp_path / "b" / "team.pt").read_bytes()
+    _run(example, "--episodes", "4", "--seed", "3", "--out", "team.npz", cwd=tmp_path / "a")
+    with np.load(tmp_path / "a" / "team.npz") as arrays:
+        assert sorted(arrays.files) == ["b0", "b1", "b2", "w0", "w1", "w2"]
+        assert arrays["w0"].shape == (64, 14) and arrays["w2"].shape == (5, 64)
     with pytest.MonkeyPatch.context() as env:  # the demo's process inherits the variable
         env.setenv("BAYESLAB_TEAM_WEIGHTS", str(weights))
         out = _run("-m", "bayeslab", "demo", "--episodes", "1", "--opponent-plugin", example,

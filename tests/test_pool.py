@@ -46,6 +46,24 @@ def test_surround_and_roles_by_hand(pool):
     assert noisy.min() == pytest.approx(pool.NOISY / 5)
 
 
+def test_a_trained_team_states_the_probabilities_it_moves_by(pool):
+    assert len(pool.TRAINED) == 4 and len(pool.POOL) == 20 and len(set(pool.POOL)) == 20
+    states = diversity.shared_states(["vertical"], sim.DEFAULT_CONFIG, episodes=1, seed=6)
+    noise = np.random.default_rng(6).random((len(states.positions), 3, 2))
+    for name in pool.TRAINED:
+        team = OPPONENTS[name]
+        p = team.move_probabilities(states, sim.DEFAULT_CONFIG)
+        assert p.shape == (len(states.positions), 3, 5) and (p > 0).all()
+        np.testing.assert_allclose(p.sum(axis=-1), 1.0)
+        moves = team.act(states, noise, sim.DEFAULT_CONFIG)
+        cdf = np.cumsum(p, axis=-1)  # each move lies where its uniform falls in the CDF
+        below = np.take_along_axis(cdf, moves[..., None], -1)[..., 0]
+        assert (noise[..., 0] * cdf[..., -1] < below).all()
+        # a world's probabilities are its own, whatever the batch
+        one = team.move_probabilities(states[np.arange(3, 4)], sim.DEFAULT_CONFIG)
+        assert one.tobytes() == p[3:4].tobytes()
+
+
 def test_the_split_is_seeded_and_cuts_the_pool_in_halves(pool):
     seen, unseen = pool.split(pool.POOL, seed=0)
     assert sorted(seen + unseen) == sorted(pool.POOL) and len(seen) == len(unseen)
