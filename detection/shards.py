@@ -125,12 +125,13 @@ def _plugin_file(plugin: str) -> Path:
 
 @functools.cache
 def tree_fingerprint(root: Path) -> str:
-    """sha256 of the Python and C files of the `PLAYING_PACKAGES` under `root`, each with its
-    path (read once per process)."""
+    """sha256 of the Python and C files of the `PLAYING_PACKAGES` under `root`, and the
+    networks that play with them (`sim.pool`'s trained teams, .npz), each with its path (read
+    once per process)."""
     h = hashlib.sha256()
     for package in PLAYING_PACKAGES:
         for path in sorted((root / package).rglob("*")):
-            if path.suffix in (".py", ".c") and path.is_file():
+            if path.suffix in (".py", ".c", ".npz") and path.is_file():
                 h.update(f"{path.relative_to(root).as_posix()}\0".encode() + path.read_bytes())
     return h.hexdigest()
 

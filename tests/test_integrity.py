@@ -124,7 +124,14 @@ def test_the_shard_digest_covers_the_code_that_plays_a_shard(tmp_path, untrained
     before = tree_fingerprint(tmp_path / "tree")
     (tmp_path / "tree" / "sim" / "physics.py").write_text("# edited\n", encoding="utf-8")
     tree_fingerprint.cache_clear()
-    assert tree_fingerprint(tmp_path / "tree") != before
+    edited = tree_fingerprint(tmp_path / "tree")
+    assert edited != before
+    team = next((tmp_path / "tree" / "sim" / "pool_teams").glob("*.npz"))  # a trained team
+    data = bytearray(team.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    team.write_bytes(bytes(data))
+    tree_fingerprint.cache_clear()
+    assert tree_fingerprint(tmp_path / "tree") != edited
 
     plugin = tmp_path / "mine.py"
     plugin.write_text((ROOT / "examples" / "custom_detector.py").read_text())
