@@ -54,7 +54,7 @@ from torch import nn
 from learning.infra.processes import torch_threads
 from learning.networks import pad_rows
 from sim.actions import N_ACTIONS
-from sim.opponents import register_team
+from sim.opponents import moves_by_noise, register_team
 from sim.scenario import PREDATOR_OBS_DIM
 
 if TYPE_CHECKING:  # sim.multiagent needs the pettingzoo extra; the plugin does not
@@ -248,9 +248,7 @@ class Team:
         with torch.no_grad(), torch_threads(1):
             logits = self.policy(pad_rows(x))[:len(x)]
             probabilities = torch.softmax(logits, -1).double().numpy()
-        cdf = np.cumsum(probabilities, -1).reshape(*observations.shape[:2], N_ACTIONS)
-        moves = (noise[..., :1] * cdf[..., -1:] >= cdf).sum(-1)
-        return np.minimum(moves, N_ACTIONS - 1).astype(np.int64)
+        return moves_by_noise(probabilities.reshape(*observations.shape[:2], N_ACTIONS), noise)
 
 
 def load_team(path: str | Path) -> Team:

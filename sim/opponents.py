@@ -308,6 +308,15 @@ def _axis_move(dx: float, dy: float, horizontal: bool) -> int:
     return _AXIS_MOVE_LIST[horizontal * 2 + ((dx if horizontal else dy) > 0)]
 
 
+def moves_by_noise(probabilities: np.ndarray, noise: np.ndarray) -> np.ndarray:
+    """(..., 3) int64 each predator's move drawn from its (..., 3, 5) move probabilities by
+    inverting their CDF at noise[..., 0], the world's uniform: a stochastic team's moves, with
+    its probabilities stated exactly."""
+    cdf = np.cumsum(probabilities, axis=-1)
+    moves = (noise[..., :1] * cdf[..., -1:] >= cdf).sum(axis=-1)
+    return np.minimum(moves, N_ACTIONS - 1).astype(np.int64)
+
+
 def longer_axis_move(d: np.ndarray) -> np.ndarray:
     """(..., 2) displacements -> (...,) int64 the move along their longer axis, towards them
     (a helper for policies of your own)."""
@@ -378,23 +387,31 @@ class Horizontal(_Greedy):
         return dx, dy, abs(dx) > config.align_threshold
 
 
-class _Circling(_AxisPursuit):
+class Circling(_AxisPursuit):
+    """Pursuit along the line to the prey turned by an angle (`radians`), each predator taking
+    the move closest to that heading; the paper's circling teams turn it by
+    `circling_angle_deg`, clockwise (`sign` +1) or counterclockwise (-1)."""
+
     sign: ClassVar[float]
 
     def random_move_probability(self, config: WorldConfig) -> float:
         return config.circling_noise
 
+    def radians(self, config: WorldConfig) -> float:
+        """The angle the line to the prey is turned by: `circling_angle_deg`, signed."""
+        return self.sign * math.radians(config.circling_angle_deg)
+
     def heading(self, dx: _Number, dy: _Number,
                 config: WorldConfig) -> tuple[_Number, _Number, _Number]:
         # The line to the prey turned by the circling angle; the closest of the moves.
-        angle = self.sign * math.radians(config.circling_angle_deg)
+        angle = self.radians(config)
         c, s = math.cos(angle), math.sin(angle)
         hx, hy = c * dx - s * dy, s * dx + c * dy
         return hx, hy, abs(hx) > abs(hy)
 
 
 @register_opponent
-class Clockwise(_Circling):
+class Clockwise(Circling):
     """tau_3, clockwise pursuit: spiral in on the prey while orbiting it clockwise, so that a
     predator's moves come in the sequence right, down, left, up. Takes a random action with
     probability `circling_noise`, so it is more random than tau_1 and tau_2."""
@@ -404,7 +421,7 @@ class Clockwise(_Circling):
 
 
 @register_opponent
-class Counterclockwise(_Circling):
+class Counterclockwise(Circling):
     """tau_4, counterclockwise pursuit: as tau_3, orbiting the other way, so that the moves come
     in the sequence left, down, right, up."""
 

@@ -34,10 +34,14 @@ from sim.config import WorldConfig
 from sim.opponents import (
     OPPONENT_NAMES,
     OPPONENTS,
+    Circling,
+    Horizontal,
     Opponent,
     PredatorView,
     ScriptedTeam,
+    Vertical,
     longer_axis_move,
+    moves_by_noise,
     register_opponent,
 )
 from sim.scenario import predator_observations
@@ -51,20 +55,6 @@ FORMATION_NOISE = 0.05
 
 Choose = Callable[[PredatorView, WorldConfig], np.ndarray]
 """What the predators see -> (..., 3) int64 the move each picks."""
-
-
-def turned(offsets: np.ndarray, degrees: float) -> np.ndarray:
-    """(..., 2) offsets turned by `degrees`, as the paper's circling teams turn them
-    (`clockwise` turns by +`circling_angle_deg`)."""
-    a = math.radians(degrees)
-    c, s = math.cos(a), math.sin(a)
-    return np.stack([c * offsets[..., 0] - s * offsets[..., 1],
-                     s * offsets[..., 0] + c * offsets[..., 1]], axis=-1)
-
-
-def orbit(degrees: float) -> Choose:
-    """The move closest to the line to the prey turned by `degrees`."""
-    return lambda view, config: longer_axis_move(turned(view.offsets, degrees))
 
 
 def surround(radius: float) -> Choose:
@@ -86,6 +76,37 @@ def roles(rules: Sequence[Choose]) -> Choose:
     return choose
 
 
+def longer_axis(view: PredatorView, config: WorldConfig) -> np.ndarray:
+    """The move along the longer axis to the prey."""
+    return longer_axis_move(view.offsets)
+
+
+def _orbit(name: str, degrees: float) -> type[Opponent]:
+    """Register the `Circling` team `name` that turns the line to the prey by `degrees`."""
+
+    def radians(self: Circling, config: WorldConfig) -> float:
+        return math.radians(degrees)
+
+    def random_move_probability(self: Circling, config: WorldConfig) -> float:
+        return ORBIT_NOISE
+
+    return register_opponent(type(f"Pool[{name}]", (Circling,), {
+        "name": name, "radians": radians,
+        "random_move_probability": random_move_probability, "__module__": __name__,
+        "__doc__": f"The line to the prey turned by {degrees:g} degrees."}))
+
+
+def _noisy(name: str, base: type[Opponent]) -> type[Opponent]:
+    """Register the paper's greedy team `base` with random moves at `NOISY` as `name`."""
+
+    def random_move_probability(self: Opponent, config: WorldConfig) -> float:
+        return NOISY
+
+    return register_opponent(type(f"Pool[{name}]", (base,), {
+        "name": name, "random_move_probability": random_move_probability,
+        "__module__": __name__, "__doc__": f"`{base.name}` with more random moves."}))
+
+
 def _team(name: str, rule: Choose, eps: float, doc: str) -> type[ScriptedTeam]:
     """Register the `ScriptedTeam` `name` that plays `rule` with random moves at `eps`."""
 
@@ -101,22 +122,27 @@ def _team(name: str, rule: Choose, eps: float, doc: str) -> type[ScriptedTeam]:
     return register_opponent(cls)
 
 
-FAMILIES: dict[str, tuple[Choose, float, str]] = {
-    "pool-orbit-20": (orbit(20.0), ORBIT_NOISE, "the line to the prey turned 20 degrees"),
-    "pool-orbit-60": (orbit(60.0), ORBIT_NOISE, "the line to the prey turned 60 degrees"),
-    "pool-orbit-neg20": (orbit(-20.0), ORBIT_NOISE, "the line to the prey turned -20 degrees"),
-    "pool-orbit-neg60": (orbit(-60.0), ORBIT_NOISE, "the line to the prey turned -60 degrees"),
-    "pool-vertical-noisy": (paper("vertical"), NOISY, "`vertical` with more random moves"),
-    "pool-horizontal-noisy": (paper("horizontal"), NOISY,
-                              "`horizontal` with more random moves"),
+ORBITS: dict[str, float] = {"pool-orbit-20": 20.0, "pool-orbit-60": 60.0,
+                            "pool-orbit-neg20": -20.0, "pool-orbit-neg60": -60.0}
+"""The orbit family: each team's turn angle, in degrees."""
+
+NOISY_TEAMS: dict[str, type[Opponent]] = {"pool-vertical-noisy": Vertical,
+                                          "pool-horizontal-noisy": Horizontal}
+"""The noisy greedy teams and the paper's team each plays."""
+
+FORMATIONS: dict[str, tuple[Choose, float, str]] = {
     "pool-surround-1m": (surround(1.0), FORMATION_NOISE, "closing in from three sides, 1 m"),
     "pool-surround-2m": (surround(2.0), FORMATION_NOISE, "closing in from three sides, 2 m"),
     "pool-roles-vhc": (roles([paper("vertical"), paper("horizontal"), paper("clockwise")]),
                        FORMATION_NOISE, "vertical, horizontal and clockwise predators"),
-    "pool-roles-ccl": (roles([paper("clockwise"), paper("counterclockwise"), orbit(0.0)]),
+    "pool-roles-ccl": (roles([paper("clockwise"), paper("counterclockwise"), longer_axis]),
                        FORMATION_NOISE, "clockwise, counterclockwise and longer-axis predators"),
 }
-"""Every family member: its rule, random-move probability and what it does."""
+"""The surround and roles families: each team's rule, random-move probability and what it
+does."""
+
+FAMILIES: tuple[str, ...] = (*ORBITS, *NOISY_TEAMS, *FORMATIONS)
+"""Every scripted family member, by name."""
 
 
 
@@ -154,9 +180,7 @@ class TrainedTeam(Opponent):
         return (e / e.sum(axis=-1, keepdims=True)).reshape(*lead, 3, N_ACTIONS)
 
     def act(self, view: PredatorView, noise: np.ndarray, config: WorldConfig) -> np.ndarray:
-        cdf = np.cumsum(self.move_probabilities(view, config), axis=-1)
-        moves = (noise[..., :1] * cdf[..., -1:] >= cdf).sum(axis=-1)
-        return np.minimum(moves, N_ACTIONS - 1).astype(np.int64)
+        return moves_by_noise(self.move_probabilities(view, config), noise)
 
 
 def _trained(name: str, doc: str) -> type[Opponent]:
@@ -171,7 +195,13 @@ def _trained(name: str, doc: str) -> type[Opponent]:
 def register_families() -> None:
     """Register every member of the families and every trained team not registered yet (the
     module's import does)."""
-    for name, (rule, eps, doc) in FAMILIES.items():
+    for name, degrees in ORBITS.items():
+        if name not in OPPONENTS:
+            _orbit(name, degrees)
+    for name, base in NOISY_TEAMS.items():
+        if name not in OPPONENTS:
+            _noisy(name, base)
+    for name, (rule, eps, doc) in FORMATIONS.items():
         if name not in OPPONENTS:
             _team(name, rule, eps, doc)
     for name, doc in TRAINED.items():
