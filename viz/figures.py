@@ -17,6 +17,7 @@ import matplotlib
 matplotlib.use("Agg")  # headless: never needs a display
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.image import AxesImage
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
@@ -82,15 +83,24 @@ def gaussian_grid(model: dict, title: str, xlabel: str, path: Path,
     return _save(fig, path)
 
 
+def _annotated(ax: plt.Axes, values: np.ndarray, text: Callable[[int, int], str], *,
+               dark_below: float, fontsize: int) -> AxesImage:
+    """`values` (n, n) as an image with every cell's `text(i, j)` written in it, white on the
+    cells darker than `dark_below`, black on the others."""
+    image = ax.imshow(values, cmap="viridis")
+    for i in range(values.shape[0]):
+        for j in range(values.shape[1]):
+            ax.text(j, i, text(i, j), ha="center", va="center", fontsize=fontsize,
+                    color="w" if values[i, j] < dark_below else "k")
+    return image
+
+
 def reward_matrix(mean: np.ndarray, std: np.ndarray, path: Path, names: Sequence[str]) -> Path:
     """The n x n matrix of mean episodic reward of every pi_j against every tau_i."""
     fig, ax = plt.subplots(figsize=(5, 4.2))
-    image = ax.imshow(mean, cmap="viridis")
+    image = _annotated(ax, mean, lambda i, j: f"{mean[i, j]:.1f}\n±{std[i, j]:.1f}",
+                       dark_below=mean.max() - 0.5 * np.ptp(mean), fontsize=8)
     n = mean.shape[0]
-    for i in range(n):
-        for j in range(n):
-            ax.text(j, i, f"{mean[i, j]:.1f}\n±{std[i, j]:.1f}", ha="center", va="center",
-                    color="w" if mean[i, j] < mean.max() - 0.5 * np.ptp(mean) else "k", fontsize=8)
     ax.set_xticks(range(n), [f"pi_{j + 1}" for j in range(n)])
     ax.set_yticks(range(n), type_labels(names))
     ax.set_title("mean episodic reward (rows: predators, columns: prey policy)")
@@ -103,11 +113,8 @@ def divergence_matrix(matrix: np.ndarray, share: float, path: Path,
     """The n x n divergence of every two teams' moves (`sim.diversity`), each cell written."""
     n = len(names)
     fig, ax = plt.subplots(figsize=(1.0 + 0.62 * n, 0.8 + 0.55 * n))
-    image = ax.imshow(matrix, cmap="viridis")
-    for i in range(n):
-        for j in range(n):
-            ax.text(j, i, f"{matrix[i, j]:.2f}", ha="center", va="center", fontsize=7,
-                    color="white" if matrix[i, j] < 0.6 * matrix.max() else "black")
+    image = _annotated(ax, matrix, lambda i, j: f"{matrix[i, j]:.2f}",
+                       dark_below=0.6 * matrix.max(), fontsize=7)
     ax.set_xticks(range(n), names, rotation=60, ha="right", fontsize=8)
     ax.set_yticks(range(n), names, fontsize=8)
     ax.set_xlabel("P_j")
