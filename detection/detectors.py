@@ -140,19 +140,13 @@ class _BPRFamily(Detector):
 
     def reset(self) -> None:
         self.log_belief = uniform_log_belief(self.n_types)
-        self._probs = (b"", np.zeros(0))
 
     def choose(self) -> int:
         p = self.models.performance
         return bpr_pi(self.belief(), p.mean, p.std, self.models.u_max)[0]
 
     def belief(self) -> np.ndarray:
-        # Remembered for the last log belief asked about: a step-level runner asks at every
-        # step, and most steps leave the belief as it was.
-        key = self.log_belief.tobytes()
-        if self._probs[0] != key:
-            self._probs = (key, belief_probs(self.log_belief))
-        return self._probs[1].copy()
+        return belief_probs(self.log_belief)
 
     def log_likelihoods(self, signals: EpisodeSignals) -> list[np.ndarray]:
         """The (n_tau,) log-likelihoods of the episode's signals that the update adds."""
@@ -407,8 +401,8 @@ class BayesLabSyncStep(_StepBPR):
     """
 
     name = "bayes-lab-sync-step"
-    needs = frozenset({"moves"})
     move_signal = "moves"
+    needs = frozenset({move_signal})
 
 
 class BayesOKR(StepDetector):
@@ -610,8 +604,8 @@ class IdealObserverStep(_StepBPR):
     following the belief within the episode."""
 
     name = "ideal-observer-step"
-    needs = frozenset({"ideal"})
     move_signal = "ideal"
+    needs = frozenset({move_signal})
 
 
 class Lag1Oracle(Oracle):

@@ -465,8 +465,8 @@ def summarise(
     names = library.names
     n_types, runs = len(names), config.runs
     steps = library.world.episode_steps
-    types = _true_types(config, interval, [*names, *config.novel], steps, range(runs))
-    truth = np.where(types < n_types, types, UNKNOWN)
+    plan = _RunPlan.of(library, config, interval, range(runs))
+    types, truth = plan.types, plan.truth
     results, step_results, per_run = {}, {}, {}
     horizon = steps * interval if config.switch_steps is None else config.switch_steps
     true_by_step = truth.reshape(runs, -1)

@@ -214,20 +214,17 @@ class DetectorBatch:
         by_key: dict[tuple[type, int], list[int]] = {}
         for w, d in enumerate(self.detectors):
             by_key.setdefault((type(d), id(d.models)), []).append(w)
-        self._groups = [(KERNELS.get(cls, _PLAIN), rows) for (cls, _), rows in by_key.items()]
+        self._groups = [(KERNELS.get(cls, _PLAIN), rows, [self.detectors[w] for w in rows])
+                        for (cls, _), rows in by_key.items()]
 
     def __len__(self) -> int:
         return len(self.detectors)
-
-    def _members(self, rows: list[int]) -> list:
-        return [self.detectors[w] for w in rows]
 
     def choices(self, *, per_step: bool = False) -> np.ndarray:
         """(N,) every detector's `choose` (`choose_step` with `per_step`), each checked
         (`checked_policy`)."""
         out = np.empty(len(self), dtype=np.int64)
-        for kernel, rows in self._groups:
-            group = self._members(rows)
+        for kernel, rows, group in self._groups:
             chosen = kernel.choose_step(group) if per_step else kernel.choose(group)
             # A built-in kernel chooses on BPR-EI's rows: only a detector's own methods are
             # checked.
@@ -237,13 +234,13 @@ class DetectorBatch:
 
     def update(self, signals: Sequence[EpisodeSignals]) -> None:
         """Every detector's `update` with its episode's signals."""
-        for kernel, rows in self._groups:
-            kernel.update(self._members(rows), [signals[w] for w in rows])
+        for kernel, rows, group in self._groups:
+            kernel.update(group, [signals[w] for w in rows])
 
     def update_step(self, columns: StepColumns) -> None:
         """Every (step-level) detector's `update_step` with its step's signals."""
-        for kernel, rows in self._groups:
-            kernel.update_step(self._members(rows), columns.rows(rows))
+        for kernel, rows, group in self._groups:
+            kernel.update_step(group, columns.rows(rows))
 
     def beliefs(self) -> np.ndarray:
         """(N, n_tau) every detector's `belief`."""
@@ -254,8 +251,8 @@ class DetectorBatch:
         return self._answers("novel")
 
     def _answers(self, question: str) -> np.ndarray:
-        answers = [(rows, getattr(kernel, question)(self._members(rows)))
-                   for kernel, rows in self._groups]
+        answers = [(rows, getattr(kernel, question)(group))
+                   for kernel, rows, group in self._groups]
         if not answers:
             return np.zeros(0)
         first = answers[0][1]
