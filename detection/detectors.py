@@ -29,6 +29,7 @@ from detection.signals import SIGNALS, EpisodeSignals, MoveEvidence, StepSignals
 from detection.step_beliefs import (
     ChoiceCache,
     cached_bpr_ei,
+    enqueue,
     okr_step,
     start_okr_episode,
     step_log_beliefs,
@@ -435,8 +436,8 @@ class BayesOKR(StepDetector):
 
     def _start_episode(self) -> None:
         self.beta, self.xi, self.zeta, self.t = start_okr_episode(self.log_belief)
-        self.moves: deque[np.ndarray] = deque(maxlen=self.queue)
-        """The queue Q: the log rho_tau of the last `queue` seen moves."""
+        self.moves = np.zeros((0, self.n_types))
+        """The queue Q: the log rho_tau of the last `queue` seen moves, (<= queue, n_tau)."""
 
     def choose(self) -> int:
         return self.choose_step()  # `reset` or the last `update` started the episode
@@ -447,7 +448,7 @@ class BayesOKR(StepDetector):
     def update_step(self, signals: StepSignals) -> None:
         if signals.sightings is None:
             raise ValueError("bayes-okr needs the sightings' log-probabilities")
-        self.moves.extend(signals.sightings)
+        self.moves = enqueue(self.moves, signals.sightings, self.queue)
         xi, zeta = okr_step([self.moves], [len(signals.sightings) > 0],
                             self.xi[np.newaxis], self.beta[np.newaxis], [self.t + 1], type(self))
         self.t += 1

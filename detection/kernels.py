@@ -33,51 +33,77 @@ from detection.detectors import (
 from detection.novelty import novelty_flag
 from detection.selection import bpr_pi_choices
 from detection.signals import STEP_SIGNALS, EpisodeSignals, MoveEvidence, StepSignals
-from detection.step_beliefs import cached_bpr_ei, okr_step, step_log_beliefs
+from detection.step_beliefs import cached_bpr_ei, enqueue, okr_step, step_log_beliefs
 
 
 @dataclass(frozen=True)
 class StepColumns:
     """One step's signals of N step-level detectors as columns: detector i played `policies[i]`
-    and earned `rewards[i]` in world `world[i]`, whose signals are `values[signal][world[i]]`
-    (`detection.step_play`: "moves", "moves_none", "ideal", "ideal_none", "sightings"). The
+    and earned `rewards[i]` in world `world[i]`, one of F worlds whose signals are rows of
+    `values` (`detection.step_play`): "moves" and "ideal" (F, n_tau), "moves_none" and
+    "ideal_none" (F,), and "sightings" (S, n_tau), world f's rows
+    `sightings_at[f]:sightings_at[f + 1]`. `given[signal]` (F,) says which worlds have it. The
     kernels read the columns; a detector asked by its own methods gets its `StepSignals`."""
 
     step: int
     policies: np.ndarray
     rewards: np.ndarray
-    values: dict[str, list]
+    values: dict[str, np.ndarray]
+    given: dict[str, np.ndarray]
     world: np.ndarray
+    sightings_at: np.ndarray | None = None
 
     @classmethod
     def of(cls, signals: Sequence[StepSignals]) -> StepColumns:
         """The columns of N detectors' own `StepSignals` (of one step), each its own world."""
-        values: dict[str, list] = {s: [getattr(x, s) for x in signals] for s in STEP_SIGNALS}
+        values: dict[str, np.ndarray] = {}
+        given: dict[str, np.ndarray] = {}
         for s in ("moves", "ideal"):
-            values[f"{s}_none"] = [None if e is None else e.none_log_likelihood
-                                   for e in values[s]]
-            values[s] = [None if e is None else e.log_likelihood for e in values[s]]
+            evidence = [getattr(x, s) for x in signals]
+            given[s] = given[f"{s}_none"] = np.array([e is not None for e in evidence])
+            if given[s].any():
+                width = next(len(e.log_likelihood) for e in evidence if e is not None)
+                values[s] = np.array([np.full(width, np.nan) if e is None else e.log_likelihood
+                                      for e in evidence], dtype=np.float64)
+                values[f"{s}_none"] = np.array([np.nan if e is None else e.none_log_likelihood
+                                                for e in evidence], dtype=np.float64)
+        sightings = [x.sightings for x in signals]
+        given["sightings"] = np.array([x is not None for x in sightings])
+        at = None
+        if given["sightings"].all():
+            values["sightings"] = np.concatenate(sightings)
+            at = np.cumsum([0] + [len(x) for x in sightings])
         return cls(signals[0].step, np.array([x.policy for x in signals]),
-                   np.array([x.reward for x in signals]), values, np.arange(len(signals)))
+                   np.array([x.reward for x in signals]), values, given,
+                   np.arange(len(signals)), at)
 
     def rows(self, rows: Sequence[int]) -> StepColumns:
         """The columns of the detectors `rows`."""
         return StepColumns(self.step, self.policies[rows], self.rewards[rows], self.values,
-                           self.world[rows])
+                           self.given, self.world[rows], self.sightings_at)
 
-    def column(self, signal: str) -> list:
-        """Every detector's value of `signal`."""
-        values = self.values[signal]
-        return [values[w] for w in self.world.tolist()]
+    def has(self, signal: str) -> bool:
+        """Whether every detector's world has `signal`."""
+        return bool(self.given[signal][self.world].all())
+
+    def column(self, signal: str) -> np.ndarray:
+        """Every detector's value of "moves", "ideal" or their "_none" (`has` it)."""
+        return self.values[signal][self.world]
+
+    def sightings(self, i: int) -> np.ndarray:
+        """(M, n_tau) detector i's sightings (`has` them)."""
+        w = int(self.world[i])
+        return self.values["sightings"][self.sightings_at[w]:self.sightings_at[w + 1]]
 
     def signals(self, i: int, needs: frozenset[str]) -> StepSignals:
         """Detector i's `StepSignals`: only the signals it `needs`."""
         given: dict[str, object] = {}
         w = int(self.world[i])
         for signal in needs & set(STEP_SIGNALS):
-            value = self.values[signal][w]
-            given[signal] = (value if signal == "sightings" or value is None
-                             else MoveEvidence(value, self.values[f"{signal}_none"][w]))
+            if not self.given[signal][w]:
+                continue
+            given[signal] = (self.sightings(i) if signal == "sightings" else MoveEvidence(
+                self.values[signal][w], float(self.values[f"{signal}_none"][w])))
         return StepSignals(self.step, int(self.policies[i]), float(self.rewards[i]), **given)
 
 
@@ -142,6 +168,9 @@ class _StepBPRKernel(Kernel):
     beliefs = _BPRKernel.beliefs
     novel = _MoveNoveltyKernel.novel
 
+    def choose(self, detectors: Sequence[Detector]) -> list[int]:
+        return self.choose_step(detectors)  # `_StepBPR.choose`
+
     def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
         return cached_bpr_ei([d.choice_cache for d in detectors],
                              np.array([d.log_belief for d in detectors]), detectors[0].models,
@@ -149,13 +178,11 @@ class _StepBPRKernel(Kernel):
 
     def update_step(self, detectors: Sequence[StepDetector], columns: StepColumns) -> None:
         first = detectors[0]
-        evidence = columns.column(first.move_signal)
-        if any(e is None for e in evidence):
+        if not columns.has(first.move_signal):
             raise ValueError(f"{first.name} needs the step's {first.move_signal!r} signal")
         log_beliefs, cusums = step_log_beliefs(
             np.array([d.log_belief for d in detectors]), np.array([d.cusum for d in detectors]),
-            np.array(evidence, dtype=np.float64),
-            np.array(columns.column(f"{first.move_signal}_none"), dtype=np.float64),
+            columns.column(first.move_signal), columns.column(f"{first.move_signal}_none"),
             first.step_floor, first.novelty_nats)
         for d, log_belief, cusum in zip(detectors, log_beliefs, cusums, strict=True):
             d.log_belief, d.cusum = log_belief, cusum
@@ -164,16 +191,19 @@ class _StepBPRKernel(Kernel):
 class _OKRKernel(Kernel):
     """Bayes-OKR's steps on rows (`detection.step_beliefs.okr_step`)."""
 
+    def choose(self, detectors: Sequence[Detector]) -> list[int]:
+        return self.choose_step(detectors)  # `BayesOKR.choose`
+
     def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
         return cached_bpr_ei([d.choice_cache for d in detectors],
                              np.array([d.zeta for d in detectors]), detectors[0].models)
 
     def update_step(self, detectors: Sequence[StepDetector], columns: StepColumns) -> None:
-        sightings = columns.column("sightings")
-        if any(x is None for x in sightings):
+        if not columns.has("sightings"):
             raise ValueError("bayes-okr needs the sightings' log-probabilities")
+        sightings = [columns.sightings(i) for i in range(len(detectors))]
         for d, x in zip(detectors, sightings, strict=True):
-            d.moves.extend(x)
+            d.moves = enqueue(d.moves, x, d.queue)
             d.t += 1
         xi, zeta = okr_step([d.moves for d in detectors], [len(x) > 0 for x in sightings],
                             np.array([d.xi for d in detectors]),

@@ -117,18 +117,20 @@ once per move of the seen predators, each time afresh.
         out[free] = free_moves(predators[free], self.config)
         planned = np.flatnonzero(scored & ~free)
         if len(planned):
-            out[planned] = _Plans(self, planned, worlds, place, prey_targets[:, 0]).predict(
-                seen[planned], seen_next[planned], after[planned])
+            out[planned] = _Plans(self, planned, worlds, place, prey_targets[:, 0],
+                                  seen[planned]).predict(seen_next[planned], after[planned])
         out[~seen] = np.nan
         return out
 
-    def _interacting(self, positions: np.ndarray, seen: np.ndarray) -> np.ndarray:
-        """(3,) the seen predators whose move may change another seen predator's: within reach
-        of one another, or both within reach of the prey."""
-        d = np.linalg.norm(positions[:, None] - positions[None], axis=-1) < self._reach
-        near = d[1:, 1:] & seen[:, None] & seen[None] & ~np.eye(3, dtype=bool)
-        at_prey = d[0, 1:] & seen
-        return near.any(axis=1) | (at_prey & (at_prey.sum() > 1))
+    def _interacting(self, place: np.ndarray, seen: np.ndarray) -> np.ndarray:
+        """(M, 3) the seen predators whose move may change another seen predator's: within
+        reach of one another, or both within reach of the prey (`place` (M, 4, 2), `seen`
+        (M, 3))."""
+        d = np.linalg.norm(place[:, :, None] - place[:, None], axis=-1) < self._reach
+        near = (d[:, 1:, 1:] & seen[:, :, None] & seen[:, None]
+                & ~np.eye(N_PREDATORS, dtype=bool))
+        at_prey = d[:, 0, 1:] & seen
+        return near.any(axis=2) | (at_prey & (at_prey.sum(axis=1) > 1)[:, None])
 
 
 class _Plans:
@@ -136,61 +138,66 @@ class _Plans:
     stepping, asked round by round (the first pass, then each joint pass), each round's
     predictions in one `plan_steps` call. A prediction is a function of its row's start and
     the moves alone (`PlanningWorld`), so each is asked once per row, and the bits are those of
-    asking them one by one."""
+    asking them one by one. A (row, moves) is known by its code, row * 125 plus the three
+    moves as base-5 digits (an unseen predator's always STANDBY)."""
 
     def __init__(self, planner: SyncedPlanner, rows: np.ndarray, worlds: np.ndarray,
-                 place: np.ndarray, prey: np.ndarray) -> None:
+                 place: np.ndarray, prey: np.ndarray, seen: np.ndarray) -> None:
         self.planner = planner
-        self.worlds = [planner._worlds[w] for w in worlds[rows].tolist()]
+        self.worlds = worlds[rows]
         self.place = place[rows]
         self.start = self.place.reshape(len(rows), -1)
         self.prey = prey[rows]
-        self.known: list[dict[tuple[int, ...], np.ndarray]] = [{} for _ in range(len(rows))]
+        self.seen = seen
+        self.codes = np.zeros(0, dtype=np.int64)
+        """The codes predicted so far, sorted."""
+        self.known = np.zeros((0, N_PREDATORS, 2))
+        """Where the predators end for each of `codes`."""
 
-    def ask(self, asked: list[tuple[int, tuple[int, ...]]]) -> None:
-        """Predict the (row, moves) of `asked` not predicted yet."""
-        new = list(dict.fromkeys((m, key) for m, key in asked if key not in self.known[m]))
-        if not new:
-            return
-        index = np.array([m for m, _ in new])
-        velocities = self.planner._move_velocities[np.array([key for _, key in new])]
-        targets = np.concatenate([self.prey[index][:, None], velocities], axis=1)
-        after = plan_steps([self.worlds[m] for m in index.tolist()], self.start[index], targets)
-        for (m, key), positions in zip(new, after[:, 2:].reshape(-1, N_PREDATORS, 2),
-                                       strict=True):
-            self.known[m][key] = positions
+    def ask(self, m: np.ndarray, moves: np.ndarray) -> np.ndarray:
+        """(Q, 3, 2) where the predators of rows `m` (Q,) end for `moves` (Q, 3) (the unseen
+        ones' moves read as STANDBY), each (row, moves) predicted once."""
+        moves = np.where(self.seen[m], moves, STANDBY)
+        codes = m * N_ACTIONS ** N_PREDATORS + moves @ (N_ACTIONS ** np.arange(N_PREDATORS))[::-1]
+        new = np.unique(codes)
+        new = new[~np.isin(new, self.codes)]
+        if len(new):
+            row, digits = np.divmod(new, N_ACTIONS ** N_PREDATORS)
+            new_moves = np.stack([digits // N_ACTIONS ** (N_PREDATORS - 1 - k) % N_ACTIONS
+                                  for k in range(N_PREDATORS)], axis=1)
+            targets = np.concatenate([self.prey[row][:, None],
+                                      self.planner._move_velocities[new_moves]], axis=1)
+            worlds = self.planner._worlds
+            after = plan_steps([worlds[w] for w in self.worlds[row].tolist()], self.start[row],
+                               targets)
+            codes_all = np.concatenate([self.codes, new])
+            order = np.argsort(codes_all, kind="stable")
+            self.codes = codes_all[order]
+            self.known = np.concatenate([self.known,
+                                         after[:, 2:].reshape(-1, N_PREDATORS, 2)])[order]
+        return self.known[np.searchsorted(self.codes, codes)]
 
-    def predict(self, seen: np.ndarray, seen_next: np.ndarray, after: np.ndarray) -> np.ndarray:
+    def predict(self, seen_next: np.ndarray, after: np.ndarray) -> np.ndarray:
         """(M, 3, 5, 2) `SyncedPlanner.predict` of the rows: every seen predator making each
         move a in a first pass, then the interacting ones' moves planned again (`JOINT_PASSES`)
         with the others making the move that best explains where `after` (M, 3, 2) shows them."""
-        seen_lists = seen.tolist()
-
-        def key(m: int, moves) -> tuple[int, ...]:
-            return tuple(a if s else STANDBY for a, s in zip(moves, seen_lists[m], strict=True))
-
         count = len(self.worlds)
-        first = [[key(m, [a] * N_PREDATORS) for a in range(N_ACTIONS)] for m in range(count)]
-        self.ask([(m, k) for m, keys in enumerate(first) for k in keys])
-        out = np.stack([np.stack([self.known[m][k] for k in keys], axis=1)
-                        for m, keys in enumerate(first)])
-        joint = {m: np.flatnonzero(self.planner._interacting(self.place[m], seen[m])).tolist()
-                 for m in range(count)}
-        joint = {m: ks for m, ks in joint.items() if ks}
-        for _ in range(JOINT_PASSES if joint else 0):
-            asked = []
-            for m, ks in joint.items():
-                error = np.where(seen_next[m][:, None],
-                                 ((out[m] - after[m][:, None]) ** 2).sum(axis=-1), np.inf)
-                explained = np.where(seen_next[m], error.argmin(axis=1), -1)
-                for k in ks:
-                    for a in range(N_ACTIONS):
-                        moves = np.where(explained >= 0, explained, a)
-                        moves[k] = a
-                        asked.append((m, k, a, key(m, moves.tolist())))
-            self.ask([(m, moves) for m, _, _, moves in asked])
-            for m, k, a, moves in asked:
-                out[m, k, a] = self.known[m][moves][k]
+        m = np.repeat(np.arange(count), N_ACTIONS)
+        a = np.tile(np.arange(N_ACTIONS), count)
+        out = self.ask(m, np.repeat(a[:, None], N_PREDATORS, axis=1))  # (M * 5, 3, 2)
+        out = out.reshape(count, N_ACTIONS, N_PREDATORS, 2).transpose(0, 2, 1, 3).copy()
+        rows, ks = np.nonzero(self.planner._interacting(self.place, self.seen))
+        if not len(rows):
+            return out
+        rows, ks = np.repeat(rows, N_ACTIONS), np.repeat(ks, N_ACTIONS)
+        a = np.tile(np.arange(N_ACTIONS), len(rows) // N_ACTIONS)
+        for _ in range(JOINT_PASSES):
+            error = np.where(seen_next[rows][:, :, None],
+                             ((out[rows] - after[rows][:, :, None]) ** 2).sum(axis=-1), np.inf)
+            explained = np.where(seen_next[rows], error.argmin(axis=2), -1)
+            moves = np.where(explained >= 0, explained, a[:, None])
+            moves[np.arange(len(rows)), ks] = a
+            out[rows, ks, a] = self.ask(rows, moves)[np.arange(len(rows)), ks]
         return out
 
 
@@ -297,19 +304,26 @@ def fit_move_noise(candidates: np.ndarray, obs: np.ndarray, true_actions: np.nda
     return MoveNoise(std, outlier, config.predator_speed * config.dt)
 
 
-def move_log_likelihoods(candidates: np.ndarray, obs: np.ndarray, probs: np.ndarray,
-                         noise: MoveNoise, config: WorldConfig, *,
-                         floor: float = PROBABILITY_FLOOR) -> np.ndarray:
-    """(..., T, N) log-likelihood of the predator moves the prey saw at each step, summed over
-    the predators seen in o_t and o_{t+1} (0 at a step with none), under move models `probs`.
+@dataclass(frozen=True)
+class MoveDensities:
+    """p(y_k | a) of every seen predator move under each of its moves a, as
+    `move_log_likelihoods` reads them: one move model or many (`mixture_log_likelihoods`)."""
 
-    log p(y_k | P) = log sum_a P(a) [(1 - eps) N2(y_k; f_k(a), s^2 I) + eps U], with P mixed
-    with `floor` of the uniform (PROBABILITY_FLOOR for learned models; 0 for exact ones).
+    seen: np.ndarray
+    """(T, N, 3) predator k was seen in o_t and o_{t+1} (`seen_moves`)."""
+    scaled: np.ndarray
+    """(T, N, 3, 5) p(y_k | a) divided by its largest over a (1 for a predator not seen)."""
+    log_top: np.ndarray
+    """(T, N, 3) log of that largest."""
+
+
+def move_densities(candidates: np.ndarray, obs: np.ndarray, noise: MoveNoise,
+                   config: WorldConfig) -> MoveDensities:
+    """p(y_k | a) = (1 - eps) N2(y_k; f_k(a), s^2 I) + eps U of the seen moves.
 
     Args:
         candidates: (T, N, 3, 5, 2) `candidate_moves`.
         obs: (T + 1, N, 14) the observations.
-        probs: (..., T, N, 3, 5) each model's probabilities of every predator's move.
         noise: the fitted `MoveNoise`.
         config: the world's constants.
     """
@@ -320,11 +334,39 @@ def move_log_likelihoods(candidates: np.ndarray, obs: np.ndarray, probs: np.ndar
     log_gauss = math.log1p(-noise.outlier) - d2 / (2.0 * s2) - math.log(2.0 * math.pi * s2)
     log_outlier = math.log(noise.outlier) - math.log(math.pi * noise.outlier_radius ** 2)
     log_move = np.logaddexp(log_gauss, log_outlier)  # (T, N, 3, 5)
-    p = (1.0 - floor) * np.asarray(probs, dtype=np.float64) + floor / N_ACTIONS
     top = log_move.max(axis=-1, keepdims=True)
-    per_predator = np.log((p * np.exp(log_move - top)).sum(axis=-1)) + top[..., 0]
-    return np.where(moves, per_predator, 0.0).sum(axis=-1)
+    return MoveDensities(moves, np.exp(log_move - top), top[..., 0])
 
+
+def mixture_log_likelihoods(densities: MoveDensities, probs: np.ndarray,
+                            floor: float = PROBABILITY_FLOOR) -> np.ndarray:
+    """(..., T, N) log sum_a P(a) p(y_k | a) summed over the seen predators (0 at a step with
+    none), with P the move models `probs` (..., T, N, 3, 5) mixed with `floor` of the uniform,
+    (1 - floor) P + floor / 5."""
+    p = (1.0 - floor) * np.asarray(probs, dtype=np.float64) + floor / N_ACTIONS
+    per_predator = np.log((p * densities.scaled).sum(axis=-1)) + densities.log_top
+    return np.where(densities.seen, per_predator, 0.0).sum(axis=-1)
+
+
+def move_log_likelihoods(candidates: np.ndarray, obs: np.ndarray, probs: np.ndarray,
+                         noise: MoveNoise, config: WorldConfig, *,
+                         floor: float = PROBABILITY_FLOOR) -> np.ndarray:
+    """(..., T, N) log-likelihood of the predator moves the prey saw at each step, summed over
+    the predators seen in o_t and o_{t+1} (0 at a step with none), under move models `probs`.
+
+    log p(y_k | P) = log sum_a P(a) [(1 - eps) N2(y_k; f_k(a), s^2 I) + eps U], with P mixed
+    with `floor` of the uniform (PROBABILITY_FLOOR for learned models; 0 for exact ones)
+    (`move_densities`, then `mixture_log_likelihoods`).
+
+    Args:
+        candidates: (T, N, 3, 5, 2) `candidate_moves`.
+        obs: (T + 1, N, 14) the observations.
+        probs: (..., T, N, 3, 5) each model's probabilities of every predator's move.
+        noise: the fitted `MoveNoise`.
+        config: the world's constants.
+    """
+    return mixture_log_likelihoods(move_densities(candidates, obs, noise, config), probs,
+                                   floor)
 
 
 def scored_moves(candidates: np.ndarray, obs: np.ndarray, noise: MoveNoise, config: WorldConfig,
@@ -335,15 +377,14 @@ def scored_moves(candidates: np.ndarray, obs: np.ndarray, noise: MoveNoise, conf
     scripted policies' `exact` ones ("ideal", unfloored), whichever is given; with each, also
     (1, T, N) under "none of these" (`none_of_these`: "moves_none", "ideal_none"), the
     alternative that the novelty test (`detection.novelty`) weighs the types against."""
+    densities = move_densities(candidates, obs, noise, config)
     out = {}
     if learned is not None:
-        out["moves"] = move_log_likelihoods(candidates, obs, learned, noise, config)
-        out["moves_none"] = move_log_likelihoods(candidates, obs, none_of_these(learned),
-                                                 noise, config)
+        out["moves"] = mixture_log_likelihoods(densities, learned)
+        out["moves_none"] = mixture_log_likelihoods(densities, none_of_these(learned))
     if exact is not None:
-        out["ideal"] = move_log_likelihoods(candidates, obs, exact, noise, config, floor=0.0)
-        out["ideal_none"] = move_log_likelihoods(candidates, obs, none_of_these(exact), noise,
-                                                 config, floor=0.0)
+        out["ideal"] = mixture_log_likelihoods(densities, exact, floor=0.0)
+        out["ideal_none"] = mixture_log_likelihoods(densities, none_of_these(exact), floor=0.0)
     return out
 
 

@@ -85,6 +85,12 @@ def _normalise_rows(weights: np.ndarray, c: OKRConstants) -> np.ndarray:
     return p / p.sum(axis=1, keepdims=True)
 
 
+def enqueue(queue: np.ndarray, moves: np.ndarray, length: int) -> np.ndarray:
+    """Bayes-OKR's queue Q (M, n_tau) after `moves` (K, n_tau) enter it in order: its last
+    `length` rows."""
+    return np.concatenate([queue, moves])[-length:]
+
+
 def okr_step(queues: Sequence[Sequence[np.ndarray]], added: Sequence[bool], xi: np.ndarray,
              beta: np.ndarray, t: Sequence[int], c: OKRConstants) -> tuple[np.ndarray, np.ndarray]:
     """(xi, zeta) of N rows after a step of Bayes-OKR: the rows that `added` a move to their

@@ -32,7 +32,7 @@ from itertools import groupby
 import numpy as np
 
 from detection.ideal import move_probabilities
-from detection.kernels import DetectorBatch, StepColumns, checked_policy
+from detection.kernels import DetectorBatch, StepColumns
 from detection.offline import OfflineContext
 from detection.planning import SyncedPlanner, scored_moves, seen_moves
 from detection.rollouts import EpisodeLog, PlayedEpisodes, play_episodes, sightings_in
@@ -81,8 +81,7 @@ class SharedEpisode:
 def first_choices(detectors: DetectorBatch) -> np.ndarray:
     """(N,) the response each step-level detector starts the episode with: `choose` (its
     episode-level choice, which starts its episode), then the first step's `choose_step`."""
-    for d in detectors.detectors:
-        checked_policy(d, d.choose())
+    detectors.choices()
     return detectors.choices(per_step=True)
 
 
@@ -202,8 +201,9 @@ def _update_followers(detectors: DetectorBatch, row_of: np.ndarray,
     wants = {s: np.zeros(len(followed), dtype=bool) for s in need}
     for s, needing in need.items():
         np.logical_or.at(wants[s], at, needing)
-    step = _step_signals(followed, wants, plan, log, t, offline)
-    detectors.update_step(StepColumns(t, trace.policies[:, t], log.rewards[t, row_of], step, at))
+    values, given, sightings_at = _step_signals(t, followed, wants, plan, log, offline)
+    detectors.update_step(StepColumns(t, trace.policies[:, t], log.rewards[t, row_of], values,
+                                      given, at, sightings_at))
     trace.beliefs[:, t] = detectors.beliefs()
     trace.novel[:, t] = detectors.novel()
 
@@ -301,16 +301,18 @@ def _previous(log: EpisodeLog, start: int, stop: int, rows: np.ndarray) -> np.nd
     return prev if start else np.concatenate([np.full((1, len(rows)), -1), prev])
 
 
-def _step_signals(followed: np.ndarray, wants: dict[str, np.ndarray],
-                  plan: tuple[np.ndarray, np.ndarray], log: EpisodeLog, t: int,
-                  offline: OfflineContext) -> dict[str, list]:
-    """{step signal: one value per world of `followed`} of the signals that some detector in
-    that world `wants` (None where none does); `plan` is (plan_rows, candidates): the planning
-    world's predictions of the worlds `plan_rows`."""
+def _step_signals(t: int, followed: np.ndarray, wants: dict[str, np.ndarray],
+                  plan: tuple[np.ndarray, np.ndarray], log: EpisodeLog,
+                  offline: OfflineContext) -> tuple[dict, dict, np.ndarray | None]:
+    """Step t's signals of the worlds `followed` that some detector in them `wants`: the
+    `StepColumns`' `values`, `given` and `sightings_at`; `plan` is (plan_rows, candidates): the
+    planning world's predictions of the worlds `plan_rows`."""
     world, models = offline.library.world, offline.models
     plan_rows, candidates = plan
     obs, next_obs = log.obs[t, followed], log.obs[t + 1, followed]
-    out: dict[str, list] = {}
+    count = len(followed)
+    values: dict[str, np.ndarray] = {}
+    given = {s: np.zeros(count, dtype=bool) for s in STEP_SIGNALS}
     planning = np.flatnonzero(wants["moves"] | wants["ideal"])
     if len(planning):
         pair = np.stack([obs[planning], next_obs[planning]])
@@ -321,21 +323,21 @@ def _step_signals(followed: np.ndarray, wants: dict[str, np.ndarray],
                  if wants["ideal"].any() else None)
         scored = scored_moves(candidates[np.searchsorted(plan_rows, followed[planning])][None],
                               pair, models.move_noise, world, learned=learned, exact=exact)
-        for signal, values in scored.items():
+        for signal, scores in scored.items():
             # "none of these" is one float a world, the types' likelihoods (n_tau,)
-            per_world = (values[0, 0].tolist() if signal.endswith("_none")
-                         else list(values[:, 0].T))
-            column: list = [None] * len(followed)
-            for m, f in enumerate(planning.tolist()):
-                column[f] = per_world[m]
-            out[signal] = column
+            per_world = scores[0, 0] if signal.endswith("_none") else scores[:, 0].T
+            values[signal] = np.full((count, *per_world.shape[1:]), np.nan)
+            values[signal][planning] = per_world
+            given[signal.removesuffix("_none")][planning] = True
+    at = None
     if wants["sightings"].any():
         owner, features, moves = sightings_in(np.stack([obs, next_obs]),
                                               np.stack([log.vision[t, followed],
                                                         log.vision[t + 1, followed]]),
                                               world.predator_speed * world.dt)
-        # (M, n_tau) log rho_tau(a | o) of every sighting
-        logp = offline.sightings.log_probs(features)[:, np.arange(len(moves)), moves].T
-        # The sightings come world by world (`sightings_in`): one slice per world.
-        out["sightings"] = np.split(logp, np.searchsorted(owner, np.arange(1, len(followed))))
-    return out
+        # (M, n_tau) log rho_tau(a | o) of every sighting, world by world (`sightings_in`)
+        values["sightings"] = offline.sightings.log_probs(features)[:, np.arange(len(moves)),
+                                                                     moves].T
+        at = np.searchsorted(owner, np.arange(count + 1))
+        given["sightings"][:] = True
+    return values, {**given, "moves_none": given["moves"], "ideal_none": given["ideal"]}, at
