@@ -361,7 +361,7 @@ class _StepBPR(StepDetector):
     def reset(self) -> None:
         self.log_belief = uniform_log_belief(self.n_types)
         self.cusum = np.zeros(self.n_types)
-        self.choice_cache = ChoiceCache()
+        self.choice_cache = ChoiceCache(self.n_types)
 
     def choose(self) -> int:
         return self.choose_step()
@@ -431,7 +431,7 @@ class BayesOKR(StepDetector):
 
     def reset(self) -> None:
         self.log_belief = uniform_log_belief(self.n_types)
-        self.choice_cache = ChoiceCache()
+        self.choice_cache = ChoiceCache(self.n_types)
         self._start_episode()
 
     def _start_episode(self) -> None:

@@ -15,7 +15,13 @@ import numpy as np
 
 from detection.ideal import move_probabilities
 from detection.offline import OfflineContext
-from detection.planning import candidate_moves, scored_moves, seen_moves
+from detection.planning import (
+    PROBABILITY_FLOOR,
+    candidate_moves,
+    move_densities,
+    scored_under,
+    seen_moves,
+)
 from detection.rollouts import (
     PlayedEpisodes,
     planning_similarity,
@@ -110,21 +116,26 @@ def move_signals(
     if not len(rows):
         return {}
     world, models = offline.library.world, offline.models
-    obs, actions = played.obs[:, rows], played.actions[:, rows]
+    obs = played.obs[:, rows]
     moves = seen_moves(obs, world)  # (T, M, 3) the moves that are scored
-    learned = (models.move_models.move_probabilities(obs[:-1], moves)
-               if wants["moves"][rows].any() else None)
-    exact = (move_probabilities(obs[:-1], offline.library.names, world)
-             if wants["ideal"][rows].any() else None)
     if candidates is None:
-        candidates = candidate_moves(obs, actions, world)
-    scored = scored_moves(candidates, obs, models.move_noise, world,
-                          learned=learned, exact=exact)
+        candidates = candidate_moves(obs, played.actions[:, rows], world)
+    densities = move_densities(candidates, obs, models.move_noise, world)
     seen = moves.sum(axis=(0, 2))
-    return {"moves_seen": {int(w): float(seen[m]) for m, w in enumerate(rows)},
-            **{signal: {int(w): _over_steps(per_step[:, :, m])
-                        for m, w in enumerate(rows) if wants[signal.removesuffix("_none")][w]}
-               for signal, per_step in scored.items()}}
+    out: dict[str, dict[int, np.ndarray | float]] = {
+        "moves_seen": {int(w): float(seen[m]) for m, w in enumerate(rows)}}
+    for signal, floor in (("moves", PROBABILITY_FLOOR), ("ideal", 0.0)):
+        mine = np.flatnonzero(wants[signal][rows])  # each signal where it is wanted
+        if not len(mine):
+            continue
+        probs = (models.move_models.move_probabilities(obs[:-1, mine], moves[:, mine])
+                 if signal == "moves"
+                 else move_probabilities(obs[:-1, mine], offline.library.names, world))
+        for name, per_step in scored_under(densities.of_worlds(mine), probs, signal,
+                                           floor=floor).items():
+            out[name] = {int(rows[m]): _over_steps(per_step[:, :, j])
+                         for j, m in enumerate(mine.tolist())}
+    return out
 
 
 def _over_steps(values: np.ndarray) -> np.ndarray:

@@ -95,6 +95,10 @@ class StepColumns:
         w = int(self.world[i])
         return self.values["sightings"][self.sightings_at[w]:self.sightings_at[w + 1]]
 
+    def sighting_counts(self) -> np.ndarray:
+        """(N,) how many sightings each detector's world has (`has` them)."""
+        return np.diff(self.sightings_at)[self.world]
+
     def signals(self, i: int, needs: frozenset[str]) -> StepSignals:
         """Detector i's `StepSignals`: only the signals it `needs`."""
         given: dict[str, object] = {}
@@ -201,11 +205,13 @@ class _OKRKernel(Kernel):
     def update_step(self, detectors: Sequence[StepDetector], columns: StepColumns) -> None:
         if not columns.has("sightings"):
             raise ValueError("bayes-okr needs the sightings' log-probabilities")
-        sightings = [columns.sightings(i) for i in range(len(detectors))]
-        for d, x in zip(detectors, sightings, strict=True):
-            d.moves = enqueue(d.moves, x, d.queue)
+        added = columns.sighting_counts() > 0
+        for i in np.flatnonzero(added).tolist():
+            detectors[i].moves = enqueue(detectors[i].moves, columns.sightings(i),
+                                         detectors[i].queue)
+        for d in detectors:
             d.t += 1
-        xi, zeta = okr_step([d.moves for d in detectors], [len(x) > 0 for x in sightings],
+        xi, zeta = okr_step([d.moves for d in detectors], added,
                             np.array([d.xi for d in detectors]),
                             np.array([d.beta for d in detectors]), [d.t for d in detectors],
                             BayesOKR)

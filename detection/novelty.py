@@ -13,7 +13,7 @@ long a library type returning after a novel stretch takes to clear the flag (h n
 evidence).
 
 For the synced planning world's move signals the alternative is `detection.planning.
-none_of_these`, scored on the same predictions (`detection.planning.scored_moves`). The
+none_of_these`, scored on the same predictions (`detection.planning.scored_under`). The
 episode-level tests also read whether the prey saw any predator move at all
 (`saw_any_log_likelihoods`): the library's types hunt the prey and are seen in most episodes,
 an opponent that lies in wait may not be.

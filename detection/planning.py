@@ -316,6 +316,10 @@ class MoveDensities:
     log_top: np.ndarray
     """(T, N, 3) log of that largest."""
 
+    def of_worlds(self, rows: np.ndarray) -> MoveDensities:
+        """The densities of the N worlds `rows` alone."""
+        return MoveDensities(self.seen[:, rows], self.scaled[:, rows], self.log_top[:, rows])
+
 
 def move_densities(candidates: np.ndarray, obs: np.ndarray, noise: MoveNoise,
                    config: WorldConfig) -> MoveDensities:
@@ -369,23 +373,13 @@ def move_log_likelihoods(candidates: np.ndarray, obs: np.ndarray, probs: np.ndar
                                    floor)
 
 
-def scored_moves(candidates: np.ndarray, obs: np.ndarray, noise: MoveNoise, config: WorldConfig,
-                 *, learned: np.ndarray | None = None,
-                 exact: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """The seen moves' (..., T, N) log-likelihoods (`move_log_likelihoods`) under the opponent
-    models' move probabilities `learned` ("moves", floored by PROBABILITY_FLOOR) and under the
-    scripted policies' `exact` ones ("ideal", unfloored), whichever is given; with each, also
-    (1, T, N) under "none of these" (`none_of_these`: "moves_none", "ideal_none"), the
-    alternative that the novelty test (`detection.novelty`) weighs the types against."""
-    densities = move_densities(candidates, obs, noise, config)
-    out = {}
-    if learned is not None:
-        out["moves"] = mixture_log_likelihoods(densities, learned)
-        out["moves_none"] = mixture_log_likelihoods(densities, none_of_these(learned))
-    if exact is not None:
-        out["ideal"] = mixture_log_likelihoods(densities, exact, floor=0.0)
-        out["ideal_none"] = mixture_log_likelihoods(densities, none_of_these(exact), floor=0.0)
-    return out
+def scored_under(densities: MoveDensities, probs: np.ndarray, signal: str, *,
+                 floor: float = PROBABILITY_FLOOR) -> dict[str, np.ndarray]:
+    """{signal: (..., T, N) the seen moves' log-likelihoods under the move models `probs`,
+    signal + "_none": (1, T, N) under "none of these" (`none_of_these`)}
+    (`mixture_log_likelihoods`)."""
+    return {signal: mixture_log_likelihoods(densities, probs, floor),
+            f"{signal}_none": mixture_log_likelihoods(densities, none_of_these(probs), floor)}
 
 
 def none_of_these(probs: np.ndarray) -> np.ndarray:

@@ -17,28 +17,29 @@ from detection.signal_models import OfflineModels
 
 
 class ChoiceCache:
-    """BPR-EI's last choice and the state (its bytes) it was made on: most steps leave a belief
+    """BPR-EI's last choice and the state (n_tau,) it was made on: most steps leave a belief
     as it was, and the integral is the costliest thing a step does."""
 
-    def __init__(self) -> None:
-        self.key, self.choice = b"", -1
+    def __init__(self, n_types: int) -> None:
+        self.state, self.choice = np.full(n_types, np.nan), -1
 
 
 def cached_bpr_ei(caches: Sequence[ChoiceCache], states: np.ndarray, models: OfflineModels,
                   *, from_log: bool = False) -> list[int]:
     """BPR-EI's choice for each row of `states` (N, n_tau): beliefs, or log beliefs with
-    `from_log`. A row whose state is as its cache saw it last keeps that choice; the others are
-    chosen together (`bpr_pi_choices`, each row with the bits `bpr_pi` gives it alone) and
+    `from_log`. A row whose state has the bits its cache saw last keeps that choice; the others
+    are chosen together (`bpr_pi_choices`, each row with the bits `bpr_pi` gives it alone) and
     cached."""
-    keys = [row.tobytes() for row in states]
-    asked = [i for i, (cache, key) in enumerate(zip(caches, keys, strict=True))
-             if cache.key != key]
-    if asked:
+    states = np.ascontiguousarray(states, dtype=np.float64)
+    known = np.array([cache.state for cache in caches])
+    asked = np.flatnonzero((known.view(np.uint64) != states.view(np.uint64)).any(axis=1)
+                           | (np.array([cache.choice for cache in caches]) < 0))
+    if len(asked):
         beliefs = belief_probs_rows(states[asked]) if from_log else states[asked]
         p = models.performance
-        for i, choice in zip(asked, bpr_pi_choices(beliefs, p.mean, p.std, models.u_max),
-                             strict=True):
-            caches[i].key, caches[i].choice = keys[i], int(choice)
+        for i, choice in zip(asked.tolist(), bpr_pi_choices(beliefs, p.mean, p.std,
+                                                            models.u_max).tolist(), strict=True):
+            caches[i].state, caches[i].choice = states[i].copy(), choice
     return [cache.choice for cache in caches]
 
 

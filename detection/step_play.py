@@ -34,7 +34,12 @@ import numpy as np
 from detection.ideal import move_probabilities
 from detection.kernels import DetectorBatch, StepColumns
 from detection.offline import OfflineContext
-from detection.planning import SyncedPlanner, scored_moves, seen_moves
+from detection.planning import (
+    PROBABILITY_FLOOR,
+    SyncedPlanner,
+    move_densities,
+    scored_under,
+)
 from detection.rollouts import EpisodeLog, PlayedEpisodes, play_episodes, sightings_in
 from detection.signals import STEP_SIGNALS, EpisodeSignals
 from learning.agent import Agent
@@ -315,29 +320,33 @@ def _step_signals(t: int, followed: np.ndarray, wants: dict[str, np.ndarray],
     given = {s: np.zeros(count, dtype=bool) for s in STEP_SIGNALS}
     planning = np.flatnonzero(wants["moves"] | wants["ideal"])
     if len(planning):
-        pair = np.stack([obs[planning], next_obs[planning]])
-        learned = (models.move_models.move_probabilities(obs[planning],
-                                                         seen_moves(pair, world)[0])[:, None]
-                   if wants["moves"].any() else None)  # only the moves that are scored
-        exact = (move_probabilities(obs[planning], offline.library.names, world)[:, None]
-                 if wants["ideal"].any() else None)
-        scored = scored_moves(candidates[np.searchsorted(plan_rows, followed[planning])][None],
-                              pair, models.move_noise, world, learned=learned, exact=exact)
-        for signal, scores in scored.items():
-            # "none of these" is one float a world, the types' likelihoods (n_tau,)
-            per_world = scores[0, 0] if signal.endswith("_none") else scores[:, 0].T
-            values[signal] = np.full((count, *per_world.shape[1:]), np.nan)
-            values[signal][planning] = per_world
-            given[signal.removesuffix("_none")][planning] = True
+        densities = move_densities(
+            candidates[np.searchsorted(plan_rows, followed[planning])][None],
+            np.stack([obs[planning], next_obs[planning]]), models.move_noise, world)
+        for signal, floor in (("moves", PROBABILITY_FLOOR), ("ideal", 0.0)):
+            rows = np.flatnonzero(wants[signal][planning])  # each signal where it is wanted
+            if not len(rows):
+                continue
+            mine = densities.of_worlds(rows)
+            probs = (models.move_models.move_probabilities(obs[planning[rows]], mine.seen[0])
+                     if signal == "moves"  # only the moves that are scored
+                     else move_probabilities(obs[planning[rows]], offline.library.names, world))
+            for name, scores in scored_under(mine, probs[:, None], signal, floor=floor).items():
+                # "none of these" is one float a world, the types' likelihoods (n_tau,)
+                per_world = scores[0, 0] if name.endswith("_none") else scores[:, 0].T
+                values[name] = np.full((count, *per_world.shape[1:]), np.nan)
+                values[name][planning[rows]] = per_world
+            given[signal][planning[rows]] = True
     at = None
-    if wants["sightings"].any():
-        owner, features, moves = sightings_in(np.stack([obs, next_obs]),
-                                              np.stack([log.vision[t, followed],
-                                                        log.vision[t + 1, followed]]),
+    asking = np.flatnonzero(wants["sightings"])
+    if len(asking):
+        owner, features, moves = sightings_in(np.stack([obs[asking], next_obs[asking]]),
+                                              np.stack([log.vision[t, followed[asking]],
+                                                        log.vision[t + 1, followed[asking]]]),
                                               world.predator_speed * world.dt)
         # (M, n_tau) log rho_tau(a | o) of every sighting, world by world (`sightings_in`)
         values["sightings"] = offline.sightings.log_probs(features)[:, np.arange(len(moves)),
                                                                      moves].T
-        at = np.searchsorted(owner, np.arange(count + 1))
-        given["sightings"][:] = True
+        at = np.searchsorted(asking[owner], np.arange(count + 1))
+        given["sightings"][asking] = True
     return values, {**given, "moves_none": given["moves"], "ideal_none": given["ideal"]}, at

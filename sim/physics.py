@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import math
 import weakref
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -267,11 +268,34 @@ class PhysicsWorld:
         """A new world in exactly the Pymunk state of the world whose `history` this is: built
         from the same arrays and given the same commands, it made the same calls to Chipmunk.
         Costs one step per command."""
-        world = cls(config, history.agent_positions, history.agent_velocities,
-                    obstacle_positions, history.touching)
-        for targets in history.targets.tolist():
-            world.step(targets)
-        return world
+        return cls.replay_all(config, [obstacle_positions], [history])[0]
+
+    @classmethod
+    def replay_all(cls, config: WorldConfig, obstacle_positions: Sequence[np.ndarray],
+                   histories: Sequence[SolverHistory]) -> list[PhysicsWorld]:
+        """`replay` of many worlds, with the same bits: where they were built in
+        `sim._chipmunk_loops` and have as many commands, each command of them all in one C
+        loop (`step_worlds`'s)."""
+        worlds = [cls(config, h.agent_positions, h.agent_velocities, o, h.touching)
+                  for o, h in zip(obstacle_positions, histories, strict=True)]
+        handles = np.array([w.handle or 0 for w in worlds], dtype=np.uint64)
+        if (_chipmunk_loops is None or not worlds or not handles.all()
+                or len({len(h.targets) for h in histories}) > 1):
+            for world, history in zip(worlds, histories, strict=True):
+                for targets in history.targets.tolist():
+                    world.step(targets)
+            return worlds
+        out = np.empty((len(worlds), 2 * N_AGENTS + 2))
+        hits = np.empty((len(worlds), N_PREDATORS), dtype=bool)
+        commands = np.stack([h.targets for h in histories], axis=1)  # (S, N, 4, 2)
+        for targets in commands:
+            targets = np.ascontiguousarray(targets, dtype=np.float64)
+            _chipmunk_loops.step_worlds(len(worlds), handles.ctypes.data, targets.ctypes.data,
+                                        config.substeps, worlds[0]._substep_dt,
+                                        out.ctypes.data, hits.ctypes.data)
+        for world, history in zip(worlds, histories, strict=True):
+            world._commands = list(history.targets)
+        return worlds
 
     def _capped_velocity(self, body: object) -> tuple[float, float]:
         # Every step commands each agent's velocity afresh, so the velocity a step leaves behind

@@ -143,8 +143,8 @@ class VectorPredatorPrey(VectorEnv):
         rows = list(range(self.num_envs)) if worlds is None else [int(i) for i in worlds]
         names = self.opponents  # one list, not one per row
         other = VectorPredatorPrey(len(rows), [names[i] for i in rows], self.config)
+        other.batch.load_all(0, [self.batch.state(i) for i in rows])
         for j, i in enumerate(rows):
-            other.batch.load(j, self.batch.state(i))
             other._rngs[j].bit_generator.state = self._rngs[i].bit_generator.state
         other._started = True
         return other

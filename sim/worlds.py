@@ -123,17 +123,29 @@ class WorldBatch:
     def load(self, i: int, state: WorldState) -> None:
         """Put world i in a state: a fresh Pymunk space built from its arrays or, when the state
         carries the space's history, that space replayed exactly (`PhysicsWorld.replay`)."""
-        if state.history is None or not len(state.history.targets):
-            self.worlds[i] = PhysicsWorld(self.config, state.agent_positions,
-                                          state.agent_velocities, state.obstacle_positions,
-                                          state.touching)
-        else:
-            self.worlds[i] = PhysicsWorld.replay(self.config, state.obstacle_positions,
-                                                 state.history)
-        self._handles[i] = self.worlds[i].handle or 0
+        self.load_all(i, [state])
+
+    def load_all(self, first: int, states: Sequence[WorldState]) -> None:
+        """`load` worlds first, first + 1, ... in `states`, their histories replayed together
+        (`PhysicsWorld.replay_all`)."""
+        replayed = [j for j, s in enumerate(states)
+                    if s.history is not None and len(s.history.targets)]
+        worlds = dict(zip(replayed, PhysicsWorld.replay_all(
+            self.config, [states[j].obstacle_positions for j in replayed],
+            [states[j].history for j in replayed]), strict=True))
+        for j, state in enumerate(states):
+            world = worlds[j] if j in worlds else PhysicsWorld(
+                self.config, state.agent_positions, state.agent_velocities,
+                state.obstacle_positions, state.touching)
+            self._place(first + j, state, world)
+
+    def _place(self, i: int, state: WorldState, world: PhysicsWorld) -> None:
+        """World i is `world`, in `state`."""
+        self.worlds[i] = world
+        self._handles[i] = world.handle or 0
         if state.step != self.t:  # the batch moves to another step (a new episode, a fork)
             self._log = []  # every world is loaded anew at that step, attached to this one
-        self.worlds[i].attach(self._log, i)
+        world.attach(self._log, i)
         self.agent_positions[i] = state.agent_positions
         self.prey_velocity[i] = state.agent_velocities[0]
         self.obstacle_positions[i] = state.obstacle_positions
@@ -154,8 +166,7 @@ class WorldBatch:
             a = getattr(self, name)
             setattr(self, name, np.concatenate([a, np.zeros((m, *a.shape[1:]), a.dtype)]))
         self.n = n + m
-        for j, state in enumerate(states):
-            self.load(n + j, state)
+        self.load_all(n, states)
 
     def set_opponents(self, opponents: np.ndarray) -> None:
         """(N,) each world's predator policy from the next step on."""
