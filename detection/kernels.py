@@ -198,6 +198,12 @@ class _OKRKernel(Kernel):
     def choose(self, detectors: Sequence[Detector]) -> list[int]:
         return self.choose_step(detectors)  # `BayesOKR.choose`
 
+    def beliefs(self, detectors: Sequence[Detector]) -> np.ndarray:
+        return np.array([d.zeta for d in detectors])  # `BayesOKR.belief`
+
+    def novel(self, detectors: Sequence[Detector]) -> np.ndarray:
+        return np.zeros(len(detectors), dtype=bool)  # it never flags
+
     def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
         return cached_bpr_ei([d.choice_cache for d in detectors],
                              np.array([d.zeta for d in detectors]), detectors[0].models)

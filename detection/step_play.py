@@ -145,7 +145,11 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
     obs, info = vec.reset(seed=list(worlds.seeds),
                           options={"opponent": [worlds.names[x] for x in worlds.types[:, 0]]})
     start = vec.fork(worlds.fork_worlds) if len(worlds.fork_worlds) else None
-    log = EpisodeLog(vec, obs, info["vision"], capacity=k + n)  # each detector forks once at most
+    # Each detector forks once at most; the means of the worlds that keep their response are
+    # kept for their reconstructions, as `play_episodes` keeps them.
+    log = EpisodeLog(vec, obs, info["vision"], capacity=k + n,
+                     latent_dim=agents[0].model.config.latent_dim)
+    log.means_of[:k][worlds.episode_level] = worlds.policies[worlds.episode_level]
     rows = _Rows(vec, worlds, followers.starts, len(agents))
     for agent in agents:  # every agent may act in every world, row i of the log
         agent.reset(k)
@@ -271,6 +275,7 @@ class _Rows:
             mine = np.flatnonzero(self.policy[:self.count] == j)
             if len(mine):
                 actions[mine] = _act_in(agent, self.read[j], mine, log, t)
+                log.means[t, mine] = agent.latest_mean
         log.actions[t, :self.count] = actions
         return actions
 

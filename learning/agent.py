@@ -137,7 +137,8 @@ class Agent:
         self._state: torch.Tensor | None = None
         self._prev: torch.Tensor | None = None
         self.latest_mean: np.ndarray | None = None
-        """(N, latent) the mean of q(z | phi) in every world at the last `act`."""
+        """(N, latent) the mean of q(z | phi) in every world at the last `act` (the R worlds
+        of the last `act_in`)."""
 
     @property
     def n_worlds(self) -> int:
@@ -196,6 +197,7 @@ class Agent:
             raise RuntimeError("call reset(n_worlds) before act_in()")
         mean, _, features = self._encode(rows, np.asarray(obs, dtype=np.float32),
                                          np.asarray(prev, dtype=np.int64), logvar=False)
+        self.latest_mean = mean.numpy()
         return (self.policy.logits_from(pad_rows(features), pad_rows(mean))[:len(rows)]
                 .argmax(-1).numpy().astype(np.int64))
 
