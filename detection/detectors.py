@@ -26,8 +26,8 @@ from detection.novelty import cusum_update, novelty_flag, saw_any_log_likelihood
 from detection.selection import bpr_pi
 from detection.signal_models import OfflineModels, RewardLikelihood, check_reward_likelihood
 from detection.signals import SIGNALS, EpisodeSignals, MoveEvidence, StepSignals
+from detection.state_rows import RowState
 from detection.step_beliefs import (
-    ChoiceCache,
     cached_bpr_ei,
     enqueue,
     okr_step,
@@ -351,24 +351,29 @@ class _StepBPR(StepDetector):
     step_floor: ClassVar[float] = STEP_FLOOR
     novelty_nats: ClassVar[float] = STEP_NOVELTY_NATS
 
-    log_belief: np.ndarray
+    log_belief = RowState()
     """(n_tau,) log beta(tau)."""
-    cusum: np.ndarray
+    cusum = RowState()
     """(n_tau,) the novelty test's statistic of every type."""
-    choice_cache: ChoiceCache
-    """BPR-EI's last choice and the log belief it was made on."""
+    cached = RowState()
+    """(n_tau,) the log belief of BPR-EI's last choice (`cached_bpr_ei`)."""
+    choice = RowState()
+    """That choice (-1: none yet)."""
 
     def reset(self) -> None:
         self.log_belief = uniform_log_belief(self.n_types)
         self.cusum = np.zeros(self.n_types)
-        self.choice_cache = ChoiceCache(self.n_types)
+        self.cached, self.choice = np.full(self.n_types, np.nan), -1
 
     def choose(self) -> int:
         return self.choose_step()
 
     def choose_step(self) -> int:
-        return cached_bpr_ei([self.choice_cache], self.log_belief[np.newaxis], self.models,
-                             from_log=True)[0]
+        cached, choice = self.cached[np.newaxis], np.array([self.choice])
+        (self.choice,) = cached_bpr_ei(self.log_belief[np.newaxis], cached, choice,
+                                       self.models, from_log=True).tolist()
+        self.cached = cached[0]
+        return self.choice
 
     def update_step(self, signals: StepSignals) -> None:
         evidence: MoveEvidence | None = getattr(signals, self.move_signal)
@@ -410,8 +415,8 @@ class BayesOKR(StepDetector):
     """The intra-episode belief of Bayes-OKR / CBPR (Chen et al., 2022), as its public code has
     it ([C] `algorithms/cbpr.py`, `_update_xi`, `_update_zeta`, `_update_beta`; baselines.md).
 
-    Within an episode, a queue Q of the last `queue` predator moves the prey saw (each scored by
-    Deep BPR+'s learned models rho_tau, on the move read off the displacement):
+    Within an episode, a queue Q of the last `queue_length` predator moves the prey saw (each
+    scored by Deep BPR+'s learned models rho_tau, on the move read off the displacement):
         P(Q | tau) = (prod_Q rho_tau(a | o) + eps) / (sum_tau' prod_Q rho_tau'(a | o) + n eps),
         xi(tau) ∝ P(Q | tau) xi(tau)   (at every step a new move enters Q),
         zeta = rho^t beta + (1 - rho^t) xi,   then xi <- zeta,
@@ -424,34 +429,50 @@ class BayesOKR(StepDetector):
 
     name = "bayes-okr"
     needs = frozenset({"sightings"})
-    queue: ClassVar[int] = 20
+    queue_length: ClassVar[int] = 20
     rho: ClassVar[float] = 0.1
     eps: ClassVar[float] = 1e-7
     floor: ClassVar[float] = 0.001
 
+    log_belief = RowState()
+    """(n_tau,) log beta(tau) between episodes."""
+    beta, xi, zeta = RowState(), RowState(), RowState()
+    """(n_tau,) each: the belief at the episode's start, xi and zeta."""
+    t = RowState()
+    """The steps taken in the episode."""
+    queue, queued = RowState(), RowState()
+    """Q: (queue, n_tau) the log rho_tau of the last `queued` seen moves, oldest first."""
+    cached, choice = RowState(), RowState()
+    """The zeta of BPR-EI's last choice and that choice (`cached_bpr_ei`)."""
+
     def reset(self) -> None:
         self.log_belief = uniform_log_belief(self.n_types)
-        self.choice_cache = ChoiceCache(self.n_types)
+        self.cached, self.choice = np.full(self.n_types, np.nan), -1
         self._start_episode()
 
     def _start_episode(self) -> None:
         self.beta, self.xi, self.zeta, self.t = start_okr_episode(self.log_belief)
-        self.moves = np.zeros((0, self.n_types))
-        """The queue Q: the log rho_tau of the last `queue` seen moves, (<= queue, n_tau)."""
+        self.queue, self.queued = np.zeros((self.queue_length, self.n_types)), 0
 
     def choose(self) -> int:
         return self.choose_step()  # `reset` or the last `update` started the episode
 
     def choose_step(self) -> int:
-        return cached_bpr_ei([self.choice_cache], self.zeta[np.newaxis], self.models)[0]
+        cached, choice = self.cached[np.newaxis], np.array([self.choice])
+        (self.choice,) = cached_bpr_ei(self.zeta[np.newaxis], cached, choice,
+                                       self.models).tolist()
+        self.cached = cached[0]
+        return self.choice
 
     def update_step(self, signals: StepSignals) -> None:
         if signals.sightings is None:
             raise ValueError("bayes-okr needs the sightings' log-probabilities")
-        self.moves = enqueue(self.moves, signals.sightings, self.queue)
-        xi, zeta = okr_step([self.moves], [len(signals.sightings) > 0],
-                            self.xi[np.newaxis], self.beta[np.newaxis], [self.t + 1], type(self))
-        self.t += 1
+        queue, queued = enqueue(self.queue[np.newaxis], np.array([self.queued]),
+                                signals.sightings, np.zeros(len(signals.sightings), np.int64))
+        self.queue, self.queued, self.t = queue[0], int(queued[0]), self.t + 1
+        xi, zeta = okr_step(queue, np.array([len(signals.sightings) > 0]),
+                            self.xi[np.newaxis], self.beta[np.newaxis], np.array([self.t]),
+                            type(self))
         self.xi, self.zeta = xi[0], zeta[0]
 
     def update(self, signals: EpisodeSignals) -> None:
@@ -462,7 +483,7 @@ class BayesOKR(StepDetector):
         self._start_episode()
 
     def belief(self) -> np.ndarray:
-        return self.zeta.copy()
+        return self.zeta
 
 
 class BayesToMoP(Detector):

@@ -33,6 +33,7 @@ from detection.detectors import (
 from detection.novelty import novelty_flag
 from detection.selection import bpr_pi_choices
 from detection.signals import STEP_SIGNALS, EpisodeSignals, MoveEvidence, StepSignals
+from detection.state_rows import rows_of
 from detection.step_beliefs import cached_bpr_ei, enqueue, okr_step, step_log_beliefs
 
 
@@ -167,62 +168,65 @@ class _MoveNoveltyKernel(_BPRKernel):
 
 
 class _StepBPRKernel(Kernel):
-    """The step forms of the BPR family on rows (`detection.step_beliefs`)."""
-
-    beliefs = _BPRKernel.beliefs
-    novel = _MoveNoveltyKernel.novel
+    """The step forms of the BPR family on rows (`detection.step_beliefs`), of their state's
+    shared rows (`detection.state_rows`)."""
 
     def choose(self, detectors: Sequence[Detector]) -> list[int]:
         return self.choose_step(detectors)  # `_StepBPR.choose`
 
     def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
-        return cached_bpr_ei([d.choice_cache for d in detectors],
-                             np.array([d.log_belief for d in detectors]), detectors[0].models,
-                             from_log=True)
+        state = rows_of(detectors)
+        return cached_bpr_ei(state["log_belief"], state["cached"], state["choice"],
+                             detectors[0].models, from_log=True).tolist()
 
     def update_step(self, detectors: Sequence[StepDetector], columns: StepColumns) -> None:
-        first = detectors[0]
+        first, state = detectors[0], rows_of(detectors)
         if not columns.has(first.move_signal):
             raise ValueError(f"{first.name} needs the step's {first.move_signal!r} signal")
-        log_beliefs, cusums = step_log_beliefs(
-            np.array([d.log_belief for d in detectors]), np.array([d.cusum for d in detectors]),
-            columns.column(first.move_signal), columns.column(f"{first.move_signal}_none"),
-            first.step_floor, first.novelty_nats)
-        for d, log_belief, cusum in zip(detectors, log_beliefs, cusums, strict=True):
-            d.log_belief, d.cusum = log_belief, cusum
+        state["log_belief"], state["cusum"] = step_log_beliefs(
+            state["log_belief"], state["cusum"], columns.column(first.move_signal),
+            columns.column(f"{first.move_signal}_none"), first.step_floor, first.novelty_nats)
+
+    def beliefs(self, detectors: Sequence[Detector]) -> np.ndarray:
+        return belief_probs_rows(rows_of(detectors)["log_belief"])
+
+    def novel(self, detectors: Sequence[Detector]) -> np.ndarray:
+        return novelty_flag(rows_of(detectors)["cusum"], detectors[0].novelty_nats)
 
 
 class _OKRKernel(Kernel):
-    """Bayes-OKR's steps on rows (`detection.step_beliefs.okr_step`)."""
+    """Bayes-OKR's steps on rows (`detection.step_beliefs.okr_step`), of its state's shared
+    rows (`detection.state_rows`)."""
 
     def choose(self, detectors: Sequence[Detector]) -> list[int]:
         return self.choose_step(detectors)  # `BayesOKR.choose`
 
-    def beliefs(self, detectors: Sequence[Detector]) -> np.ndarray:
-        return np.array([d.zeta for d in detectors])  # `BayesOKR.belief`
-
-    def novel(self, detectors: Sequence[Detector]) -> np.ndarray:
-        return np.zeros(len(detectors), dtype=bool)  # it never flags
-
     def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
-        return cached_bpr_ei([d.choice_cache for d in detectors],
-                             np.array([d.zeta for d in detectors]), detectors[0].models)
+        state = rows_of(detectors)
+        return cached_bpr_ei(state["zeta"], state["cached"], state["choice"],
+                             detectors[0].models).tolist()
 
     def update_step(self, detectors: Sequence[StepDetector], columns: StepColumns) -> None:
         if not columns.has("sightings"):
             raise ValueError("bayes-okr needs the sightings' log-probabilities")
-        added = columns.sighting_counts() > 0
-        for i in np.flatnonzero(added).tolist():
-            detectors[i].moves = enqueue(detectors[i].moves, columns.sightings(i),
-                                         detectors[i].queue)
-        for d in detectors:
-            d.t += 1
-        xi, zeta = okr_step([d.moves for d in detectors], added,
-                            np.array([d.xi for d in detectors]),
-                            np.array([d.beta for d in detectors]), [d.t for d in detectors],
-                            BayesOKR)
-        for d, x, z in zip(detectors, xi, zeta, strict=True):
-            d.xi, d.zeta = x, z
+        state = rows_of(detectors)
+        counts = columns.sighting_counts()
+        owner = np.repeat(np.arange(len(detectors)), counts)
+        first = columns.sightings_at[columns.world]  # each detector's first sighting
+        ends = np.cumsum(counts)
+        taken = np.arange(ends[-1] if len(ends) else 0) - np.repeat(ends - counts, counts)
+        state["queue"], state["queued"] = enqueue(
+            state["queue"], state["queued"],
+            columns.values["sightings"][np.repeat(first, counts) + taken], owner)
+        state["t"] = state["t"] + 1
+        state["xi"], state["zeta"] = okr_step(state["queue"], counts > 0, state["xi"],
+                                              state["beta"], state["t"], BayesOKR)
+
+    def beliefs(self, detectors: Sequence[Detector]) -> np.ndarray:
+        return rows_of(detectors)["zeta"].copy()  # `BayesOKR.belief`
+
+    def novel(self, detectors: Sequence[Detector]) -> np.ndarray:
+        return np.zeros(len(detectors), dtype=bool)  # it never flags
 
 
 _PLAIN = Kernel()

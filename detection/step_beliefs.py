@@ -5,7 +5,6 @@ runner's batch kernel (`detection.kernels`) share them."""
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import Protocol
 
 import numpy as np
@@ -16,31 +15,23 @@ from detection.selection import bpr_pi_choices
 from detection.signal_models import OfflineModels
 
 
-class ChoiceCache:
-    """BPR-EI's last choice and the state (n_tau,) it was made on: most steps leave a belief
-    as it was, and the integral is the costliest thing a step does."""
-
-    def __init__(self, n_types: int) -> None:
-        self.state, self.choice = np.full(n_types, np.nan), -1
-
-
-def cached_bpr_ei(caches: Sequence[ChoiceCache], states: np.ndarray, models: OfflineModels,
-                  *, from_log: bool = False) -> list[int]:
-    """BPR-EI's choice for each row of `states` (N, n_tau): beliefs, or log beliefs with
-    `from_log`. A row whose state has the bits its cache saw last keeps that choice; the others
-    are chosen together (`bpr_pi_choices`, each row with the bits `bpr_pi` gives it alone) and
-    cached."""
+def cached_bpr_ei(states: np.ndarray, cached: np.ndarray, choices: np.ndarray,
+                  models: OfflineModels, *, from_log: bool = False) -> np.ndarray:
+    """(N,) BPR-EI's choice for each row of `states` (N, n_tau): beliefs, or log beliefs with
+    `from_log`. A row whose state has the bits of the state its last choice was made on
+    (`cached`, with `choices`; -1: none yet) keeps that choice: most steps leave a belief as it
+    was, and the integral is the costliest thing a step does. The others are chosen together
+    (`bpr_pi_choices`, each row with the bits `bpr_pi` gives it alone), and `cached` and
+    `choices` take their states and choices."""
     states = np.ascontiguousarray(states, dtype=np.float64)
-    known = np.array([cache.state for cache in caches])
-    asked = np.flatnonzero((known.view(np.uint64) != states.view(np.uint64)).any(axis=1)
-                           | (np.array([cache.choice for cache in caches]) < 0))
+    asked = np.flatnonzero((cached.view(np.uint64) != states.view(np.uint64)).any(axis=1)
+                           | (choices < 0))
     if len(asked):
         beliefs = belief_probs_rows(states[asked]) if from_log else states[asked]
         p = models.performance
-        for i, choice in zip(asked.tolist(), bpr_pi_choices(beliefs, p.mean, p.std,
-                                                            models.u_max).tolist(), strict=True):
-            caches[i].state, caches[i].choice = states[i].copy(), choice
-    return [cache.choice for cache in caches]
+        choices[asked] = bpr_pi_choices(beliefs, p.mean, p.std, models.u_max)
+        cached[asked] = states[asked]
+    return choices.copy()
 
 
 def step_log_beliefs(log_beliefs: np.ndarray, cusums: np.ndarray, evidence: np.ndarray,
@@ -66,7 +57,6 @@ def step_log_beliefs(log_beliefs: np.ndarray, cusums: np.ndarray, evidence: np.n
 class OKRConstants(Protocol):
     """Bayes-OKR's constants (`detection.detectors.BayesOKR`)."""
 
-    queue: int
     rho: float
     eps: float
     floor: float
@@ -86,27 +76,38 @@ def _normalise_rows(weights: np.ndarray, c: OKRConstants) -> np.ndarray:
     return p / p.sum(axis=1, keepdims=True)
 
 
-def enqueue(queue: np.ndarray, moves: np.ndarray, length: int) -> np.ndarray:
-    """Bayes-OKR's queue Q (M, n_tau) after `moves` (K, n_tau) enter it in order: its last
-    `length` rows."""
-    return np.concatenate([queue, moves])[-length:]
+def enqueue(queues: np.ndarray, counts: np.ndarray, moves: np.ndarray,
+            owner: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bayes-OKR's queues Q, (G, length, n_tau) holding counts (G,) moves each (oldest first,
+    zeros after), once the moves (S, n_tau) have entered them in order, move s into queue
+    owner[s] (sorted): each keeps its last `length` moves."""
+    groups, length, _ = queues.shape
+    added = np.bincount(owner, minlength=groups)
+    total = counts + added
+    combined = np.concatenate([queues, np.zeros((groups, added.max(initial=0),
+                                                 queues.shape[2]))], axis=1)
+    rank = np.arange(len(owner)) - np.searchsorted(owner, owner)  # its place among its queue's
+    combined[owner, counts[owner] + rank] = moves
+    at = np.maximum(total - length, 0)[:, None] + np.arange(length)  # the last `length`
+    out = np.take_along_axis(combined, np.minimum(at, combined.shape[1] - 1)[:, :, None], axis=1)
+    out[at >= total[:, None]] = 0.0
+    return out, np.minimum(total, length)
 
 
-def okr_step(queues: Sequence[Sequence[np.ndarray]], added: Sequence[bool], xi: np.ndarray,
-             beta: np.ndarray, t: Sequence[int], c: OKRConstants) -> tuple[np.ndarray, np.ndarray]:
+def okr_step(queues: np.ndarray, added: np.ndarray, xi: np.ndarray, beta: np.ndarray,
+             t: np.ndarray, c: OKRConstants) -> tuple[np.ndarray, np.ndarray]:
     """(xi, zeta) of N rows after a step of Bayes-OKR: the rows that `added` a move to their
-    queue (each holding its last `c.queue` moves' log rho_tau, (n_tau,) each) take
+    queue (`queues` (N, c.queue, n_tau), each its last moves' log rho_tau, oldest first, zeros
+    after) take
         P(Q | tau) = (prod_Q rho_tau + eps) / (sum_tau' prod_Q rho_tau' + n eps),
         xi(tau) <- normalised P(Q | tau) xi(tau);
     then every row zeta = rho^t beta + (1 - rho^t) xi and xi <- zeta (t: each row's step, from
     1)."""
     xi = xi.copy()
-    seen = [i for i, a in enumerate(added) if a]
-    if seen:
+    seen = np.flatnonzero(added)
+    if len(seen):
         n = xi.shape[1]
-        stacked = np.zeros((len(seen), c.queue, n))
-        for g, i in enumerate(seen):
-            stacked[g, :len(queues[i])] = queues[i]
+        stacked = queues[seen]
         # The queue's sum runs down its moves in order (zeros after the last add nothing).
         with np.errstate(over="ignore"):  # -1e308 + -1e308 -> -inf: a zero product
             total = stacked.sum(axis=1)
@@ -121,6 +122,6 @@ def okr_step(queues: Sequence[Sequence[np.ndarray]], added: Sequence[bool], xi: 
         q[finite] = ((weights + eps[:, None])
                      / (weights.sum(axis=1, keepdims=True) + n * eps[:, None]))
         xi[seen] = _normalise_rows(q * xi[seen], c)
-    r = np.array([c.rho ** step for step in t])[:, None]
+    r = np.array([c.rho ** step for step in np.asarray(t).tolist()])[:, None]
     zeta = r * beta + (1.0 - r) * xi
     return zeta.copy(), zeta
