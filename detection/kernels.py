@@ -71,9 +71,12 @@ class StepColumns:
         sightings = [x.sightings for x in signals]
         given["sightings"] = np.array([x is not None for x in sightings])
         at = None
-        if given["sightings"].all():
-            values["sightings"] = np.concatenate(sightings)
-            at = np.cumsum([0] + [len(x) for x in sightings])
+        if given["sightings"].any():
+            width = next(np.shape(x)[1] for x in sightings if x is not None)
+            present = [np.zeros((0, width)) if x is None else np.asarray(x, dtype=np.float64)
+                       for x in sightings]
+            values["sightings"] = np.concatenate(present)
+            at = np.cumsum([0] + [len(x) for x in present])
         return cls(signals[0].step, np.array([x.policy for x in signals]),
                    np.array([x.reward for x in signals]), values, given,
                    np.arange(len(signals)), at)
