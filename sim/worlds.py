@@ -86,6 +86,11 @@ class OneStep:
     """(3,) bool."""
 
 
+def _replays(state: WorldState) -> bool:
+    """Whether `state`'s world is replayed from its history rather than built anew."""
+    return state.history is not None and len(state.history.targets) > 0
+
+
 class WorldBatch:
     """N worlds sharing one `WorldConfig`, each with its own layout, noise and opponent.
 
@@ -123,21 +128,25 @@ class WorldBatch:
     def load(self, i: int, state: WorldState) -> None:
         """Put world i in a state: a fresh Pymunk space built from its arrays or, when the state
         carries the space's history, that space replayed exactly (`PhysicsWorld.replay`)."""
-        self.load_all(i, [state])
+        if _replays(state):
+            self.load_all(i, [state])
+        else:
+            self._place(i, state, self._built(state))
 
     def load_all(self, first: int, states: Sequence[WorldState]) -> None:
         """`load` worlds first, first + 1, ... in `states`, their histories replayed together
         (`PhysicsWorld.replay_all`)."""
-        replayed = [j for j, s in enumerate(states)
-                    if s.history is not None and len(s.history.targets)]
+        replayed = [j for j, s in enumerate(states) if _replays(s)]
         worlds = dict(zip(replayed, PhysicsWorld.replay_all(
             self.config, [states[j].obstacle_positions for j in replayed],
             [states[j].history for j in replayed]), strict=True))
         for j, state in enumerate(states):
-            world = worlds[j] if j in worlds else PhysicsWorld(
-                self.config, state.agent_positions, state.agent_velocities,
-                state.obstacle_positions, state.touching)
-            self._place(first + j, state, world)
+            self._place(first + j, state, worlds[j] if j in worlds else self._built(state))
+
+    def _built(self, state: WorldState) -> PhysicsWorld:
+        """A fresh world built from the arrays of `state`."""
+        return PhysicsWorld(self.config, state.agent_positions, state.agent_velocities,
+                            state.obstacle_positions, state.touching)
 
     def _place(self, i: int, state: WorldState, world: PhysicsWorld) -> None:
         """World i is `world`, in `state`."""
