@@ -335,6 +335,16 @@ class BayesLabSync(_MoveNovelty):
     needs = frozenset({move_signal})
 
 
+def _cached_choice(detector: _StepBPR | BayesOKR, state: np.ndarray, *,
+                   from_log: bool = False) -> int:
+    """`cached_bpr_ei` of one step form on its `state`, its `cached` and `choice` updated."""
+    cached, choice = detector.cached[np.newaxis], np.array([detector.choice])
+    (detector.choice,) = cached_bpr_ei(state[np.newaxis], cached, choice, detector.models,
+                                       from_log=from_log).tolist()
+    detector.cached = cached[0]
+    return detector.choice
+
+
 class _StepBPR(StepDetector):
     """The step-level form of a BPR-family detector whose evidence is per step: the belief takes
     each step's log-likelihoods of the seen moves (`move_signal`: "moves" or "ideal") with the
@@ -369,11 +379,7 @@ class _StepBPR(StepDetector):
         return self.choose_step()
 
     def choose_step(self) -> int:
-        cached, choice = self.cached[np.newaxis], np.array([self.choice])
-        (self.choice,) = cached_bpr_ei(self.log_belief[np.newaxis], cached, choice,
-                                       self.models, from_log=True).tolist()
-        self.cached = cached[0]
-        return self.choice
+        return _cached_choice(self, self.log_belief, from_log=True)
 
     def update_step(self, signals: StepSignals) -> None:
         evidence: MoveEvidence | None = getattr(signals, self.move_signal)
@@ -458,11 +464,7 @@ class BayesOKR(StepDetector):
         return self.choose_step()  # `reset` or the last `update` started the episode
 
     def choose_step(self) -> int:
-        cached, choice = self.cached[np.newaxis], np.array([self.choice])
-        (self.choice,) = cached_bpr_ei(self.zeta[np.newaxis], cached, choice,
-                                       self.models).tolist()
-        self.cached = cached[0]
-        return self.choice
+        return _cached_choice(self, self.zeta)
 
     def update_step(self, signals: StepSignals) -> None:
         if signals.sightings is None:

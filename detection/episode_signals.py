@@ -13,15 +13,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from detection.ideal import move_probabilities
 from detection.offline import OfflineContext
-from detection.planning import (
-    PROBABILITY_FLOOR,
-    candidate_moves,
-    move_densities,
-    scored_under,
-    seen_moves,
-)
+from detection.planning import candidate_moves, move_densities, scored_under
 from detection.rollouts import (
     PlayedEpisodes,
     planning_similarity,
@@ -115,22 +108,20 @@ def move_signals(
     rows = np.flatnonzero(wants["moves"] | wants["ideal"])
     if not len(rows):
         return {}
-    world, models = offline.library.world, offline.models
+    world = offline.library.world
     obs = played.obs[:, rows]
-    moves = seen_moves(obs, world)  # (T, M, 3) the moves that are scored
     if candidates is None:
         candidates = candidate_moves(obs, played.actions[:, rows], world)
-    densities = move_densities(candidates, obs, models.move_noise, world)
+    densities = move_densities(candidates, obs, offline.models.move_noise, world)
+    moves = densities.seen  # (T, M, 3) the moves that are scored
     seen = moves.sum(axis=(0, 2))
     out: dict[str, dict[int, np.ndarray | float]] = {
         "moves_seen": {int(w): float(seen[m]) for m, w in enumerate(rows)}}
-    for signal, floor in (("moves", PROBABILITY_FLOOR), ("ideal", 0.0)):
+    for signal in ("moves", "ideal"):
         mine = np.flatnonzero(wants[signal][rows])  # each signal where it is wanted
         if not len(mine):
             continue
-        probs = (models.move_models.move_probabilities(obs[:-1, mine], moves[:, mine])
-                 if signal == "moves"
-                 else move_probabilities(obs[:-1, mine], offline.library.names, world))
+        probs, floor = offline.move_models_of(signal, obs[:-1, mine], moves[:, mine])
         for name, per_step in scored_under(densities.of_worlds(mine), probs, signal,
                                            floor=floor).items():
             out[name] = {int(rows[m]): _over_steps(per_step[:, :, j])

@@ -43,7 +43,8 @@ class StepColumns:
     and earned `rewards[i]` in world `world[i]`, one of F worlds whose signals are rows of
     `values` (`detection.step_play`): "moves" and "ideal" (F, n_tau), "moves_none" and
     "ideal_none" (F,), and "sightings" (S, n_tau), world f's rows
-    `sightings_at[f]:sightings_at[f + 1]`. `given[signal]` (F,) says which worlds have it. The
+    `sightings_at[f]:sightings_at[f + 1]`. `given[signal]` (F,) says which worlds have
+    "moves", "ideal" (with their "_none") and "sightings". The
     kernels read the columns; a detector asked by its own methods gets its `StepSignals`."""
 
     step: int
@@ -61,7 +62,7 @@ class StepColumns:
         given: dict[str, np.ndarray] = {}
         for s in ("moves", "ideal"):
             evidence = [getattr(x, s) for x in signals]
-            given[s] = given[f"{s}_none"] = np.array([e is not None for e in evidence])
+            given[s] = np.array([e is not None for e in evidence])
             if given[s].any():
                 width = next(len(e.log_likelihood) for e in evidence if e is not None)
                 values[s] = np.array([np.full(width, np.nan) if e is None else e.log_likelihood
@@ -170,12 +171,16 @@ class _MoveNoveltyKernel(_BPRKernel):
         return novelty_flag(np.array([d.cusum for d in detectors]), detectors[0].novelty_nats)
 
 
-class _StepBPRKernel(Kernel):
-    """The step forms of the BPR family on rows (`detection.step_beliefs`), of their state's
-    shared rows (`detection.state_rows`)."""
+class _StepKernel(Kernel):
+    """A kernel of step forms whose `choose` is their `choose_step` (`_StepBPR`, `BayesOKR`)."""
 
     def choose(self, detectors: Sequence[Detector]) -> list[int]:
-        return self.choose_step(detectors)  # `_StepBPR.choose`
+        return self.choose_step(detectors)
+
+
+class _StepBPRKernel(_StepKernel):
+    """The step forms of the BPR family on rows (`detection.step_beliefs`), of their state's
+    shared rows (`detection.state_rows`)."""
 
     def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
         state = rows_of(detectors)
@@ -197,12 +202,9 @@ class _StepBPRKernel(Kernel):
         return novelty_flag(rows_of(detectors)["cusum"], detectors[0].novelty_nats)
 
 
-class _OKRKernel(Kernel):
+class _OKRKernel(_StepKernel):
     """Bayes-OKR's steps on rows (`detection.step_beliefs.okr_step`), of its state's shared
     rows (`detection.state_rows`)."""
-
-    def choose(self, detectors: Sequence[Detector]) -> list[int]:
-        return self.choose_step(detectors)  # `BayesOKR.choose`
 
     def choose_step(self, detectors: Sequence[StepDetector]) -> list[int]:
         state = rows_of(detectors)

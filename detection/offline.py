@@ -22,8 +22,10 @@ import numpy as np
 from tqdm import tqdm
 
 from detection.gaussian import fit_gaussian
+from detection.ideal import move_probabilities
 from detection.move_networks import MoveModels, fit_move_models
 from detection.planning import (
+    PROBABILITY_FLOOR,
     candidate_moves,
     fit_move_noise,
     seen_moves,
@@ -248,6 +250,16 @@ class OfflineContext:
     def of(cls, library: Library) -> OfflineContext:
         """The context of a library, its offline models loaded and checked (`load_offline`)."""
         return cls(library, *load_offline(library))
+
+    def move_models_of(self, signal: str, obs: np.ndarray,
+                       seen: np.ndarray) -> tuple[np.ndarray, float]:
+        """(n_tau, ..., 3, 5) the move probabilities that score the seen moves of `signal` from
+        (..., 14) observations, and their floor: the opponent models' ("moves", only of the
+        predators `seen` (..., 3), floored by PROBABILITY_FLOOR) or the scripted policies'
+        ("ideal", unfloored)."""
+        if signal == "moves":
+            return self.models.move_models.move_probabilities(obs, seen), PROBABILITY_FLOOR
+        return move_probabilities(obs, self.library.names, self.library.world), 0.0
 
 
 def load_offline(library: Library) -> tuple[OfflineModels, SightingModels]:

@@ -31,15 +31,9 @@ from itertools import groupby
 
 import numpy as np
 
-from detection.ideal import move_probabilities
 from detection.kernels import DetectorBatch, StepColumns
 from detection.offline import OfflineContext
-from detection.planning import (
-    PROBABILITY_FLOOR,
-    SyncedPlanner,
-    move_densities,
-    scored_under,
-)
+from detection.planning import SyncedPlanner, move_densities, scored_under
 from detection.rollouts import EpisodeLog, PlayedEpisodes, play_episodes, sightings_in
 from detection.signals import STEP_SIGNALS, EpisodeSignals
 from learning.agent import Agent
@@ -328,14 +322,12 @@ def _step_signals(t: int, followed: np.ndarray, wants: dict[str, np.ndarray],
         densities = move_densities(
             candidates[np.searchsorted(plan_rows, followed[planning])][None],
             np.stack([obs[planning], next_obs[planning]]), models.move_noise, world)
-        for signal, floor in (("moves", PROBABILITY_FLOOR), ("ideal", 0.0)):
+        for signal in ("moves", "ideal"):
             rows = np.flatnonzero(wants[signal][planning])  # each signal where it is wanted
             if not len(rows):
                 continue
             mine = densities.of_worlds(rows)
-            probs = (models.move_models.move_probabilities(obs[planning[rows]], mine.seen[0])
-                     if signal == "moves"  # only the moves that are scored
-                     else move_probabilities(obs[planning[rows]], offline.library.names, world))
+            probs, floor = offline.move_models_of(signal, obs[planning[rows]], mine.seen[0])
             for name, scores in scored_under(mine, probs[:, None], signal, floor=floor).items():
                 # "none of these" is one float a world, the types' likelihoods (n_tau,)
                 per_world = scores[0, 0] if name.endswith("_none") else scores[:, 0].T
@@ -354,4 +346,4 @@ def _step_signals(t: int, followed: np.ndarray, wants: dict[str, np.ndarray],
                                                                      moves].T
         at = np.searchsorted(asking[owner], np.arange(count + 1))
         given["sightings"][asking] = True
-    return values, {**given, "moves_none": given["moves"], "ideal_none": given["ideal"]}, at
+    return values, given, at
