@@ -22,6 +22,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, as_completed
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -48,6 +49,7 @@ from detection.schedule import (
     schedule,
     step_schedule,
 )
+from detection.search import SearchConfig, Searcher, SearchingDetectors
 from detection.shards import Shard, ShardStore, auto_plan, plan
 from detection.signal_models import RewardLikelihood, check_reward_likelihood
 from detection.signals import SIGNALS
@@ -123,6 +125,16 @@ class ExperimentConfig:
     """If set, the opponents the seeded schedules draw from (two or more names of the
     library's types and of `novel`), instead of all of them: the in-context protocol's seen
     and unseen teams at a ratio (`detection.protocol`). Not with `order`."""
+    search: SearchConfig | None = None
+    """If set, every step-level detector searches before each step (`detection.search`) and
+    plays the move its search trusts; the episode-level detectors play as they do without."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as results.json and the shards' keys hold it (`search` only when set)."""
+        out = asdict(self)
+        if self.search is None:
+            del out["search"]
+        return out
 
     def episodes_at(self, interval: int) -> int:
         """Episodes per run of the block `interval` (`segments` x interval, or `episodes`)."""
@@ -334,6 +346,8 @@ class _DetectorTable:
     step_level: DetectorBatch
     wants: dict[str, np.ndarray]
     """{signal: (len(by_episode),) whether the episode-level detector needs it}."""
+    search: SearchingDetectors | None
+    """The step-level detectors' search, if the config asks for one."""
 
     @classmethod
     def of(cls, config: ExperimentConfig, offline: OfflineContext, runs: int) -> _DetectorTable:
@@ -344,9 +358,12 @@ class _DetectorTable:
         by_episode, by_step = np.flatnonzero(~stepwise), np.flatnonzero(stepwise)
         wants = {s: np.array([s in detectors[w].needs for w in by_episode], dtype=bool)
                  for s in SIGNALS}
+        search = (None if config.search is None or not len(by_step) else
+                  SearchingDetectors(Searcher.of(config.search, offline),
+                                     [names[w] for w in by_step]))
         return cls(detectors, names, np.tile(np.arange(runs), len(config.detectors)),
                    by_episode, by_step, DetectorBatch([detectors[w] for w in by_episode]),
-                   DetectorBatch([detectors[w] for w in by_step]), wants)
+                   DetectorBatch([detectors[w] for w in by_step]), wants, search)
 
 
 def _play_episode(e: int, run_plan: RunPlan, table: _DetectorTable, agents: Sequence[Agent],
@@ -384,7 +401,7 @@ def _play_episode(e: int, run_plan: RunPlan, table: _DetectorTable, agents: Sequ
     vec = VectorPredatorPrey(len(keys), config=offline.library.world)
     shared = play_shared_episode(vec, agents, worlds,
                                  Followers(table.step_level, st_world, first_responses), offline,
-                                 keep_synced=recorded)
+                                 keep_synced=recorded, search=table.search)
     outcomes = []
     if len(by_episode):
         signals = per_detector(world_signals(shared.played, agents, world_policy, world_wants,
@@ -716,4 +733,4 @@ def run_experiment(
                 for future in as_completed(futures):
                     finished(futures[future], future.result())
     results, steps, runs = ({key: summaries[key][k] for key, _ in keys} for k in range(3))
-    return ExperimentResults(asdict(config), library.names, results, steps, runs)
+    return ExperimentResults(config.to_dict(), library.names, results, steps, runs)

@@ -80,7 +80,7 @@ once per move of the seen predators, each time afresh.
     def __init__(self, config: WorldConfig, obs: np.ndarray) -> None:
         self.config = config
         self._obstacles = obstacle_positions(np.asarray(obs, dtype=np.float64))  # (N, 2, 2)
-        self._worlds = [PlanningWorld(config, o) for o in self._obstacles]
+        self.worlds = [PlanningWorld(config, o) for o in self._obstacles]
         self._parked = np.array([[PARKED + 3.0 * k, PARKED] for k in range(3)])
         self._move_velocities = DIRECTIONS * config.predator_speed  # (5, 2) per move (m/s)
         step = config.dt * config.predator_speed
@@ -167,7 +167,7 @@ class _Plans:
                                   for k in range(N_PREDATORS)], axis=1)
             targets = np.concatenate([self.prey[row][:, None],
                                       self.planner._move_velocities[new_moves]], axis=1)
-            worlds = self.planner._worlds
+            worlds = self.planner.worlds
             after = plan_steps([worlds[w] for w in self.worlds[row].tolist()], self.start[row],
                                targets)
             codes_all = np.concatenate([self.codes, new])

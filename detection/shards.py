@@ -126,7 +126,7 @@ def digest(library: Library, config: object) -> str:
     """sha256 of what a shard's measures are a function of: the shard format, the experiment's
     config (a dataclass), the library's content (`library_fingerprint`) and the code that
     plays it (`code_fingerprint` of the config's plugins)."""
-    text = json.dumps({"format": FORMAT, "config": asdict(config)}, sort_keys=True)
+    text = json.dumps({"format": FORMAT, "config": config.to_dict()}, sort_keys=True)
     plugins = (*getattr(config, "plugins", ()), *getattr(config, "opponent_plugins", ()))
     return hashlib.sha256((text + library_fingerprint(library)
                            + code_fingerprint(plugins)).encode()).hexdigest()

@@ -35,6 +35,7 @@ from detection.kernels import DetectorBatch, StepColumns
 from detection.offline import OfflineContext
 from detection.planning import SyncedPlanner, move_densities, scored_under
 from detection.rollouts import EpisodeLog, PlayedEpisodes, play_episodes, sightings_in
+from detection.search import SearchingDetectors, searched_actions
 from detection.signals import STEP_SIGNALS, EpisodeSignals
 from learning.agent import Agent
 from sim.vector import VectorPredatorPrey
@@ -118,13 +119,16 @@ class Followers:
 
 def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds: SharedWorlds,
                         followers: Followers, offline: OfflineContext, *,
-                        keep_synced: bool = False) -> SharedEpisode:
+                        keep_synced: bool = False,
+                        search: SearchingDetectors | None = None) -> SharedEpisode:
     """Play one episode in the K worlds of `vec` (reset here) and in the forks the step-level
     detectors take; update each step-level detector at every step and at the end. Without
     step-level detectors the worlds play as `play_episodes` plays them.
 
     `agents` holds one agent per library policy; `keep_synced` keeps the synced planning
-    world's predictions (for a recording).
+    world's predictions (for a recording); with `search`, each step-level detector plays the
+    move its search trusts (`detection.search`), forking its world where that move is not the
+    world's.
     """
     if not len(followers.detectors):
         types, names = worlds.types, worlds.names
@@ -150,8 +154,8 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
     need = {s: np.array([s in d.needs for d in followers.detectors.detectors])
             for s in STEP_SIGNALS}
     plans = need["moves"] | need["ideal"]
-    planner = (SyncedPlanner(offline.library.world, obs) if plans.any() or len(worlds.planned)
-               else None)
+    planner = (SyncedPlanner(offline.library.world, obs)
+               if plans.any() or len(worlds.planned) or search is not None else None)
     trace = StepTrace(n, steps, len(offline.library.names), keep_synced)
     ep_candidates = np.full((steps, len(worlds.planned), 3, 5, 2), np.nan)
     for t in range(steps):
@@ -159,15 +163,24 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
         trace.policies[:, t] = choice
         rows.follow(choice, t, log, agents)
         actions = rows.act(agents, log, t)
+        if search is not None:
+            actions = _searched(search, followers.detectors, rows, planner, worlds, log,
+                                agents, t, actions)
         rows.step(log, t)
-        # The synced planning world, once per world: the followed worlds whose detectors plan,
-        # and the shared worlds the episode-level detectors score.
-        plan_rows = np.union1d(rows.of[plans], worlds.planned).astype(np.int64)
+        # The synced planning world, once per world: the followed worlds whose detectors plan
+        # (or imitate a team), and the shared worlds the episode-level detectors score.
+        imitating = np.zeros(n, dtype=bool) if search is None else search.imitating()
+        plan_rows = np.union1d(rows.of[plans | imitating], worlds.planned).astype(np.int64)
         candidates = np.full((len(plan_rows), 3, 5, 2), np.nan)
         if planner is not None:
             candidates = planner.predict(log.obs[t, plan_rows], actions[plan_rows],
                                          log.obs[t + 1, plan_rows], worlds=rows.root[plan_rows])
             ep_candidates[t] = candidates[np.searchsorted(plan_rows, worlds.planned)]
+            if imitating.any():
+                at = np.searchsorted(plan_rows, rows.of[imitating])
+                search.observe(imitating, log.obs[t, rows.of[imitating]],
+                               log.obs[t + 1, rows.of[imitating]], candidates[at],
+                               offline.library.world)
         _update_followers(followers.detectors, rows.of, need, (plan_rows, candidates), log, t,
                           offline, trace)
         if trace.synced is not None:
@@ -246,6 +259,35 @@ class _Rows:
                 self.policy[self.count], self.root[self.count] = q, self.root[row]
                 forks.append((row, self.count))
                 self.count += 1
+        self._take(forks, t, log, agents)
+
+    def divert(self, wanted: np.ndarray, actions: np.ndarray, t: int, log: EpisodeLog,
+               agents: Sequence[Agent]) -> np.ndarray:
+        """Step t's actions (`actions` (rows,) extended) once the detectors play the moves
+        they want (`wanted` (N,), a search's): those whose move is not their world's leave it
+        for a fork, taken before step t, as `follow` forks them; a world no episode-level
+        detector plays takes one of its detectors' moves in place."""
+        forks: list[tuple[int, int]] = []
+        actions = np.concatenate([actions, np.zeros(len(self.of), dtype=np.int64)])
+        for row in np.unique(self.of[wanted != actions[self.of]]).tolist():
+            members = np.flatnonzero(self.of == row)
+            moves = wanted[members]
+            if not self.keeps_response[row] and not (moves == actions[row]).any():
+                actions[row] = moves[0]
+            for q in np.unique(moves[moves != actions[row]]).tolist():
+                self.of[members[moves == q]] = self.count
+                self.policy[self.count], self.root[self.count] = self.policy[row], self.root[row]
+                actions[self.count] = q
+                forks.append((row, self.count))
+                self.count += 1
+        self._take(forks, t, log, agents)
+        log.actions[t, :self.count] = actions[:self.count]
+        return actions[:self.count]
+
+    def _take(self, forks: list[tuple[int, int]], t: int, log: EpisodeLog,
+              agents: Sequence[Agent]) -> None:
+        """Take the forks (source row, new row) before step t: the log's rows, every agent's
+        memory and the worlds."""
         if not forks:
             return
         sources = np.array([s for s, _ in forks])
@@ -283,6 +325,22 @@ class _Rows:
             if t and (now != self.types[self.root[part_rows], t - 1]).any():
                 part.switch_opponents([self.names[x] for x in now])
             log.step(part, t, part_rows)
+
+
+def _searched(search: SearchingDetectors, detectors: DetectorBatch, rows: _Rows,
+              planner: SyncedPlanner, worlds: SharedWorlds, log: EpisodeLog,
+              agents: Sequence[Agent], t: int, actions: np.ndarray) -> np.ndarray:
+    """Step t's actions once every step-level detector plays the move its search trusts,
+    searched in its world's planning world from its prey's o_t, under its belief or
+    imitator, with its response and the latent that response's agent holds there."""
+    of = rows.of
+    roots = rows.root[of]
+    teams = search.teams(detectors.beliefs(), detectors.novel())
+    values = search.searcher.values([planner.worlds[r] for r in roots.tolist()],
+                                    log.obs[t, of], rows.policy[of], log.means[t, of], teams,
+                                    search.seeds(np.asarray(worlds.seeds)[roots], t))
+    wanted = searched_actions(values, actions[of], search.searcher.config.margin)
+    return rows.divert(wanted, actions, t, log, agents)
 
 
 def _act_in(agent: Agent, read: np.ndarray, rows: np.ndarray, log: EpisodeLog,

@@ -1,0 +1,358 @@
+"""Decision-time search in the synced planning world: before a step, the prey looks ahead.
+
+From what the prey senses at step t (`detection.planning`: the prey, the obstacles and every
+predator seen in o_t where o_t shows them; the unseen ones parked, taking no part), each of
+its five moves a is rolled out M times over L steps in planning worlds (`sim.physics.
+plan_steps`, each step a world freshly built at the rolled positions). In rollout m the
+predators' team is a type tau_m drawn from the detector's belief, or, while the detector flags
+"none of these", an imitator of the team fitted online from the moves seen so far
+(`MoveTable`); at every step each rolled predator draws its move from P_tau(. | o), the
+synced planning world's move models (`detection.move_networks`). The prey's first move is a,
+its later ones the greedy moves of the response in play, pi(. | o, z), with z the latent its
+opponent model holds at t. The leaf is valued by that response's critic:
+
+    Q(a) = 1/M sum_m [ sum_{l<L} gamma^l r_l^m + gamma^L V(o_L^m, z) / c ]
+
+with r the prey's reward of a step (`sim.scenario.REWARD_TABLE`, a contact being two bodies
+closer than their radii and `CONTACT_TOLERANCE`) and c the reward scale the critic was trained
+on (its values are returns of c r). Trusted (`searched_actions`): the best move replaces the
+response's own where its value is higher by more than `SearchConfig.margin`.
+
+Only the prey's senses are read: its observation, the belief and flag of its detector, its own
+response's networks and latent. Every draw comes from a generator seeded by the caller, one a
+searching detector and step, and every network call runs on chunks of MIN_ROWS to
+`CHUNK_ROWS` rows, so that a detector's search does not depend on the batch it ran in.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from detection.move_networks import MoveModels, offsets
+from detection.offline import OfflineContext
+from detection.planning import PARKED, seen_in
+from learning.networks import ActorCritic, pad_rows, run_layers
+from sim.actions import DIRECTIONS, N_ACTIONS
+from sim.config import WorldConfig
+from sim.physics import N_PREDATORS, PlanningWorld, plan_steps
+from sim.scenario import (
+    OBS_DIM,
+    OBSTACLES,
+    PREDATORS,
+    PREY_POSITION,
+    PREY_VELOCITY,
+    REWARD_TABLE,
+    vision,
+)
+
+GAMMA = 0.7
+"""OMIS's discount of the rollouts' rewards and leaf (Jing et al., NeurIPS 2024)."""
+
+MARGIN = 0.5
+"""`SearchConfig.margin`'s default (reward units)."""
+
+CONTACT_TOLERANCE = 0.02
+"""Two bodies whose centres end a rolled step closer than their radii and this (m) touched."""
+
+CHUNK_ROWS = 512
+"""The most rows of one network call (rows agree bit for bit from 4 to 700 of them,
+`learning.networks.MIN_ROWS`)."""
+
+BEARING_BINS = 8
+"""`MoveTable`'s sectors of the direction from a predator to the prey."""
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """A search of M rollouts of L steps per move (`--search M,L`), its discount and trust
+    margin."""
+
+    rollouts: int = 3
+    """M, rollouts per move."""
+    depth: int = 3
+    """L, steps per rollout."""
+    gamma: float = GAMMA
+    """The discount of the rollouts' rewards and leaf."""
+    margin: float = MARGIN
+    """The best move replaces the response's own where its value is higher by more than this."""
+
+    def __post_init__(self) -> None:
+        for name in ("rollouts", "depth"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"search {name} must be a whole number of at least 1, "
+                                 f"got {value!r}")
+        if not 0.0 < self.gamma <= 1.0 or not math.isfinite(self.margin) or self.margin < 0:
+            raise ValueError(f"search gamma must be in (0, 1] and margin at least 0, got "
+                             f"{self.gamma!r} and {self.margin!r}")
+
+    @classmethod
+    def parse(cls, text: str) -> SearchConfig:
+        """'M,L' (as `--search` takes it)."""
+        parts = text.split(",")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            m, depth = (int(p) for p in parts)
+        except ValueError:
+            raise ValueError(f"--search takes M,L (two whole numbers), got {text!r}") from None
+        return cls(m, depth)
+
+
+class MoveTable:
+    """An imitator of a team, fitted online: P(a | the sector of the direction from a predator
+    to the prey), from the moves seen so far, each counted once with one pseudo-count per
+    (sector, move)."""
+
+    def __init__(self) -> None:
+        self.counts = np.ones((BEARING_BINS, N_ACTIONS))
+
+    def observe(self, obs: np.ndarray, moves: np.ndarray, seen: np.ndarray) -> None:
+        """Count the moves (3,) of the predators `seen` (3,) in the observation (14,)."""
+        bins = bearing_bins(obs[None])[0]
+        np.add.at(self.counts, (bins[seen], moves[seen]), 1.0)
+
+    def probabilities(self, obs: np.ndarray) -> np.ndarray:
+        """(R, 3, 5) P(a | o) of every predator of (R, 14) observations."""
+        table = self.counts / self.counts.sum(axis=1, keepdims=True)
+        return table[bearing_bins(obs)]
+
+
+def bearing_bins(obs: np.ndarray) -> np.ndarray:
+    """(R, 3) the sector (0..BEARING_BINS - 1) of the direction from each predator to the prey."""
+    d = offsets(obs).astype(np.float64)
+    angle = np.arctan2(d[..., 1], d[..., 0])
+    sector = np.floor((angle + math.pi) / (2 * math.pi) * BEARING_BINS).astype(np.int64)
+    return sector % BEARING_BINS
+
+
+def seen_moves(candidates: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
+    """(3,) the move whose predicted position (`SyncedPlanner.predict`'s (3, 5, 2)) lies
+    nearest where next_obs (14,) shows each predator (arbitrary where it is not seen)."""
+    after = next_obs[PREDATORS].reshape(N_PREDATORS, 1, 2).astype(np.float64)
+    gap = np.where(np.isnan(candidates), np.inf, (candidates - after) ** 2).sum(axis=-1)
+    return gap.argmin(axis=-1)
+
+
+@dataclass(frozen=True)
+class Searcher:
+    """N searching detectors' step: the world's constants, the move models and the responses.
+
+    Args:
+        config: the search.
+        world: the world's constants.
+        move_models: P_tau(a | o) of the library's types.
+        policies: the library's responses, in library order.
+        reward_scales: the reward scale each response's critic was trained on.
+    """
+
+    config: SearchConfig
+    world: WorldConfig
+    move_models: MoveModels
+    policies: Sequence[ActorCritic]
+    reward_scales: Sequence[float]
+
+    @classmethod
+    def of(cls, config: SearchConfig, offline: OfflineContext) -> Searcher:
+        """The search of a library's responses under its offline move models."""
+        library, moves = offline.library, offline.models.move_models
+        if moves is None:
+            raise ValueError("search needs the library's move models: run `bayeslab offline` "
+                             "on it again")
+        pairs = [library[name] for name in library.names]
+        return cls(config, library.world, moves, [p.policy for p in pairs],
+                   [p.config.reward_scale for p in pairs])
+
+    def values(self, planning: Sequence[PlanningWorld], obs: np.ndarray, responses: np.ndarray,
+               latents: np.ndarray, teams: Sequence[np.ndarray | MoveTable],
+               seeds: Sequence[int]) -> np.ndarray:
+        """(N, 5) Q of every move, for N detectors.
+
+        Args:
+            planning: (N,) the planning world of each detector's layout.
+            obs: (N, 14) their prey's observation o_t.
+            responses: (N,) the response each plays.
+            latents: (N, latent) the latent its opponent model holds.
+            teams: (N,) the detector's belief (n_types,), or the imitator it moves the
+                predators by.
+            seeds: (N,) the seed of each detector's draws.
+        """
+        m, n = self.config.rollouts, len(obs)
+        per = N_ACTIONS * m  # rollouts of one detector
+        rngs = [np.random.default_rng(s) for s in seeds]
+        owner = np.repeat(np.arange(n), per)
+        kinds = np.concatenate([_draw_types(team, m, rng) for team, rng in zip(teams, rngs,
+                                                                                 strict=True)])
+        first = np.tile(np.repeat(np.arange(N_ACTIONS), m), n)
+        place, seen = _start(np.asarray(obs), self.world)
+        place, seen = place[owner], seen[owner]
+        worlds = [planning[i] for i in owner.tolist()]
+        total = np.zeros(len(owner))
+        sensed = known = np.asarray(obs, dtype=np.float32)[owner]
+        for step in range(self.config.depth):
+            prey = first if step == 0 else self._greedy(sensed, responses[owner], latents[owner])
+            moves = self._predator_moves(known, kinds, owner, teams, rngs)
+            after = _rolled_step(worlds, place, prey, moves, seen, self.world)
+            total += self.config.gamma ** step * _rewards(after, seen, self.world)
+            known = _observation(after, place, known, seen, self.world)
+            in_sight = vision(after.reshape(-1, 1 + N_PREDATORS, 2), self.world)
+            sensed = _observation(after, place, known, seen & in_sight, self.world)
+            place = after
+        leaf = self._leaf(sensed, responses[owner], latents[owner])
+        total += self.config.gamma ** self.config.depth * leaf
+        return total.reshape(n, N_ACTIONS, m).mean(axis=2)
+
+    def _predator_moves(self, obs: np.ndarray, kinds: np.ndarray,
+                        owner: np.ndarray, teams: Sequence[np.ndarray | MoveTable],
+                        rngs: Sequence[np.random.Generator]) -> np.ndarray:
+        """(R, 3) each rolled predator's move, drawn from its rollout's team model, which
+        reads where the rollout has put every predator it knows of (`obs`, in sight or not)."""
+        probs = np.full((len(obs), N_PREDATORS, N_ACTIONS), 1.0 / N_ACTIONS)
+        typed = np.flatnonzero(kinds >= 0)
+        for lo in range(0, len(typed), CHUNK_ROWS):
+            rows = typed[lo:lo + CHUNK_ROWS]
+            every = self.move_models.move_probabilities(obs[rows])
+            probs[rows] = every[kinds[rows], np.arange(len(rows))]
+        for i in np.unique(owner[kinds < 0]).tolist():
+            rows = np.flatnonzero((owner == i) & (kinds < 0))
+            probs[rows] = teams[i].probabilities(obs[rows])
+        # one uniform draw per rolled predator, each detector's from its own generator
+        u = np.concatenate([rngs[i].random((np.count_nonzero(owner == i), N_PREDATORS))
+                            for i in range(len(rngs))])
+        moves = (np.cumsum(probs, axis=-1) < u[..., None]).sum(axis=-1)
+        return np.minimum(moves, N_ACTIONS - 1)
+
+    def _networks(self, obs: np.ndarray, responses: np.ndarray, latents: np.ndarray,
+                  head: str) -> np.ndarray:
+        """(R, 5) logits ("actor") or (R, 1) values ("critic") of each row's response."""
+        out = np.zeros((len(obs), N_ACTIONS if head == "actor" else 1))
+        for j in np.unique(responses).tolist():
+            policy = self.policies[j]
+            mine = np.flatnonzero(responses == j)
+            for lo in range(0, len(mine), CHUNK_ROWS):
+                rows = mine[lo:lo + CHUNK_ROWS]
+                x = torch.cat([torch.from_numpy(policy.features.numpy(obs[rows])),
+                               torch.from_numpy(latents[rows].astype(np.float32))], dim=-1)
+                with torch.no_grad():
+                    y = run_layers(getattr(policy, head), pad_rows(x))[:len(rows)]
+                out[rows] = y.numpy()
+        return out
+
+    def _greedy(self, obs: np.ndarray, responses: np.ndarray, latents: np.ndarray) -> np.ndarray:
+        return self._networks(obs, responses, latents, "actor").argmax(axis=1)
+
+    def _leaf(self, obs: np.ndarray, responses: np.ndarray, latents: np.ndarray) -> np.ndarray:
+        scale = np.asarray(self.reward_scales, dtype=np.float64)[responses]
+        return self._networks(obs, responses, latents, "critic")[:, 0] / scale
+
+
+def searched_actions(values: np.ndarray, own: np.ndarray, margin: float) -> np.ndarray:
+    """(N,) the move each detector plays: the best of `values` (N, 5) where it beats the
+    response's own move `own` (N,) by more than `margin`, else its own."""
+    best = values.argmax(axis=1)
+    rows = np.arange(len(own))
+    return np.where(values[rows, best] - values[rows, own] > margin, best, own)
+
+
+def _draw_types(team: np.ndarray | MoveTable, m: int, rng: np.random.Generator) -> np.ndarray:
+    """(5 m,) the type of each rollout of one detector (-1: its imitator)."""
+    if isinstance(team, MoveTable):
+        return np.full(N_ACTIONS * m, -1, dtype=np.int64)
+    belief = np.asarray(team, dtype=np.float64)
+    return rng.choice(len(belief), size=N_ACTIONS * m, p=belief / belief.sum())
+
+
+def _start(obs: np.ndarray, world: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 8) the bodies' positions the prey senses (the unseen predators parked) and (N, 3)
+    which predators are seen."""
+    seen = seen_in(obs, world)
+    predators = obs[:, PREDATORS].reshape(-1, N_PREDATORS, 2).astype(np.float64)
+    parked = np.array([[PARKED + 3.0 * k, PARKED] for k in range(N_PREDATORS)])
+    predators = np.where(seen[:, :, None], predators, parked)
+    return np.concatenate([obs[:, PREY_POSITION].astype(np.float64),
+                           predators.reshape(-1, 2 * N_PREDATORS)], axis=1), seen
+
+
+def _rolled_step(worlds: Sequence[PlanningWorld], place: np.ndarray, prey: np.ndarray,
+                 moves: np.ndarray, seen: np.ndarray, world: WorldConfig) -> np.ndarray:
+    """(R, 8) the positions after one rolled step (the parked predators stand by)."""
+    targets = np.empty((len(place), 1 + N_PREDATORS, 2))
+    targets[:, 0] = DIRECTIONS[prey] * world.prey_speed
+    targets[:, 1:] = DIRECTIONS[moves] * world.predator_speed * seen[:, :, None]
+    return plan_steps(list(worlds), place, targets)
+
+
+def _rewards(place: np.ndarray, seen: np.ndarray, world: WorldConfig) -> np.ndarray:
+    """(R,) the prey's reward for the predators touching it at `place` (R, 8)."""
+    gap = place[:, 2:].reshape(-1, N_PREDATORS, 2) - place[:, None, :2]
+    touching = (gap ** 2).sum(axis=-1) < (2 * world.agent_radius + CONTACT_TOLERANCE) ** 2
+    return REWARD_TABLE[(touching & seen).sum(axis=1)]
+
+
+def _observation(after: np.ndarray, before: np.ndarray, last: np.ndarray, shown: np.ndarray,
+                 world: WorldConfig) -> np.ndarray:
+    """(R, 14) float32 the rolled observation: the prey where it went, its velocity the step's
+    displacement over dt, the predators `shown` (R, 3) where they went (the others masked),
+    and the obstacles as in `last`."""
+    obs = np.empty((len(after), OBS_DIM), dtype=np.float32)
+    obs[:, PREY_POSITION] = after[:, :2]
+    obs[:, PREY_VELOCITY] = (after[:, :2] - before[:, :2]) / world.dt
+    predators = np.where(shown[:, :, None], after[:, 2:].reshape(-1, N_PREDATORS, 2),
+                         world.mask_value)
+    obs[:, PREDATORS] = predators.reshape(-1, 2 * N_PREDATORS)
+    obs[:, OBSTACLES] = last[:, OBSTACLES]
+    return obs
+
+
+class SearchingDetectors:
+    """The search of a block's N step-level detectors, episode after episode: its `Searcher`
+    and, while a detector flags "none of these", the imitator it moves the predators by
+    (fitted from the moves seen since the flag went up).
+
+    Args:
+        searcher: the search.
+        names: (N,) each detector's name (a salt of its draws).
+    """
+
+    def __init__(self, searcher: Searcher, names: Sequence[str]) -> None:
+        self.searcher = searcher
+        self.salts = [zlib.crc32(name.encode()) for name in names]
+        self.imitators: list[MoveTable | None] = [None] * len(names)
+
+    def teams(self, beliefs: np.ndarray, novel: np.ndarray) -> list[np.ndarray | MoveTable]:
+        """Each detector's team model now: its belief (n_types,), or its imitator while it
+        flags (a new one when the flag has just gone up)."""
+        for i, flagged in enumerate(novel.tolist()):
+            if not flagged:
+                self.imitators[i] = None
+            elif self.imitators[i] is None:
+                self.imitators[i] = MoveTable()
+        return [belief if table is None else table
+                for belief, table in zip(beliefs, self.imitators, strict=True)]
+
+    def seeds(self, layout_seeds: np.ndarray, t: int) -> list[list[int]]:
+        """(N,) the seed of each detector's draws at step t of the episodes `layout_seeds`
+        (N,): its run's layout, the step and its name, whichever batch it plays in."""
+        return [[int(s), t, salt] for s, salt in zip(layout_seeds.tolist(), self.salts,
+                                                     strict=True)]
+
+    def imitating(self) -> np.ndarray:
+        """(N,) which detectors move the predators by an imitator."""
+        return np.array([table is not None for table in self.imitators], dtype=bool)
+
+    def observe(self, which: np.ndarray, obs: np.ndarray, next_obs: np.ndarray,
+                candidates: np.ndarray, world: WorldConfig) -> None:
+        """Count the moves that the imitating detectors `which` (N,) saw at a step (obs,
+        next_obs (R, 14), the synced planning world's candidates (R, 3, 5, 2), a row each)
+        into their imitators."""
+        both = seen_in(obs, world) & seen_in(next_obs, world)
+        for row, i in enumerate(np.flatnonzero(which).tolist()):
+            if both[row].any():
+                self.imitators[i].observe(obs[row], seen_moves(candidates[row], next_obs[row]),
+                                          both[row])
