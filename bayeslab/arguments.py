@@ -33,6 +33,26 @@ def seed_int(text: str) -> int:
     return _int_from(text, 0)
 
 
+def search(text: str):
+    """argparse type of `--search M,L` (`detection.search.SearchConfig.parse`): M and L at
+    least 1, else argparse's one-line error."""
+    from detection.search import SearchConfig
+
+    try:
+        return SearchConfig.parse(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def add_search_argument(parser: argparse.ArgumentParser) -> None:
+    """Add `--search M,L` to a command that plays step-level detectors."""
+    parser.add_argument("--search", type=search, default=None, metavar="M,L",
+                        help="every step-level detector searches before each step: M rollouts "
+                             "of L steps per move in the synced planning world, and plays the "
+                             "best move where its value beats the response's own by the margin "
+                             "(detection.search; off by default)")
+
+
 def add_opponent_plugin_argument(parser: argparse.ArgumentParser) -> None:
     """Add `--opponent-plugin MODULE` (repeatable) to a command that plays opponents."""
     parser.add_argument("--opponent-plugin", action="append", default=[], metavar="MODULE",

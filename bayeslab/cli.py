@@ -15,6 +15,7 @@ from bayeslab.arguments import (
     WARM_START_CHOICES,
     add_evaluate_record_arguments,
     add_opponent_plugin_argument,
+    add_search_argument,
     intervals,
     nonnegative_float,
     positive_int,
@@ -96,6 +97,7 @@ def _add_protocol(subcommands: argparse._SubParsersAction) -> None:
                                "the flagging ones, detection.novel_response)")
     protocol.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                           help="processes playing shards side by side (same results as one)")
+    add_search_argument(protocol)
     _add_outputs(protocol, "runs/protocol")
     _add_quiet(protocol)
     protocol.set_defaults(run=commands.protocol)
@@ -288,6 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="the predators switch every K steps, across episode boundaries "
                                "(instead of every interval episodes; --intervals is then unused)")
     evaluate.add_argument("--seed", type=seed_int, default=0, help="seed of schedules and worlds")
+    add_search_argument(evaluate)
     evaluate.add_argument("--reward-likelihood", default="split", choices=REWARD_LIKELIHOODS,
                           help="how the BPR-family beliefs read the episodic reward: split "
                                "(caught or not, then a Gaussian; default) or gaussian (the "

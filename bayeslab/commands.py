@@ -292,7 +292,8 @@ def evaluate(args: argparse.Namespace) -> int:
                               order=order, reward_likelihood=args.reward_likelihood,
                               plugins=plugins, opponent_plugins=tuple(args.opponent_plugin),
                               switch_steps=args.switch_steps, novel=novel,
-                              episodes=args.episodes, segments=args.segments)
+                              episodes=args.episodes, segments=args.segments,
+                              search=args.search)
     where, library = _load_library(args.library)
     load_opponent_plugins(args, *library.names, *novel)
     check_opponents(library, config)
@@ -489,7 +490,8 @@ def protocol(args: argparse.Namespace) -> int:
                               command="protocol")
     start = time.perf_counter()
     report = run_protocol(library, config, workers=args.workers, progress=progress(args),
-                          pool_library=pool_library, in_context=in_context)
+                          pool_library=pool_library, in_context=in_context,
+                          search=args.search)
     made = provenance(library=where, wall_s=time.perf_counter() - start,
                       processes=args.workers, argv=args.argv)
     report["pool"], report["split"] = pool, args.split

@@ -41,9 +41,10 @@ from functools import partial
 import numpy as np
 from tqdm import tqdm
 
-from detection.detectors import DETECTORS
+from detection.detectors import DETECTORS, StepDetector
 from detection.experiment import ExperimentConfig, blocks, run_experiment
 from detection.in_context import ROWS, play_in_worker
+from detection.search import SearchConfig
 from learning.in_context import InContextModel
 from learning.infra.processes import worker_pool
 from learning.library import Library
@@ -60,6 +61,8 @@ MAP = "detection.map_choice"
 SWITCH_EVERY: tuple[int | str, ...] = (20,)
 """OMIS's E: the episodes between the opponents' switches (its robustness test: 2, 5, 10, 20
 and RANDOM)."""
+SEARCHED = "+search"
+"""The suffix of a detector's row when it searches (`run_protocol`'s `search`)."""
 RANDOM = "random"
 """The E whose segments each last a number of episodes drawn from RANDOM_LENGTHS."""
 RANDOM_LENGTHS = (2, 20)
@@ -207,13 +210,24 @@ def pool_oracle_config(experiment: ExperimentConfig) -> ExperimentConfig:
     return replace(experiment, detectors=("oracle",), novel=(), plugins=())
 
 
+def search_config(experiment: ExperimentConfig, search: SearchConfig) -> ExperimentConfig:
+    """The search rows' experiment beside a (ratio, E)'s: its step-level detectors, each
+    playing the moves its search trusts (`detection.search`), on the same runs."""
+    stepping = tuple(d for d in experiment.detectors if issubclass(DETECTORS[d], StepDetector))
+    if not stepping:
+        raise ValueError("search needs a step-level detector among the protocol's detectors")
+    return replace(experiment, detectors=stepping, search=search)
+
+
 def run_protocol(library: Library, config: ProtocolConfig, *, workers: int = 1,
                  progress: bool = True, pool_library: Library | None = None,
-                 in_context: Sequence[InContextModel] = ()) -> dict:
+                 in_context: Sequence[InContextModel] = (),
+                 search: SearchConfig | None = None) -> dict:
     """Every (ratio, E): {"ratio", "E", "seen", "unseen", "detectors": {name: measures}}
     (the module's measures), in the order of the ratios, then E; with `pool_library`, the
-    `pool-oracle` row too, and a row for each model of `in_context`
-    (`detection.in_context.ROWS`).
+    `pool-oracle` row too, a row for each model of `in_context`
+    (`detection.in_context.ROWS`), and with `search` a row `NAME+search` for each
+    step-level detector NAME (`search_config`).
 
     With `workers` > 1 every (ratio, E)'s shards and in-context plays share one pool of
     `workers` processes, so that one (ratio, E)'s longest shard does not hold the others
@@ -235,15 +249,18 @@ def run_protocol(library: Library, config: ProtocolConfig, *, workers: int = 1,
                          if pool_library is not None else None,
                          {ROWS[m.config.reads]: processes.submit(
                              play_in_worker, m, library, experiment, interval,
-                             progress=progress and inline) for m in in_context}))
+                             progress=progress and inline) for m in in_context},
+                         threads.submit(run, library, search_config(experiment, search))
+                         if search is not None else None))
         rows = [_row(config, cell, *job) for cell, job in zip(
             cells, tqdm(jobs, desc="protocol", disable=not progress or inline), strict=True)]
-    return {"config": asdict(config), "rows": rows}
+    return {"config": asdict(config), "rows": rows,
+            **({} if search is None else {"search": asdict(search)})}
 
 
 def _row(config: ProtocolConfig, cell: tuple[tuple[int, int], int | str],
          experiment: ExperimentConfig, played: Future, oracle: Future | None,
-         in_context: dict[str, Future]) -> dict:
+         in_context: dict[str, Future], searched: Future | None) -> dict:
     """One (ratio, E)'s row of `run_protocol` from its jobs."""
     ratio, every = cell
     seen, unseen = ratio_teams(config, ratio)
@@ -260,6 +277,11 @@ def _row(config: ProtocolConfig, cell: tuple[tuple[int, int], int | str],
                                             runs.results[key]["oracle"], config.seeds)
     for name, rewards in in_context.items():
         measures[name] = returns_only(rewards.result(), config.seeds)
+    if searched is not None:
+        runs = searched.result()
+        for d in runs.detectors:
+            measures[d + SEARCHED] = _measures(runs.runs[key][d], runs.results[key][d],
+                                               config.seeds)
     return {"ratio": list(ratio), "E": every, "seen": seen, "unseen": unseen,
             "detectors": measures, "best_single": config.seen[best]}
 
