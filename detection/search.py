@@ -36,7 +36,7 @@ import torch
 
 from detection.move_networks import MoveModels, offsets
 from detection.offline import OfflineContext
-from detection.planning import PARKED, seen_in
+from detection.planning import CLEARANCE_MARGIN, PARKED, seen_in
 from learning.networks import ActorCritic, pad_rows, run_layers
 from sim.actions import DIRECTIONS, N_ACTIONS
 from sim.config import WorldConfig
@@ -193,12 +193,13 @@ class Searcher:
         place, seen = _start(np.asarray(obs), self.world)
         place, seen = place[owner], seen[owner]
         worlds = [planning[i] for i in owner.tolist()]
+        obstacles = np.stack([w.obstacles for w in planning])[owner]
         total = np.zeros(len(owner))
         sensed = known = np.asarray(obs, dtype=np.float32)[owner]
         for step in range(self.config.depth):
             prey = first if step == 0 else self._greedy(sensed, responses[owner], latents[owner])
-            moves = self._predator_moves(known, kinds, owner, teams, rngs)
-            after = _rolled_step(worlds, place, prey, moves, seen, self.world)
+            moves = self._predator_moves(known, seen, kinds, owner, teams, rngs)
+            after = _rolled_step(worlds, obstacles, place, prey, moves, seen, self.world)
             total += self.config.gamma ** step * _rewards(after, seen, self.world)
             known = _observation(after, place, known, seen, self.world)
             in_sight = vision(after.reshape(-1, 1 + N_PREDATORS, 2), self.world)
@@ -208,17 +209,22 @@ class Searcher:
         total += self.config.gamma ** self.config.depth * leaf
         return total.reshape(n, N_ACTIONS, m).mean(axis=2)
 
-    def _predator_moves(self, obs: np.ndarray, kinds: np.ndarray,
+    def _predator_moves(self, obs: np.ndarray, seen: np.ndarray, kinds: np.ndarray,
                         owner: np.ndarray, teams: Sequence[np.ndarray | MoveTable],
                         rngs: Sequence[np.random.Generator]) -> np.ndarray:
-        """(R, 3) each rolled predator's move, drawn from its rollout's team model, which
-        reads where the rollout has put every predator it knows of (`obs`, in sight or not)."""
+        """(R, 3) each rolled predator's move, drawn from its rollout's team model (each type's
+        network run on its own rollouts' predators only), which reads where the rollout has put
+        every predator it knows of (`obs`, in sight or not; `seen` (R, 3) the rolled ones)."""
         probs = np.full((len(obs), N_PREDATORS, N_ACTIONS), 1.0 / N_ACTIONS)
-        typed = np.flatnonzero(kinds >= 0)
-        for lo in range(0, len(typed), CHUNK_ROWS):
-            rows = typed[lo:lo + CHUNK_ROWS]
-            every = self.move_models.move_probabilities(obs[rows])
-            probs[rows] = every[kinds[rows], np.arange(len(rows))]
+        gaps = offsets(obs).astype(np.float32) / np.float32(self.move_models.scale)
+        for k in np.unique(kinds[kinds >= 0]).tolist():
+            rows, which = np.nonzero((kinds == k)[:, None] & seen)
+            for lo in range(0, len(rows), CHUNK_ROWS):
+                at = rows[lo:lo + CHUNK_ROWS], which[lo:lo + CHUNK_ROWS]
+                x = pad_rows(torch.from_numpy(gaps[at]))
+                with torch.no_grad():
+                    y = torch.softmax(run_layers(self.move_models.networks[k], x), -1)
+                probs[at] = y[:len(at[0])].numpy()
         for i in np.unique(owner[kinds < 0]).tolist():
             rows = np.flatnonzero((owner == i) & (kinds < 0))
             probs[rows] = teams[i].probabilities(obs[rows])
@@ -279,13 +285,38 @@ def _start(obs: np.ndarray, world: WorldConfig) -> tuple[np.ndarray, np.ndarray]
                            predators.reshape(-1, 2 * N_PREDATORS)], axis=1), seen
 
 
-def _rolled_step(worlds: Sequence[PlanningWorld], place: np.ndarray, prey: np.ndarray,
-                 moves: np.ndarray, seen: np.ndarray, world: WorldConfig) -> np.ndarray:
-    """(R, 8) the positions after one rolled step (the parked predators stand by)."""
+def _rolled_step(worlds: Sequence[PlanningWorld], obstacles: np.ndarray, place: np.ndarray,
+                 prey: np.ndarray, moves: np.ndarray, seen: np.ndarray,
+                 world: WorldConfig) -> np.ndarray:
+    """(R, 8) the positions after one rolled step (the parked predators stand by): a row whose
+    moving bodies are all clear of contact moves them in straight lines, the others step in
+    their planning worlds."""
     targets = np.empty((len(place), 1 + N_PREDATORS, 2))
     targets[:, 0] = DIRECTIONS[prey] * world.prey_speed
     targets[:, 1:] = DIRECTIONS[moves] * world.predator_speed * seen[:, :, None]
-    return plan_steps(list(worlds), place, targets)
+    after = place + targets.reshape(len(place), -1) * world.dt
+    touching = np.flatnonzero(~_clear(place, seen, obstacles, world))
+    if len(touching):
+        after[touching] = plan_steps([worlds[i] for i in touching.tolist()], place[touching],
+                                     targets[touching])
+    return after
+
+
+def _clear(place: np.ndarray, seen: np.ndarray, obstacles: np.ndarray,
+           world: WorldConfig) -> np.ndarray:
+    """(R,) whether no moving body (the prey, the rolled predators) of a row at `place` (R, 8)
+    can touch another body, an obstacle ((R, 2, 2) their centres) or a wall during the step."""
+    reach = 2 * world.max_speed * world.dt + CLEARANCE_MARGIN
+    bodies = place.reshape(-1, 1 + N_PREDATORS, 2)
+    moving = np.concatenate([np.ones((len(place), 1), dtype=bool), seen], axis=1)
+    pairs = ((bodies[:, :, None] - bodies[:, None]) ** 2).sum(axis=-1)
+    near = (pairs < (2 * world.agent_radius + reach) ** 2) & moving[:, :, None] & moving[:, None]
+    np.einsum("rii->ri", near)[:] = False  # a body and itself
+    to_obstacle = ((bodies[:, :, None] - obstacles[:, None]) ** 2).sum(axis=-1)
+    near_obstacle = to_obstacle < (world.agent_radius + world.obstacle_radius + reach) ** 2
+    wall = world.half_size - world.agent_radius - reach
+    blocked = near.any(axis=2) | near_obstacle.any(axis=2) | (np.abs(bodies) > wall).any(axis=2)
+    return ~(blocked & moving).any(axis=1)
 
 
 def _rewards(place: np.ndarray, seen: np.ndarray, world: WorldConfig) -> np.ndarray:

@@ -422,6 +422,8 @@ class PlanningWorld:
         shapes += [lib.cpSegmentShapeNew(self._static, a, b, WALL_RADIUS)
                    for a, b in _wall_ends(config)]
         self._static_shapes = [ffi.gc(shape, lib.cpShapeFree) for shape in shapes]
+        self.obstacles = np.asarray(obstacle_positions, dtype=np.float64).copy()
+        """(2, 2) the obstacles' centres (m)."""
         self.statics = (_address(self._static), *map(_address, self._static_shapes))
         """The static body's and shapes' addresses, for `plan_steps`."""
 
