@@ -49,7 +49,7 @@ from detection.schedule import (
     schedule,
     step_schedule,
 )
-from detection.search import SearchConfig, Searcher, SearchingDetectors
+from detection.search import SearchConfig, Searcher, SearchingDetectors, SearchTrace
 from detection.shards import Shard, ShardStore, auto_plan, plan
 from detection.signal_models import RewardLikelihood, check_reward_likelihood
 from detection.signals import SIGNALS
@@ -208,6 +208,8 @@ class EpisodeRecord:
     true type of a novel opponent's episode is UNKNOWN."""
     step_novel: np.ndarray | None = None
     """(N, T) the flag after every step (step-level worlds)."""
+    search: SearchTrace | None = None
+    """What each step-level detector's search gave at every step (`ExperimentConfig.search`)."""
 
     @classmethod
     def of(cls, interval: int, episode: int, detectors: list[str], runs: np.ndarray,
@@ -219,7 +221,8 @@ class EpisodeRecord:
                    step_beliefs=None if step is None else step.beliefs,
                    step_policies=None if step is None else step.policies,
                    synced=None if step is None else step.synced, novel=outcome.flagged,
-                   step_novel=None if step is None else step.novel)
+                   step_novel=None if step is None else step.novel,
+                   search=None if step is None else step.search)
 
 
 Observer = Callable[[EpisodeRecord], None]

@@ -141,6 +141,35 @@ def seen_moves(candidates: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class Rollouts:
+    """N detectors' searches at one step."""
+
+    values: np.ndarray
+    """(N, 5) Q of every move."""
+    paths: np.ndarray
+    """(N, 5 M, L + 1, 2) the prey's positions in each rollout (move a's M first), its start
+    first."""
+
+
+@dataclass
+class SearchTrace:
+    """What N detectors' searches gave at every step of an episode (kept for a recording)."""
+
+    values: np.ndarray
+    """(N, T, 5) Q of every move."""
+    trusted: np.ndarray
+    """(N, T) whether the search's move replaced the response's."""
+    paths: np.ndarray
+    """(N, T, 5 M, L + 1, 2) the prey's rolled positions (`Rollouts.paths`)."""
+
+    @classmethod
+    def empty(cls, n: int, steps: int, config: SearchConfig) -> SearchTrace:
+        return cls(np.full((n, steps, N_ACTIONS), np.nan), np.zeros((n, steps), dtype=bool),
+                   np.full((n, steps, N_ACTIONS * config.rollouts, config.depth + 1, 2),
+                           np.nan))
+
+
+@dataclass(frozen=True)
 class Searcher:
     """N searching detectors' step: the world's constants, the move models and the responses.
 
@@ -171,8 +200,8 @@ class Searcher:
 
     def values(self, planning: Sequence[PlanningWorld], obs: np.ndarray, responses: np.ndarray,
                latents: np.ndarray, teams: Sequence[np.ndarray | MoveTable],
-               seeds: Sequence[int]) -> np.ndarray:
-        """(N, 5) Q of every move, for N detectors.
+               seeds: Sequence[int]) -> Rollouts:
+        """The rollouts of N detectors' moves: Q of every move and the prey's rolled paths.
 
         Args:
             planning: (N,) the planning world of each detector's layout.
@@ -196,6 +225,7 @@ class Searcher:
         obstacles = np.stack([w.obstacles for w in planning])[owner]
         total = np.zeros(len(owner))
         sensed = known = np.asarray(obs, dtype=np.float32)[owner]
+        paths = [place[:, :2]]
         for step in range(self.config.depth):
             prey = first if step == 0 else self._greedy(sensed, responses[owner], latents[owner])
             moves = self._predator_moves(known, seen, kinds, owner, teams, rngs)
@@ -205,9 +235,11 @@ class Searcher:
             in_sight = vision(after.reshape(-1, 1 + N_PREDATORS, 2), self.world)
             sensed = _observation(after, place, known, seen & in_sight, self.world)
             place = after
+            paths.append(place[:, :2])
         leaf = self._leaf(sensed, responses[owner], latents[owner])
         total += self.config.gamma ** self.config.depth * leaf
-        return total.reshape(n, N_ACTIONS, m).mean(axis=2)
+        return Rollouts(total.reshape(n, N_ACTIONS, m).mean(axis=2),
+                        np.stack(paths, axis=1).reshape(n, per, self.config.depth + 1, 2))
 
     def _predator_moves(self, obs: np.ndarray, seen: np.ndarray, kinds: np.ndarray,
                         owner: np.ndarray, teams: Sequence[np.ndarray | MoveTable],

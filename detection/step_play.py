@@ -35,7 +35,7 @@ from detection.kernels import DetectorBatch, StepColumns
 from detection.offline import OfflineContext
 from detection.planning import SyncedPlanner, move_densities, scored_under
 from detection.rollouts import EpisodeLog, PlayedEpisodes, play_episodes, sightings_in
-from detection.search import SearchingDetectors, searched_actions
+from detection.search import SearchConfig, SearchingDetectors, SearchTrace, searched_actions
 from detection.signals import STEP_SIGNALS, EpisodeSignals
 from learning.agent import Agent
 from sim.vector import VectorPredatorPrey
@@ -63,6 +63,8 @@ class StepEpisode:
     only if asked for (`keep_synced`)."""
     novel: np.ndarray
     """(N, T) each detector's "none of these" flag after every step's update."""
+    search: SearchTrace | None = None
+    """What each detector's search gave at every step (with `keep_synced` and a search)."""
 
 
 @dataclass(frozen=True)
@@ -156,7 +158,8 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
     plans = need["moves"] | need["ideal"]
     planner = (SyncedPlanner(offline.library.world, obs)
                if plans.any() or len(worlds.planned) or search is not None else None)
-    trace = StepTrace(n, steps, len(offline.library.names), keep_synced)
+    trace = StepTrace(n, steps, len(offline.library.names), keep_synced,
+                      None if search is None else search.searcher.config)
     ep_candidates = np.full((steps, len(worlds.planned), 3, 5, 2), np.nan)
     for t in range(steps):
         choice = followers.first_responses if t == 0 else followers.detectors.choices(per_step=True)
@@ -165,7 +168,7 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
         actions = rows.act(agents, log, t)
         if search is not None:
             actions = _searched(search, followers.detectors, rows, planner, worlds, log,
-                                agents, t, actions)
+                                agents, t, actions, trace)
         rows.step(log, t)
         # The synced planning world, once per world: the followed worlds whose detectors plan
         # (or imitate a team), and the shared worlds the episode-level detectors score.
@@ -192,18 +195,22 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
                                 caught=bool(caught[rows.of[w]])))
     shared = log.played(start, np.asarray(worlds.fork_worlds, dtype=np.int64), count=k)
     mine = StepEpisode(u[rows.of], trace.beliefs.argmax(axis=2), trace.policies, trace.beliefs,
-                       caught[rows.of], played.select(rows.of), trace.synced, trace.novel)
+                       caught[rows.of], played.select(rows.of), trace.synced, trace.novel,
+                       trace.search)
     return SharedEpisode(shared, ep_candidates, mine)
 
 
 class StepTrace:
     """What the step-level detectors did at every step of an episode, detector-major."""
 
-    def __init__(self, n: int, steps: int, n_types: int, keep_synced: bool) -> None:
+    def __init__(self, n: int, steps: int, n_types: int, keep_synced: bool,
+                 search: SearchConfig | None = None) -> None:
         self.policies = np.zeros((n, steps), dtype=np.int64)
         self.beliefs = np.empty((n, steps, n_types))
         self.novel = np.zeros((n, steps), dtype=bool)
         self.synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
+        self.search = (SearchTrace.empty(n, steps, search)
+                       if keep_synced and search is not None else None)
 
 
 def _update_followers(detectors: DetectorBatch, row_of: np.ndarray,
@@ -329,17 +336,21 @@ class _Rows:
 
 def _searched(search: SearchingDetectors, detectors: DetectorBatch, rows: _Rows,
               planner: SyncedPlanner, worlds: SharedWorlds, log: EpisodeLog,
-              agents: Sequence[Agent], t: int, actions: np.ndarray) -> np.ndarray:
+              agents: Sequence[Agent], t: int, actions: np.ndarray,
+              trace: StepTrace) -> np.ndarray:
     """Step t's actions once every step-level detector plays the move its search trusts,
     searched in its world's planning world from its prey's o_t, under its belief or
     imitator, with its response and the latent that response's agent holds there."""
     of = rows.of
     roots = rows.root[of]
     teams = search.teams(detectors.beliefs(), detectors.novel())
-    values = search.searcher.values([planner.worlds[r] for r in roots.tolist()],
+    rolled = search.searcher.values([planner.worlds[r] for r in roots.tolist()],
                                     log.obs[t, of], rows.policy[of], log.means[t, of], teams,
                                     search.seeds(np.asarray(worlds.seeds)[roots], t))
-    wanted = searched_actions(values, actions[of], search.searcher.config.margin)
+    wanted = searched_actions(rolled.values, actions[of], search.searcher.config.margin)
+    if trace.search is not None:
+        trace.search.values[:, t], trace.search.paths[:, t] = rolled.values, rolled.paths
+        trace.search.trusted[:, t] = wanted != actions[of]
     return rows.divert(wanted, actions, t, log, agents)
 
 

@@ -246,3 +246,28 @@ def test_step_level_worlds_record_their_belief_at_every_step(library, tmp_path: 
     assert recorder.world_prefix(INTERVAL, "bayes-lab-sync-step", 0) + "/planning/synced" \
         in entities
     assert recorder.world_prefix(INTERVAL, "bayes-okr", 0) + "/planning/synced" not in entities
+
+
+def test_a_search_records_its_rollouts_beside_the_real_world(library, tmp_path: Path) -> None:
+    from detection.search import SearchConfig
+
+    lib, _ = library
+    config = ExperimentConfig(runs=1, intervals=(INTERVAL,), episodes=1,
+                              detectors=("bayes-lab-sync-step",), search=SearchConfig(2, 2))
+    records: list[EpisodeRecord] = []
+    with ExperimentRecorder(tmp_path / "search.rrd") as recorder:
+        run_interval(lib, config, INTERVAL, observers=[records.append, recorder],
+                     progress=False)
+    prefix = recorder.world_prefix(INTERVAL, "bayes-lab-sync-step", 0)
+    search = records[0].search
+    steps, values = read_component(recorder.path, prefix + "/search/values", "Scalars:scalars")
+    assert np.array_equal(steps, np.arange(STEPS))
+    assert np.array_equal(values.reshape(STEPS, 5), search.values[0])
+    assert np.isfinite(search.values).all()
+    _, paths = read_component(recorder.path, prefix + "/search/rollouts",
+                              "LineStrips2D:strips")
+    # every step's 10 rollouts of 3 positions, each starting where the real prey stood
+    assert paths.size == STEPS * 10 and all(len(strip) == 3 for strip in paths.ravel())
+    real = records[0].played.positions[:-1, 0, 0]
+    assert np.allclose(search.paths[0, :, :, 0], real[:, None], atol=1e-5)
+    assert prefix + "/search/trusted" in summarize(recorder.path)["entities"]

@@ -35,6 +35,10 @@ them. The experiment adds, once per episode:
 | P/planning/synced      | Points2D, at each step of a detector that plans in the synced      |
 |                        | world (step-level): where each seen predator would be after each   |
 |                        | of its five moves, beside the real bodies                          |
+| P/search/rollouts      | LineStrips2D, at each step of a searching detector (`--search`):   |
+|                        | the prey's path in each of the 5 M rollouts, beside the real world |
+| P/search/values        | Scalars, 5 series: the search's value of each move at every step   |
+| P/search/trusted       | Scalars: 1 where the search's move replaced the response's         |
 
 The `P/planning` entities exist only for worlds whose detector plays the planning method
 (Bayes-Lab: `played.start_worlds`). Timing: what is known only once an episode is over (belief,
@@ -78,6 +82,8 @@ if TYPE_CHECKING:  # viz -> detection is allowed, but only the type is needed he
     from detection.experiment import EpisodeRecord
 
 PLANNING_COLOR = (255, 160, 0, 255)
+SEARCH_COLOR = (120, 200, 255, 160)
+MOVE_NAMES = ("up", "right", "down", "left", "standby")
 REAL_TRACK_COLOR = PREY_COLOR
 POLICY_SERIES = ("true", "played", "detected")
 SIGNAL_NAMES = {"signals/u": "u: episodic reward", "signals/w": "w: reconstruction accuracy",
@@ -117,6 +123,21 @@ class _Outcome:
     """The detector's "none of these" flag after the episode."""
     step_novel: np.ndarray | None = None
     """(T,) the flag after every step, with `step_beliefs`."""
+    search_values: np.ndarray | None = None
+    """(T, 5) the search's value of each move at every step, or None."""
+    search_trusted: np.ndarray | None = None
+    """(T,) where the search's move replaced the response's, with `search_values`."""
+    search_paths: np.ndarray | None = None
+    """(T, 5 M, L + 1, 2) the prey's rolled positions, with `search_values`."""
+
+
+def _searched(search: Any, w: int) -> dict[str, np.ndarray | None]:
+    """World w's search fields of an `_Outcome`, from a record's `SearchTrace` (or None)."""
+    if search is None:
+        return {}
+    return {"search_values": np.asarray(search.values[w], np.float64).copy(),
+            "search_trusted": np.asarray(search.trusted[w], bool).copy(),
+            "search_paths": np.asarray(search.paths[w], np.float64).copy()}
 
 
 def _scalars(values: np.ndarray, rows: int, per_row: int = 1) -> list[rr.ComponentColumn]:
@@ -274,7 +295,8 @@ class ExperimentRecorder:
                         else np.asarray(record.synced[w], np.float64).copy()),
                 novel=bool(record.novel is not None and record.novel[w]),
                 step_novel=(None if record.step_novel is None
-                            else np.asarray(record.step_novel[w], bool).copy())))
+                            else np.asarray(record.step_novel[w], bool).copy()),
+                **_searched(record.search, w)))
             self.episodes_recorded += 1
             if len(outcomes) >= self.batch_episodes:
                 self._send(prefix, outcomes)
@@ -313,6 +335,12 @@ class ExperimentRecorder:
             style = rr.SeriesPoints(names=["played"], markers=["cross"])
         elif leaf == "planning/synced":
             style = rr.Points2D.from_fields(colors=[PLANNING_COLOR], radii=[0.03])
+        elif leaf == "search/rollouts":
+            style = rr.LineStrips2D.from_fields(colors=[SEARCH_COLOR], radii=[0.01])
+        elif leaf == "search/values":
+            style = rr.SeriesLines(names=list(MOVE_NAMES))
+        elif leaf == "search/trusted":
+            style = rr.SeriesPoints(names=["search's move"], markers=["cross"])
         else:
             return  # no style of its own (AnyValues, TextLog)
         self._recorder.log_static(entity, style)
@@ -406,4 +434,21 @@ class ExperimentRecorder:
             send("planning/synced", self._recorder.time_columns(p, steps[rows], index[rows]),
                  rr.Points2D.columns(positions=points[known]).partition(
                      known[rows].sum(axis=1)))
+        searched = [o for o in outcomes if o.search_values is not None]
+        if searched:
+            self._send_search(p, searched, send)
+
+    def _send_search(self, p: str, outcomes: list[_Outcome], send: Any) -> None:
+        """The search's entities of prefix `p` at every step: its rollouts, values and trust."""
+        steps = np.concatenate([o.first + np.arange(len(o.search_values)) for o in outcomes])
+        index = np.concatenate([np.full(len(o.search_values), o.index) for o in outcomes])
+        at = self._recorder.time_columns(p, steps, index)
+        values = np.concatenate([o.search_values for o in outcomes])
+        send("search/values", at, _scalars(values, len(steps), values.shape[1]))
+        trusted = np.concatenate([o.search_trusted for o in outcomes])
+        send("search/trusted", at, _scalars(trusted, len(steps)))
+        paths = np.concatenate([o.search_paths for o in outcomes])  # (steps, 5 M, L + 1, 2)
+        send("search/rollouts", at, rr.LineStrips2D.columns(
+            strips=list(paths.reshape(-1, *paths.shape[2:]))).partition(
+                np.full(len(steps), paths.shape[1])))
 

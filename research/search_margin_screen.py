@@ -1,0 +1,79 @@
+"""Screen the search's trust margin (`detection.search.SearchConfig.margin`).
+
+Plays the protocol's runs (`detection.protocol.experiment_config`) of one step-level detector
+without search and with search at every margin of `--margins`, and prints its average return
+per episode at every ratio. The library is `--library`, its types the seen half of the pool of
+20 split at `--split`.
+
+Usage (tuning seed 9720; the pool of 20's seen half, a library of 10 types):
+    .venv/bin/python research/search_margin_screen.py --library runs/seen-library \
+        --ratios 10:0,0:10 --runs 4 --episodes 40 --seed 9720
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from bayeslab.arguments import ratios, search
+from detection.experiment import blocks, run_experiment
+from detection.protocol import ProtocolConfig, experiment_config, protocol_detectors
+from learning.library import load_library
+from sim.plugins import load_plugins
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+PLUGINS = ("sim.pool", str(EXAMPLES / "chaser.py"), str(EXAMPLES / "ambush.py"))
+
+
+def average_return(library, experiment, workers: int) -> float:
+    """The detector's average return per episode over every run of `experiment`."""
+    ((key, _),) = blocks(experiment)
+    runs = run_experiment(library, experiment, workers=workers, progress=False).runs[key]
+    (detector,) = experiment.detectors
+    return float(np.mean(runs[detector]["episodic_reward"]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--library", required=True)
+    parser.add_argument("--split", type=int, default=0)
+    parser.add_argument("--ratios", type=ratios, default=((10, 0), (0, 10)))
+    parser.add_argument("--switch-every", type=int, default=20)
+    parser.add_argument("--runs", type=int, default=4)
+    parser.add_argument("--episodes", type=int, default=40)
+    parser.add_argument("--seed", type=int, default=9720)
+    parser.add_argument("--detector", default="bayes-lab-sync-step-map")
+    parser.add_argument("--search", type=search, default=search("3,3"), metavar="M,L")
+    parser.add_argument("--margins", type=float, nargs="+", default=[0.0, 0.25, 0.5, 1.0, 2.0])
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+    load_plugins(PLUGINS)
+    from sim.pool import POOL, split
+
+    seen, unseen = split(list(POOL), args.split)
+    config = ProtocolConfig(tuple(seen), tuple(unseen), ratios=args.ratios,
+                            switch_every=(args.switch_every,), seeds=1, runs=args.runs,
+                            episodes=args.episodes, seed=args.seed,
+                            detectors=(args.detector,), opponent_plugins=PLUGINS)
+    library = load_library(args.library)
+    rows: dict[str, list[float]] = {}
+    with protocol_detectors():
+        for ratio in args.ratios:
+            plain = replace(experiment_config(config, ratio, args.switch_every),
+                            detectors=(args.detector,))
+            rows.setdefault("off", []).append(average_return(library, plain, args.workers))
+            for margin in args.margins:
+                searched = replace(plain, search=replace(args.search, margin=margin))
+                rows.setdefault(f"margin {margin:g}", []).append(
+                    average_return(library, searched, args.workers))
+    print(f"{args.detector}, search {args.search.rollouts},{args.search.depth}")
+    print("| search | " + " | ".join(f"{s}:{u}" for s, u in args.ratios) + " |")
+    for name, values in rows.items():
+        print(f"| {name} | " + " | ".join(f"{v:.3f}" for v in values) + " |")
+
+
+if __name__ == "__main__":
+    main()
