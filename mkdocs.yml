@@ -18,6 +18,7 @@ nav:
   - The offline stage and the shipped library: offline.md
   - Outputs, folders and resume: outputs.md
   - Opponents: opponents.md
+  - 'Search: looking ahead': search.md
   - Results: results.md
   - Performance: performance.md
   - Many cores and machines: scaling.md

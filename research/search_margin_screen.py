@@ -2,12 +2,13 @@
 
 Plays the protocol's runs (`detection.protocol.experiment_config`) of one step-level detector
 without search and with search at every margin of `--margins`, and prints its average return
-per episode at every ratio. The library is `--library`, its types the seen half of the pool of
-20 split at `--split`.
+per episode at every ratio. The library is `--library`, its types the seen half of the pool
+(`--pool-of-20`: the pool of 20 split at `--split`; by default seven teams split so that the
+shipped library's four are seen).
 
 Usage (tuning seed 9720; the pool of 20's seen half, a library of 10 types):
     .venv/bin/python research/search_margin_screen.py --library runs/seen-library \
-        --ratios 10:0,0:10 --runs 4 --episodes 40 --seed 9720
+        --pool-of-20 --ratios 10:0,0:10 --runs 4 --episodes 40 --seed 9720
 """
 
 from __future__ import annotations
@@ -21,11 +22,13 @@ import numpy as np
 from bayeslab.arguments import ratios, search
 from detection.experiment import blocks, run_experiment
 from detection.protocol import ProtocolConfig, experiment_config, protocol_detectors
-from learning.library import load_library
+from learning.library import DEFAULT_LIBRARY, load_library
 from sim.plugins import load_plugins
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PLUGINS = ("sim.pool", str(EXAMPLES / "chaser.py"), str(EXAMPLES / "ambush.py"))
+SEVEN = ("vertical", "horizontal", "clockwise", "counterclockwise", "pool-vertical-noisy",
+         "pool-surround-1m", "pool-orbit-20")
 
 
 def average_return(library, experiment, workers: int) -> float:
@@ -38,9 +41,11 @@ def average_return(library, experiment, workers: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--library", required=True)
-    parser.add_argument("--split", type=int, default=0)
-    parser.add_argument("--ratios", type=ratios, default=((10, 0), (0, 10)))
+    parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
+    parser.add_argument("--pool-of-20", action="store_true",
+                        help="the pool of 20 split at --split (default: seven teams, split 41)")
+    parser.add_argument("--split", type=int, default=None)
+    parser.add_argument("--ratios", type=ratios, default=((4, 0), (0, 3)))
     parser.add_argument("--switch-every", type=int, default=20)
     parser.add_argument("--runs", type=int, default=4)
     parser.add_argument("--episodes", type=int, default=40)
@@ -53,7 +58,9 @@ def main() -> None:
     load_plugins(PLUGINS)
     from sim.pool import POOL, split
 
-    seen, unseen = split(list(POOL), args.split)
+    pool = list(POOL) if args.pool_of_20 else list(SEVEN)
+    seen, unseen = split(pool, args.split if args.split is not None
+                         else 0 if args.pool_of_20 else 41)
     config = ProtocolConfig(tuple(seen), tuple(unseen), ratios=args.ratios,
                             switch_every=(args.switch_every,), seeds=1, runs=args.runs,
                             episodes=args.episodes, seed=args.seed,
