@@ -45,9 +45,9 @@ def search(text: str):
 
 
 def add_search_argument(parser: argparse.ArgumentParser) -> None:
-    """Add `--search M,L` to a command that plays step-level detectors."""
+    """Add `--search M,L` to a command that plays detectors."""
     parser.add_argument("--search", type=search, default=None, metavar="M,L",
-                        help="every step-level detector searches before each step: M rollouts "
+                        help="every detector searches before each step: M rollouts "
                              "of L steps per move in the synced planning world, and plays the "
                              "best move where its value beats the response's own by the margin "
                              "(detection.search; off by default)")

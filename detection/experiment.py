@@ -58,6 +58,7 @@ from detection.step_play import (
     Followers,
     SharedWorlds,
     StepEpisode,
+    WorldSearch,
     first_choices,
     play_shared_episode,
 )
@@ -126,8 +127,8 @@ class ExperimentConfig:
     library's types and of `novel`), instead of all of them: the in-context protocol's seen
     and unseen teams at a ratio (`detection.protocol`). Not with `order`."""
     search: SearchConfig | None = None
-    """If set, every step-level detector searches before each step (`detection.search`) and
-    plays the move its search trusts; the episode-level detectors play as they do without."""
+    """If set, every detector searches before each step (`detection.search`) and plays the
+    move its search trusts (an episode-level one in a world of its own)."""
 
     def to_dict(self) -> dict[str, Any]:
         """The config as results.json and the shards' keys hold it (`search` only when set)."""
@@ -351,6 +352,8 @@ class _DetectorTable:
     """{signal: (len(by_episode),) whether the episode-level detector needs it}."""
     search: SearchingDetectors | None
     """The step-level detectors' search, if the config asks for one."""
+    episode_search: SearchingDetectors | None
+    """The episode-level detectors' search, if the config asks for one."""
 
     @classmethod
     def of(cls, config: ExperimentConfig, offline: OfflineContext, runs: int) -> _DetectorTable:
@@ -361,12 +364,13 @@ class _DetectorTable:
         by_episode, by_step = np.flatnonzero(~stepwise), np.flatnonzero(stepwise)
         wants = {s: np.array([s in detectors[w].needs for w in by_episode], dtype=bool)
                  for s in SIGNALS}
-        search = (None if config.search is None or not len(by_step) else
-                  SearchingDetectors(Searcher.of(config.search, offline),
-                                     [names[w] for w in by_step]))
+        searcher = None if config.search is None else Searcher.of(config.search, offline)
+        search = [None if searcher is None or not len(rows) else
+                  SearchingDetectors(searcher, [names[w] for w in rows])
+                  for rows in (by_step, by_episode)]
         return cls(detectors, names, np.tile(np.arange(runs), len(config.detectors)),
                    by_episode, by_step, DetectorBatch([detectors[w] for w in by_episode]),
-                   DetectorBatch([detectors[w] for w in by_step]), wants, search)
+                   DetectorBatch([detectors[w] for w in by_step]), wants, *search)
 
 
 def _play_episode(e: int, run_plan: RunPlan, table: _DetectorTable, agents: Sequence[Agent],
@@ -388,11 +392,17 @@ def _play_episode(e: int, run_plan: RunPlan, table: _DetectorTable, agents: Sequ
     # and the predators' noise come from the run's seeds and the agents are deterministic.
     # So the detectors of a run that choose the same policy share one played episode, the
     # step-level ones until they switch (`detection.step_play`).
-    keys, world_of = np.unique(np.concatenate([run_of[by_episode], run_of[by_step]]) * n_types
-                               + np.concatenate([policies, first_responses]),
-                               return_inverse=True)
+    # An episode-level detector that searches plays a world of its own.
+    searcher = np.full(len(by_episode) + len(by_step), -1)
+    if table.episode_search is not None:
+        searcher[:len(by_episode)] = np.arange(len(by_episode))
+    keys, world_of = np.unique(np.stack([
+        np.concatenate([run_of[by_episode], run_of[by_step]]) * n_types
+        + np.concatenate([policies, first_responses]), searcher], axis=1), axis=0,
+        return_inverse=True)
+    world_of = world_of.reshape(-1)
     ep_world, st_world = world_of[:len(by_episode)], world_of[len(by_episode):]
-    world_run, world_policy = keys // n_types, keys % n_types
+    world_run, world_policy = keys[:, 0] // n_types, keys[:, 0] % n_types
     world_wants = {s: np.zeros(len(keys), dtype=bool) for s in table.wants}
     for s, rows in table.wants.items():
         np.logical_or.at(world_wants[s], ep_world, rows)
@@ -400,7 +410,10 @@ def _play_episode(e: int, run_plan: RunPlan, table: _DetectorTable, agents: Sequ
                           run_plan.types[world_run, e], run_plan.names,
                           episode_level=np.bincount(ep_world, minlength=len(keys)) > 0,
                           fork_worlds=np.flatnonzero(world_wants["similarity"]),
-                          planned=np.flatnonzero(world_wants["moves"] | world_wants["ideal"]))
+                          planned=np.flatnonzero(world_wants["moves"] | world_wants["ideal"]),
+                          search=None if table.episode_search is None else WorldSearch(
+                              table.episode_search, keys[:, 1],
+                              *(held[np.maximum(keys[:, 1], 0)] for held in through_episode)))
     vec = VectorPredatorPrey(len(keys), config=offline.library.world)
     shared = play_shared_episode(vec, agents, worlds,
                                  Followers(table.step_level, st_world, first_responses), offline,

@@ -41,7 +41,7 @@ from functools import partial
 import numpy as np
 from tqdm import tqdm
 
-from detection.detectors import DETECTORS, StepDetector
+from detection.detectors import DETECTORS
 from detection.experiment import ExperimentConfig, blocks, run_experiment
 from detection.in_context import ROWS, play_in_worker
 from detection.search import SearchConfig
@@ -211,12 +211,11 @@ def pool_oracle_config(experiment: ExperimentConfig) -> ExperimentConfig:
 
 
 def search_config(experiment: ExperimentConfig, search: SearchConfig) -> ExperimentConfig:
-    """The search rows' experiment beside a (ratio, E)'s: its step-level detectors, each
-    playing the moves its search trusts (`detection.search`), on the same runs."""
-    stepping = tuple(d for d in experiment.detectors if issubclass(DETECTORS[d], StepDetector))
-    if not stepping:
-        raise ValueError("search needs a step-level detector among the protocol's detectors")
-    return replace(experiment, detectors=stepping, search=search)
+    """The search rows' experiment beside a (ratio, E)'s: its detectors (not the fixed
+    responses), each playing the moves its search trusts (`detection.search`), on the same
+    runs."""
+    searching = tuple(d for d in experiment.detectors if DETECTORS[d].__module__ != FIXED)
+    return replace(experiment, detectors=searching, search=search)
 
 
 def run_protocol(library: Library, config: ProtocolConfig, *, workers: int = 1,
@@ -227,7 +226,7 @@ def run_protocol(library: Library, config: ProtocolConfig, *, workers: int = 1,
     (the module's measures), in the order of the ratios, then E; with `pool_library`, the
     `pool-oracle` row too, a row for each model of `in_context`
     (`detection.in_context.ROWS`), and with `search` a row `NAME+search` for each
-    step-level detector NAME (`search_config`).
+    detector NAME (`search_config`).
 
     With `workers` > 1 every (ratio, E)'s shards and in-context plays share one pool of
     `workers` processes, so that one (ratio, E)'s longest shard does not hold the others

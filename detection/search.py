@@ -374,9 +374,10 @@ def _observation(after: np.ndarray, before: np.ndarray, last: np.ndarray, shown:
 
 
 class SearchingDetectors:
-    """The search of a block's N step-level detectors, episode after episode: its `Searcher`
+    """The search of a block's N detectors of one form, episode after episode: its `Searcher`
     and, while a detector flags "none of these", the imitator it moves the predators by
-    (fitted from the moves seen since the flag went up).
+    (fitted from the moves seen since the flag went up). `which` (M,) names detectors by
+    their index among the N.
 
     Args:
         searcher: the search.
@@ -388,34 +389,36 @@ class SearchingDetectors:
         self.salts = [zlib.crc32(name.encode()) for name in names]
         self.imitators: list[MoveTable | None] = [None] * len(names)
 
-    def teams(self, beliefs: np.ndarray, novel: np.ndarray) -> list[np.ndarray | MoveTable]:
-        """Each detector's team model now: its belief (n_types,), or its imitator while it
-        flags (a new one when the flag has just gone up)."""
-        for i, flagged in enumerate(novel.tolist()):
+    def teams(self, which: np.ndarray, beliefs: np.ndarray,
+              novel: np.ndarray) -> list[np.ndarray | MoveTable]:
+        """The detectors' team models now, from their beliefs (M, n_types) and flags (M,):
+        the belief, or the imitator while the detector flags (a new one when the flag has
+        just gone up)."""
+        for i, flagged in zip(which.tolist(), novel.tolist(), strict=True):
             if not flagged:
                 self.imitators[i] = None
             elif self.imitators[i] is None:
                 self.imitators[i] = MoveTable()
-        return [belief if table is None else table
-                for belief, table in zip(beliefs, self.imitators, strict=True)]
+        return [belief if self.imitators[i] is None else self.imitators[i]
+                for i, belief in zip(which.tolist(), beliefs, strict=True)]
 
-    def seeds(self, layout_seeds: np.ndarray, t: int) -> list[list[int]]:
-        """(N,) the seed of each detector's draws at step t of the episodes `layout_seeds`
-        (N,): its run's layout, the step and its name, whichever batch it plays in."""
-        return [[int(s), t, salt] for s, salt in zip(layout_seeds.tolist(), self.salts,
-                                                     strict=True)]
+    def seeds(self, which: np.ndarray, layout_seeds: np.ndarray, t: int) -> list[list[int]]:
+        """(M,) the seed of the detectors' draws at step t of their episodes `layout_seeds`
+        (M,): its run's layout, the step and its name, whichever batch it plays in."""
+        return [[int(s), t, self.salts[i]] for i, s in zip(which.tolist(), layout_seeds.tolist(),
+                                                           strict=True)]
 
-    def imitating(self) -> np.ndarray:
-        """(N,) which detectors move the predators by an imitator."""
-        return np.array([table is not None for table in self.imitators], dtype=bool)
+    def imitating(self, which: np.ndarray) -> np.ndarray:
+        """(M,) which of the detectors move the predators by an imitator."""
+        return np.array([self.imitators[i] is not None for i in which.tolist()], dtype=bool)
 
     def observe(self, which: np.ndarray, obs: np.ndarray, next_obs: np.ndarray,
                 candidates: np.ndarray, world: WorldConfig) -> None:
-        """Count the moves that the imitating detectors `which` (N,) saw at a step (obs,
-        next_obs (R, 14), the synced planning world's candidates (R, 3, 5, 2), a row each)
-        into their imitators."""
+        """Count the moves that the imitating detectors `which` (M,) saw at a step (obs,
+        next_obs (M, 14), the synced planning world's candidates (M, 3, 5, 2)) into their
+        imitators."""
         both = seen_in(obs, world) & seen_in(next_obs, world)
-        for row, i in enumerate(np.flatnonzero(which).tolist()):
+        for row, i in enumerate(which.tolist()):
             if both[row].any():
                 self.imitators[i].observe(obs[row], seen_moves(candidates[row], next_obs[row]),
                                           both[row])

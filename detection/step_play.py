@@ -35,7 +35,13 @@ from detection.kernels import DetectorBatch, StepColumns
 from detection.offline import OfflineContext
 from detection.planning import SyncedPlanner, move_densities, scored_under
 from detection.rollouts import EpisodeLog, PlayedEpisodes, play_episodes, sightings_in
-from detection.search import SearchConfig, SearchingDetectors, SearchTrace, searched_actions
+from detection.search import (
+    Rollouts,
+    SearchConfig,
+    SearchingDetectors,
+    SearchTrace,
+    searched_actions,
+)
 from detection.signals import STEP_SIGNALS, EpisodeSignals
 from learning.agent import Agent
 from sim.vector import VectorPredatorPrey
@@ -106,6 +112,30 @@ class SharedWorlds:
     """The worlds also forked at the start (env_p, as `play_episodes`)."""
     planned: np.ndarray
     """The worlds whose synced planning the episode-level detectors read (`candidates`)."""
+    search: WorldSearch | None = None
+    """The episode-level detectors that search, each in a world of its own."""
+
+
+@dataclass(frozen=True)
+class WorldSearch:
+    """The episode-level detectors that search (`detection.search`), each alone in one of the
+    K shared worlds, through one episode: their belief and flag hold through it."""
+
+    search: SearchingDetectors
+    """The search of the block's episode-level detectors."""
+    detectors: np.ndarray
+    """(K,) the episode-level detector that searches in each world (-1: none)."""
+    beliefs: np.ndarray
+    """(K, n_types) its belief through the episode (rows of worlds without one unread)."""
+    novel: np.ndarray
+    """(K,) its "none of these" flag through the episode."""
+
+    def imitating(self) -> np.ndarray:
+        """(K,) the worlds whose detector moves the predators by an imitator."""
+        out = np.zeros(len(self.detectors), dtype=bool)
+        rows = np.flatnonzero(self.detectors >= 0)
+        out[rows] = self.search.imitating(self.detectors[rows])
+        return out
 
 
 @dataclass(frozen=True)
@@ -132,7 +162,7 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
     move its search trusts (`detection.search`), forking its world where that move is not the
     world's.
     """
-    if not len(followers.detectors):
+    if not len(followers.detectors) and worlds.search is None:
         types, names = worlds.types, worlds.names
         switching = (types != types[:, :1]).any()
         played = play_episodes(vec, agents, worlds.policies, worlds.seeds,
@@ -166,24 +196,23 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
         trace.policies[:, t] = choice
         rows.follow(choice, t, log, agents)
         actions = rows.act(agents, log, t)
+        if worlds.search is not None:
+            _search_worlds(worlds.search, rows, planner, worlds, log, t, actions)
         if search is not None:
             actions = _searched(search, followers.detectors, rows, planner, worlds, log,
                                 agents, t, actions, trace)
         rows.step(log, t)
         # The synced planning world, once per world: the followed worlds whose detectors plan
         # (or imitate a team), and the shared worlds the episode-level detectors score.
-        imitating = np.zeros(n, dtype=bool) if search is None else search.imitating()
-        plan_rows = np.union1d(rows.of[plans | imitating], worlds.planned).astype(np.int64)
+        imitating = _imitating(search, n, worlds)
+        plan_rows = np.union1d(rows.of[plans | imitating[0]],
+                               np.union1d(worlds.planned, imitating[1])).astype(np.int64)
         candidates = np.full((len(plan_rows), 3, 5, 2), np.nan)
         if planner is not None:
             candidates = planner.predict(log.obs[t, plan_rows], actions[plan_rows],
                                          log.obs[t + 1, plan_rows], worlds=rows.root[plan_rows])
             ep_candidates[t] = candidates[np.searchsorted(plan_rows, worlds.planned)]
-            if imitating.any():
-                at = np.searchsorted(plan_rows, rows.of[imitating])
-                search.observe(imitating, log.obs[t, rows.of[imitating]],
-                               log.obs[t + 1, rows.of[imitating]], candidates[at],
-                               offline.library.world)
+            _imitate(search, worlds, imitating, rows, plan_rows, candidates, log, t)
         _update_followers(followers.detectors, rows.of, need, (plan_rows, candidates), log, t,
                           offline, trace)
         if trace.synced is not None:
@@ -338,20 +367,69 @@ def _searched(search: SearchingDetectors, detectors: DetectorBatch, rows: _Rows,
               planner: SyncedPlanner, worlds: SharedWorlds, log: EpisodeLog,
               agents: Sequence[Agent], t: int, actions: np.ndarray,
               trace: StepTrace) -> np.ndarray:
-    """Step t's actions once every step-level detector plays the move its search trusts,
-    searched in its world's planning world from its prey's o_t, under its belief or
-    imitator, with its response and the latent that response's agent holds there."""
-    of = rows.of
-    roots = rows.root[of]
-    teams = search.teams(detectors.beliefs(), detectors.novel())
-    rolled = search.searcher.values([planner.worlds[r] for r in roots.tolist()],
-                                    log.obs[t, of], rows.policy[of], log.means[t, of], teams,
-                                    search.seeds(np.asarray(worlds.seeds)[roots], t))
-    wanted = searched_actions(rolled.values, actions[of], search.searcher.config.margin)
+    """Step t's actions once every step-level detector plays the move its search trusts
+    (`_rollouts`), forking its world where that move is not the world's."""
+    which = np.arange(len(detectors))
+    teams = search.teams(which, detectors.beliefs(), detectors.novel())
+    rolled, wanted = _rollouts(search, which, rows.of, teams, rows, planner, worlds, log, t,
+                               actions)
     if trace.search is not None:
         trace.search.values[:, t], trace.search.paths[:, t] = rolled.values, rolled.paths
-        trace.search.trusted[:, t] = wanted != actions[of]
+        trace.search.trusted[:, t] = wanted != actions[rows.of]
     return rows.divert(wanted, actions, t, log, agents)
+
+
+def _search_worlds(world_search: WorldSearch, rows: _Rows, planner: SyncedPlanner,
+                   worlds: SharedWorlds, log: EpisodeLog, t: int, actions: np.ndarray) -> None:
+    """Step t's actions (in `actions` and the log) of the shared worlds whose episode-level
+    detector searches: the move its search trusts, under its belief held through the
+    episode."""
+    mine = np.flatnonzero(world_search.detectors >= 0)
+    which = world_search.detectors[mine]
+    teams = world_search.search.teams(which, world_search.beliefs[mine], world_search.novel[mine])
+    _, wanted = _rollouts(world_search.search, which, mine, teams, rows, planner, worlds, log,
+                          t, actions)
+    actions[mine] = log.actions[t, mine] = wanted
+
+
+def _rollouts(search: SearchingDetectors, which: np.ndarray, row_of: np.ndarray,
+              teams: list, rows: _Rows, planner: SyncedPlanner, worlds: SharedWorlds,
+              log: EpisodeLog, t: int, actions: np.ndarray) -> tuple[Rollouts, np.ndarray]:
+    """The searches of the detectors `which` in the rows `row_of` at step t, in each row's
+    planning world from its prey's o_t, under their `teams`, with the row's response and the
+    latent that response's agent holds there; and the moves they trust."""
+    roots = rows.root[row_of]
+    rolled = search.searcher.values([planner.worlds[r] for r in roots.tolist()],
+                                    log.obs[t, row_of], rows.policy[row_of],
+                                    log.means[t, row_of], teams,
+                                    search.seeds(which, np.asarray(worlds.seeds)[roots], t))
+    return rolled, searched_actions(rolled.values, actions[row_of],
+                                    search.searcher.config.margin)
+
+
+def _imitating(search: SearchingDetectors | None, n: int,
+               worlds: SharedWorlds) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) the step-level detectors, and the shared worlds (indices), whose search moves the
+    predators by an imitator."""
+    followers = np.zeros(n, dtype=bool) if search is None else search.imitating(np.arange(n))
+    shared = (np.zeros(0, np.int64) if worlds.search is None
+              else np.flatnonzero(worlds.search.imitating()))
+    return followers, shared
+
+
+def _imitate(search: SearchingDetectors | None, worlds: SharedWorlds,
+             imitating: tuple[np.ndarray, np.ndarray], rows: _Rows, plan_rows: np.ndarray,
+             candidates: np.ndarray, log: EpisodeLog, t: int) -> None:
+    """Count step t's seen moves into the imitators of `imitating` (`_imitating`)."""
+    followers, shared = imitating
+    seen = []
+    if followers.any():
+        seen.append((search, np.flatnonzero(followers), rows.of[followers]))
+    if len(shared):
+        seen.append((worlds.search.search, worlds.search.detectors[shared], shared))
+    for owner, which, row_of in seen:
+        owner.observe(which, log.obs[t, row_of], log.obs[t + 1, row_of],
+                      candidates[np.searchsorted(plan_rows, row_of)], rows.vec.config)
 
 
 def _act_in(agent: Agent, read: np.ndarray, rows: np.ndarray, log: EpisodeLog,

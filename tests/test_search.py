@@ -43,7 +43,7 @@ def _values(searcher, obs, belief, seed=0, response=0):
     agent.act(obs[None])
     latent = agent.latest_mean
     return searcher.values(planner.worlds, obs[None], np.array([response]), latent,
-                           [np.asarray(belief, float)], [seed])[0]
+                           [np.asarray(belief, float)], [seed]).values[0]
 
 
 def test_search_avoids_the_move_that_walks_into_a_predator(searcher):
@@ -131,7 +131,7 @@ def test_a_search_that_never_trusts_itself_plays_every_bit_as_without(monkeypatc
     assert "search" not in plain["config"] and never["config"]["search"]["rollouts"] == 2
 
 
-def test_search_changes_moves_its_rows_are_batch_free_and_never_nan():
+def test_search_changes_both_forms_moves_is_batch_free_and_never_nan():
     library = LIBRARY
     config = _config(search=SearchConfig(2, 2, margin=0.0))
     records = []
@@ -144,15 +144,12 @@ def test_search_changes_moves_its_rows_are_batch_free_and_never_nan():
         joined = np.concatenate([a[name] for a in apart], axis=1)
         assert array.tobytes() == joined.tobytes(), name
     plain_records = []
-    plain = play_runs(library, _config(), 3, range(2), progress=False,
-                      observers=[plain_records.append])
-    # the episode-level rows play as without; the searching rows' moves changed
-    oracle = config.detectors.index("oracle")
-    assert together["rewards"][oracle].tobytes() == plain["rewards"][oracle].tobytes()
+    play_runs(library, _config(), 3, range(2), progress=False, observers=[plain_records.append])
     assert not np.isnan(together["rewards"]).any()
 
-    def step_actions(recorded):
-        return np.stack([r.played.actions for r in recorded if r.step_beliefs is not None])
+    def actions(recorded, step_level):
+        return np.stack([r.played.actions for r in recorded
+                         if (r.step_beliefs is not None) == step_level])
 
-    moved = step_actions(records) != step_actions(plain_records)
-    assert moved.any()
+    for step_level in (True, False):  # both forms' moves changed
+        assert (actions(records, step_level) != actions(plain_records, step_level)).any()
