@@ -66,20 +66,18 @@ def main() -> None:
                             episodes=args.episodes, seed=args.seed,
                             detectors=(args.detector,), opponent_plugins=PLUGINS)
     library = load_library(args.library)
-    rows: dict[str, list[float]] = {}
+    print(f"{args.detector}, search {args.search.rollouts},{args.search.depth}")
+    print("| ratio | search | return per episode |")
     with protocol_detectors():
-        for ratio in args.ratios:
-            plain = replace(experiment_config(config, ratio, args.switch_every),
+        for s, u in args.ratios:
+            plain = replace(experiment_config(config, (s, u), args.switch_every),
                             detectors=(args.detector,))
-            rows.setdefault("off", []).append(average_return(library, plain, args.workers))
+            print(f"| {s}:{u} | off | {average_return(library, plain, args.workers):.3f} |",
+                  flush=True)
             for margin in args.margins:
                 searched = replace(plain, search=replace(args.search, margin=margin))
-                rows.setdefault(f"margin {margin:g}", []).append(
-                    average_return(library, searched, args.workers))
-    print(f"{args.detector}, search {args.search.rollouts},{args.search.depth}")
-    print("| search | " + " | ".join(f"{s}:{u}" for s, u in args.ratios) + " |")
-    for name, values in rows.items():
-        print(f"| {name} | " + " | ".join(f"{v:.3f}" for v in values) + " |")
+                print(f"| {s}:{u} | margin {margin:g} | "
+                      f"{average_return(library, searched, args.workers):.3f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ def test_every_row_of_the_search_margin_screen_plays(monkeypatch, capsys, forget
                                       "--switch-every", "2", "--search", "1,1", "--margins",
                                       "0", "1", "--workers", "1"])
     screen.main()
-    rows = capsys.readouterr().out.splitlines()[2:]
-    assert [r.split(" | ")[0][2:] for r in rows] == ["off", "margin 0", "margin 1"]
-    assert all(math.isfinite(float(v)) for r in rows for v in r.strip("| ").split(" | ")[1:])
+    rows = [r.strip("| ").split(" | ") for r in capsys.readouterr().out.splitlines()[2:]]
+    assert [r[:2] for r in rows] == [["4:0", "off"], ["4:0", "margin 0"], ["4:0", "margin 1"],
+                                     ["0:3", "off"], ["0:3", "margin 0"], ["0:3", "margin 1"]]
+    assert all(math.isfinite(float(r[2])) for r in rows)
