@@ -130,13 +130,6 @@ class WorldSearch:
     novel: np.ndarray
     """(K,) its "none of these" flag through the episode."""
 
-    def imitating(self) -> np.ndarray:
-        """(K,) the worlds whose detector moves the predators by an imitator."""
-        out = np.zeros(len(self.detectors), dtype=bool)
-        rows = np.flatnonzero(self.detectors >= 0)
-        out[rows] = self.search.imitating(self.detectors[rows])
-        return out
-
 
 @dataclass(frozen=True)
 class Followers:
@@ -163,31 +156,29 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
     world's.
     """
     if not len(followers.detectors) and worlds.search is None:
-        types, names = worlds.types, worlds.names
-        switching = (types != types[:, :1]).any()
-        played = play_episodes(vec, agents, worlds.policies, worlds.seeds,
-                               [names[x] for x in types[:, 0]], fork_worlds=worlds.fork_worlds,
-                               step_opponents=([[names[x] for x in row] for row in types]
-                                               if switching else None))
-        return SharedEpisode(played, None, None)
+        return SharedEpisode(_played_alone(vec, agents, worlds), None, None)
     k, steps = worlds.types.shape
     n = len(followers.detectors)
     obs, info = vec.reset(seed=list(worlds.seeds),
                           options={"opponent": [worlds.names[x] for x in worlds.types[:, 0]]})
     start = vec.fork(worlds.fork_worlds) if len(worlds.fork_worlds) else None
-    # Each detector forks once at most; the means of the worlds that keep their response are
-    # kept for their reconstructions, as `play_episodes` keeps them.
+    # A fork adds a world that step-level detectors play and empties none: k + n worlds at
+    # most. The means of the worlds that keep their response are kept for their
+    # reconstructions, as `play_episodes` keeps them.
     log = EpisodeLog(vec, obs, info["vision"], capacity=k + n,
                      latent_dim=agents[0].model.config.latent_dim)
     log.means_of[:k][worlds.episode_level] = worlds.policies[worlds.episode_level]
     rows = _Rows(vec, worlds, followers.starts, len(agents))
     for agent in agents:  # every agent may act in every world, row i of the log
         agent.reset(k)
-    need = {s: np.array([s in d.needs for d in followers.detectors.detectors])
+    need = {s: np.array([s in d.needs for d in followers.detectors.detectors], dtype=bool)
             for s in STEP_SIGNALS}
     plans = need["moves"] | need["ideal"]
+    searching = search is not None or worlds.search is not None
     planner = (SyncedPlanner(offline.library.world, obs)
-               if plans.any() or len(worlds.planned) or search is not None else None)
+               if plans.any() or len(worlds.planned) or searching else None)
+    looking = (_EpisodeSearch(search, followers.detectors, rows, planner, worlds, log)
+               if searching else None)
     trace = StepTrace(n, steps, len(offline.library.names), keep_synced,
                       None if search is None else search.searcher.config)
     ep_candidates = np.full((steps, len(worlds.planned), 3, 5, 2), np.nan)
@@ -196,25 +187,26 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
         trace.policies[:, t] = choice
         rows.follow(choice, t, log, agents)
         actions = rows.act(agents, log, t)
-        if worlds.search is not None:
-            _search_worlds(worlds.search, rows, planner, worlds, log, t, actions)
-        if search is not None:
-            actions = _searched(search, followers.detectors, rows, planner, worlds, log,
-                                agents, t, actions, trace)
+        if looking is not None:
+            actions = looking.act(t, actions, agents, trace)
         rows.step(log, t)
-        # The synced planning world, once per world: the followed worlds whose detectors plan
-        # (or imitate a team), and the shared worlds the episode-level detectors score.
-        imitating = _imitating(search, n, worlds)
-        plan_rows = np.union1d(rows.of[plans | imitating[0]],
-                               np.union1d(worlds.planned, imitating[1])).astype(np.int64)
+        # The synced planning world, once per world: the followed worlds whose detectors plan,
+        # the shared worlds the episode-level detectors score, and those of imitating searches.
+        imitating = [] if looking is None else looking.imitating()
+        plan_rows = np.union1d(rows.of[plans], worlds.planned)
+        for _, _, row_of in imitating:
+            plan_rows = np.union1d(plan_rows, row_of)
+        plan_rows = plan_rows.astype(np.int64)
         candidates = np.full((len(plan_rows), 3, 5, 2), np.nan)
         if planner is not None:
             candidates = planner.predict(log.obs[t, plan_rows], actions[plan_rows],
                                          log.obs[t + 1, plan_rows], worlds=rows.root[plan_rows])
             ep_candidates[t] = candidates[np.searchsorted(plan_rows, worlds.planned)]
-            _imitate(search, worlds, imitating, rows, plan_rows, candidates, log, t)
-        _update_followers(followers.detectors, rows.of, need, (plan_rows, candidates), log, t,
-                          offline, trace)
+            if imitating:
+                looking.observe(imitating, plan_rows, candidates, t)
+        if n:
+            _update_followers(followers.detectors, rows.of, need, (plan_rows, candidates), log,
+                              t, offline, trace)
         if trace.synced is not None:
             trace.synced[plans, t] = candidates[np.searchsorted(plan_rows, rows.of[plans])]
     played = log.played(count=rows.count)
@@ -227,6 +219,17 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
                        caught[rows.of], played.select(rows.of), trace.synced, trace.novel,
                        trace.search)
     return SharedEpisode(shared, ep_candidates, mine)
+
+
+def _played_alone(vec: VectorPredatorPrey, agents: Sequence[Agent],
+                  worlds: SharedWorlds) -> PlayedEpisodes:
+    """The K worlds' episode when no step-level detector follows them (`play_episodes`)."""
+    types, names = worlds.types, worlds.names
+    switching = (types != types[:, :1]).any()
+    return play_episodes(vec, agents, worlds.policies, worlds.seeds,
+                         [names[x] for x in types[:, 0]], fork_worlds=worlds.fork_worlds,
+                         step_opponents=([[names[x] for x in row] for row in types]
+                                         if switching else None))
 
 
 class StepTrace:
@@ -363,73 +366,76 @@ class _Rows:
             log.step(part, t, part_rows)
 
 
-def _searched(search: SearchingDetectors, detectors: DetectorBatch, rows: _Rows,
-              planner: SyncedPlanner, worlds: SharedWorlds, log: EpisodeLog,
-              agents: Sequence[Agent], t: int, actions: np.ndarray,
-              trace: StepTrace) -> np.ndarray:
-    """Step t's actions once every step-level detector plays the move its search trusts
-    (`_rollouts`), forking its world where that move is not the world's."""
-    which = np.arange(len(detectors))
-    teams = search.teams(which, detectors.beliefs(), detectors.novel())
-    rolled, wanted = _rollouts(search, which, rows.of, teams, rows, planner, worlds, log, t,
-                               actions)
-    if trace.search is not None:
-        trace.search.values[:, t], trace.search.paths[:, t] = rolled.values, rolled.paths
-        trace.search.trusted[:, t] = wanted != actions[rows.of]
-    return rows.divert(wanted, actions, t, log, agents)
+class _EpisodeSearch:
+    """The searches of one episode (`detection.search`): the step-level detectors' (`search`)
+    and those of the episode-level detectors that search in a world of their own
+    (`worlds.search`). Each search runs in its row's planning world from its prey's o_t,
+    with the row's response and the latent that response's agent holds there."""
 
+    def __init__(self, search: SearchingDetectors | None, detectors: DetectorBatch,
+                 rows: _Rows, planner: SyncedPlanner, worlds: SharedWorlds,
+                 log: EpisodeLog) -> None:
+        self.search, self.detectors, self.rows = search, detectors, rows
+        self.planner, self.worlds, self.log = planner, worlds, log
+        mine = np.zeros(0, np.int64) if worlds.search is None else np.flatnonzero(
+            worlds.search.detectors >= 0)
+        self.shared = mine
+        """The shared worlds whose episode-level detector searches."""
 
-def _search_worlds(world_search: WorldSearch, rows: _Rows, planner: SyncedPlanner,
-                   worlds: SharedWorlds, log: EpisodeLog, t: int, actions: np.ndarray) -> None:
-    """Step t's actions (in `actions` and the log) of the shared worlds whose episode-level
-    detector searches: the move its search trusts, under its belief held through the
-    episode."""
-    mine = np.flatnonzero(world_search.detectors >= 0)
-    which = world_search.detectors[mine]
-    teams = world_search.search.teams(which, world_search.beliefs[mine], world_search.novel[mine])
-    _, wanted = _rollouts(world_search.search, which, mine, teams, rows, planner, worlds, log,
-                          t, actions)
-    actions[mine] = log.actions[t, mine] = wanted
+    def act(self, t: int, actions: np.ndarray, agents: Sequence[Agent],
+            trace: StepTrace) -> np.ndarray:
+        """Step t's actions once every searching detector plays the move its search trusts:
+        in place in its own world (episode-level), or in a fork of its world where that move
+        is not the world's (step-level)."""
+        held = self.worlds.search
+        if held is not None and len(self.shared):
+            which = held.detectors[self.shared]
+            teams = held.search.teams(which, held.beliefs[self.shared], held.novel[self.shared])
+            _, wanted = self._rollouts(held.search, which, self.shared, teams, t, actions)
+            actions[self.shared] = self.log.actions[t, self.shared] = wanted
+        if self.search is None:
+            return actions
+        which = np.arange(len(self.detectors))
+        teams = self.search.teams(which, self.detectors.beliefs(), self.detectors.novel())
+        rolled, wanted = self._rollouts(self.search, which, self.rows.of, teams, t, actions)
+        if trace.search is not None:
+            trace.search.values[:, t], trace.search.paths[:, t] = rolled.values, rolled.paths
+            trace.search.trusted[:, t] = wanted != actions[self.rows.of]
+        return self.rows.divert(wanted, actions, t, self.log, agents)
 
+    def _rollouts(self, search: SearchingDetectors, which: np.ndarray, row_of: np.ndarray,
+                  teams: list, t: int, actions: np.ndarray) -> tuple[Rollouts, np.ndarray]:
+        """The searches of the detectors `which` in the rows `row_of` under their `teams`, and
+        the moves they trust."""
+        roots = self.rows.root[row_of]
+        rolled = search.searcher.values(
+            [self.planner.worlds[r] for r in roots.tolist()], self.log.obs[t, row_of],
+            self.rows.policy[row_of], self.log.means[t, row_of], teams,
+            search.seeds(which, np.asarray(self.worlds.seeds)[roots], t))
+        return rolled, searched_actions(rolled.values, actions[row_of],
+                                        search.searcher.config.margin)
 
-def _rollouts(search: SearchingDetectors, which: np.ndarray, row_of: np.ndarray,
-              teams: list, rows: _Rows, planner: SyncedPlanner, worlds: SharedWorlds,
-              log: EpisodeLog, t: int, actions: np.ndarray) -> tuple[Rollouts, np.ndarray]:
-    """The searches of the detectors `which` in the rows `row_of` at step t, in each row's
-    planning world from its prey's o_t, under their `teams`, with the row's response and the
-    latent that response's agent holds there; and the moves they trust."""
-    roots = rows.root[row_of]
-    rolled = search.searcher.values([planner.worlds[r] for r in roots.tolist()],
-                                    log.obs[t, row_of], rows.policy[row_of],
-                                    log.means[t, row_of], teams,
-                                    search.seeds(which, np.asarray(worlds.seeds)[roots], t))
-    return rolled, searched_actions(rolled.values, actions[row_of],
-                                    search.searcher.config.margin)
+    def imitating(self) -> list[tuple[SearchingDetectors, np.ndarray, np.ndarray]]:
+        """(search, detectors, their rows) of the detectors whose search moves the predators
+        by an imitator now."""
+        out = []
+        if self.search is not None:
+            followers = np.flatnonzero(self.search.imitating(np.arange(len(self.detectors))))
+            out.append((self.search, followers, self.rows.of[followers]))
+        held = self.worlds.search
+        if held is not None and len(self.shared):
+            flagged = self.shared[held.search.imitating(held.detectors[self.shared])]
+            out.append((held.search, held.detectors[flagged], flagged))
+        return [entry for entry in out if len(entry[1])]
 
-
-def _imitating(search: SearchingDetectors | None, n: int,
-               worlds: SharedWorlds) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) the step-level detectors, and the shared worlds (indices), whose search moves the
-    predators by an imitator."""
-    followers = np.zeros(n, dtype=bool) if search is None else search.imitating(np.arange(n))
-    shared = (np.zeros(0, np.int64) if worlds.search is None
-              else np.flatnonzero(worlds.search.imitating()))
-    return followers, shared
-
-
-def _imitate(search: SearchingDetectors | None, worlds: SharedWorlds,
-             imitating: tuple[np.ndarray, np.ndarray], rows: _Rows, plan_rows: np.ndarray,
-             candidates: np.ndarray, log: EpisodeLog, t: int) -> None:
-    """Count step t's seen moves into the imitators of `imitating` (`_imitating`)."""
-    followers, shared = imitating
-    seen = []
-    if followers.any():
-        seen.append((search, np.flatnonzero(followers), rows.of[followers]))
-    if len(shared):
-        seen.append((worlds.search.search, worlds.search.detectors[shared], shared))
-    for owner, which, row_of in seen:
-        owner.observe(which, log.obs[t, row_of], log.obs[t + 1, row_of],
-                      candidates[np.searchsorted(plan_rows, row_of)], rows.vec.config)
+    def observe(self, imitating: list, plan_rows: np.ndarray, candidates: np.ndarray,
+                t: int) -> None:
+        """Count step t's seen moves into the imitators of `imitating` (`imitating()`), from
+        the synced planning world's predictions of `plan_rows`."""
+        log = self.log
+        for search, which, row_of in imitating:
+            search.observe(which, log.obs[t, row_of], log.obs[t + 1, row_of],
+                           candidates[np.searchsorted(plan_rows, row_of)], self.rows.vec.config)
 
 
 def _act_in(agent: Agent, read: np.ndarray, rows: np.ndarray, log: EpisodeLog,

@@ -117,16 +117,18 @@ def test_m_or_l_below_one_is_refused(bad):
         SearchConfig.parse("3")
 
 
-def _config(**kw):
-    return ExperimentConfig(runs=2, intervals=(3,), episodes=3, seed=9712,
-                            detectors=("bayes-lab-sync-step", "bayes-okr", "oracle"), **kw)
+def _config(detectors=("bayes-lab-sync-step", "bayes-okr", "oracle"), **kw):
+    return ExperimentConfig(runs=2, intervals=(3,), episodes=3, seed=9712, detectors=detectors,
+                            **kw)
 
 
-def test_a_search_that_never_trusts_itself_plays_every_bit_as_without(monkeypatch):
-    library = LIBRARY
-    plain = json.loads(run_experiment(library, _config(), progress=False).to_json())
-    never = json.loads(run_experiment(library, _config(search=SearchConfig(2, 2, margin=1e9)),
-                                      progress=False).to_json())
+@pytest.mark.parametrize("detectors", [("bayes-lab-sync-step", "bayes-okr", "oracle"),
+                                       ("oracle", "bayes-lab-sync")])
+def test_a_search_that_never_trusts_itself_plays_every_bit_as_without(detectors):
+    plain = json.loads(run_experiment(LIBRARY, _config(detectors), progress=False).to_json())
+    never = json.loads(run_experiment(
+        LIBRARY, _config(detectors, search=SearchConfig(2, 2, margin=1e9)),
+        progress=False).to_json())
     assert never["results"] == plain["results"] and never["steps"] == plain["steps"]
     assert "search" not in plain["config"] and never["config"]["search"]["rollouts"] == 2
 
