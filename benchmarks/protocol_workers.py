@@ -23,10 +23,7 @@ from bayeslab.arguments import ratios
 from detection.protocol import ProtocolConfig, run_protocol
 from learning.library import DEFAULT_LIBRARY, load_library
 from sim.plugins import load_plugins
-from sim.pool import split
-
-SEVEN = ("vertical", "horizontal", "clockwise", "counterclockwise", "pool-vertical-noisy",
-         "pool-surround-1m", "pool-orbit-20")
+from sim.pool import SEVEN, SEVEN_SPLIT, split
 
 
 def main() -> None:
@@ -34,7 +31,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
     parser.add_argument("--pool", nargs="+", default=list(SEVEN))
-    parser.add_argument("--split", type=int, default=41)
+    parser.add_argument("--split", type=int, default=SEVEN_SPLIT)
     parser.add_argument("--ratios", type=ratios, default=((4, 0), (2, 2), (0, 3)))
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--runs", type=int, default=4)

@@ -22,8 +22,6 @@ from sim.plugins import load_plugins
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PLUGINS = ("sim.pool", str(EXAMPLES / "chaser.py"), str(EXAMPLES / "ambush.py"))
-SEVEN = ("vertical", "horizontal", "clockwise", "counterclockwise", "pool-vertical-noisy",
-         "pool-surround-1m", "pool-orbit-20")
 
 
 def main() -> None:
@@ -41,11 +39,11 @@ def main() -> None:
     parser.add_argument("--step", action="store_true", help="the step forms too")
     args = parser.parse_args()
     load_plugins(PLUGINS)
-    from sim.pool import POOL, split
+    from sim.pool import POOL, SEVEN, SEVEN_SPLIT, split
 
     pool = list(POOL) if args.pool_of_20 else list(SEVEN)
     seen, unseen = split(pool, args.split if args.split is not None
-                         else 0 if args.pool_of_20 else 41)
+                         else 0 if args.pool_of_20 else SEVEN_SPLIT)
     detectors = ("bayes-lab-sync", "bayes-lab-sync-map", "oracle")
     if args.step:
         detectors += ("bayes-lab-sync-step", "bayes-lab-sync-step-map")

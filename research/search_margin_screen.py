@@ -27,8 +27,6 @@ from sim.plugins import load_plugins
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 PLUGINS = ("sim.pool", str(EXAMPLES / "chaser.py"), str(EXAMPLES / "ambush.py"))
-SEVEN = ("vertical", "horizontal", "clockwise", "counterclockwise", "pool-vertical-noisy",
-         "pool-surround-1m", "pool-orbit-20")
 
 
 def average_return(library, experiment, workers: int) -> float:
@@ -56,11 +54,11 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
     load_plugins(PLUGINS)
-    from sim.pool import POOL, split
+    from sim.pool import POOL, SEVEN, SEVEN_SPLIT, split
 
     pool = list(POOL) if args.pool_of_20 else list(SEVEN)
     seen, unseen = split(pool, args.split if args.split is not None
-                         else 0 if args.pool_of_20 else 41)
+                         else 0 if args.pool_of_20 else SEVEN_SPLIT)
     config = ProtocolConfig(tuple(seen), tuple(unseen), ratios=args.ratios,
                             switch_every=(args.switch_every,), seeds=1, runs=args.runs,
                             episodes=args.episodes, seed=args.seed,

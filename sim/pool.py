@@ -211,6 +211,13 @@ POOL: tuple[str, ...] = (*OPPONENT_NAMES, "chaser", "ambush", *FAMILIES, *TRAINE
 the trained teams."""
 
 
+SEVEN: tuple[str, ...] = (*OPPONENT_NAMES, "pool-vertical-noisy", "pool-surround-1m",
+                          "pool-orbit-20")
+"""A pool of seven for small runs on the shipped library: split at SEVEN_SPLIT, its seen half
+is the paper's four."""
+SEVEN_SPLIT = 41
+
+
 def split(names: Sequence[str], seed: int) -> tuple[list[str], list[str]]:
     """(seen, unseen): `names` in the order of a permutation drawn from `seed`, cut in half
     (the seen half the larger by one for an odd count); each half in `names`' order."""
