@@ -55,7 +55,12 @@ GAMMA = 0.7
 """OMIS's discount of the rollouts' rewards and leaf (Jing et al., NeurIPS 2024)."""
 
 MARGIN = 0.5
-"""`SearchConfig.margin`'s default (reward units)."""
+"""`SearchConfig.margin`'s default (reward units). Chosen on seed 9720, the seed it was tuned
+on (`research/search_margin_screen.py`: the pool of 20's seen half as the library,
+`bayes-lab-sync-step-map` with search 3,3, 4 runs of 40 episodes, E = 20): without search and
+at margins 0, 0.25, 0.5, 1 and 2 it earned 9.84, 9.77, 9.69, 9.90, 9.88 and 9.86 per episode
+at 10:0, and 9.40, 9.70, 9.93, 9.87, 9.55 and 9.39 at 0:10: 0.5 is the smallest margin that
+lost nothing against the seen teams, and it kept most of the gain against the unseen ones."""
 
 CONTACT_TOLERANCE = 0.02
 """Two bodies whose centres end a rolled step closer than their radii and this (m) touched."""
