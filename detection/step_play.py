@@ -151,9 +151,10 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
     step-level detectors the worlds play as `play_episodes` plays them.
 
     `agents` holds one agent per library policy; `keep_synced` keeps the synced planning
-    world's predictions (for a recording); with `search`, each step-level detector plays the
+    world's predictions (for a recording). With `search`, each step-level detector plays the
     move its search trusts (`detection.search`), forking its world where that move is not the
-    world's.
+    world's; with `worlds.search`, so do the episode-level detectors that search, each in a
+    world of its own.
     """
     if not len(followers.detectors) and worlds.search is None:
         return SharedEpisode(_played_alone(vec, agents, worlds), None, None)
@@ -377,9 +378,8 @@ class _EpisodeSearch:
                  log: EpisodeLog) -> None:
         self.search, self.detectors, self.rows = search, detectors, rows
         self.planner, self.worlds, self.log = planner, worlds, log
-        mine = np.zeros(0, np.int64) if worlds.search is None else np.flatnonzero(
-            worlds.search.detectors >= 0)
-        self.shared = mine
+        self.shared = (np.zeros(0, np.int64) if worlds.search is None
+                       else np.flatnonzero(worlds.search.detectors >= 0))
         """The shared worlds whose episode-level detector searches."""
 
     def act(self, t: int, actions: np.ndarray, agents: Sequence[Agent],
