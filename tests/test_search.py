@@ -155,3 +155,24 @@ def test_search_changes_both_forms_moves_is_batch_free_and_never_nan():
 
     for step_level in (True, False):  # both forms' moves changed
         assert (actions(records, step_level) != actions(plain_records, step_level)).any()
+
+
+def test_rows_judged_clear_move_as_the_planning_world_steps_them():
+    from detection.search import _clear
+    from sim.actions import DIRECTIONS
+    from sim.physics import PlanningWorld, plan_steps
+
+    world, rng = LIBRARY.world, np.random.default_rng(9731)
+    obstacles = np.array([[2.0, 2.0], [-2.0, -1.0]])
+    rows = 3000
+    place = rng.uniform(-3.7, 3.7, (rows, 8))
+    seen = rng.random((rows, 3)) < 0.8
+    targets = np.empty((rows, 4, 2))
+    targets[:, 0] = DIRECTIONS[rng.integers(0, 5, rows)] * world.prey_speed
+    targets[:, 1:] = (DIRECTIONS[rng.integers(0, 5, (rows, 3))] * world.predator_speed
+                      * seen[:, :, None])
+    clear = _clear(place, seen, np.repeat(obstacles[None], rows, axis=0), world)
+    assert 0.2 < clear.mean() < 0.9
+    stepped = plan_steps([PlanningWorld(world, obstacles)] * rows, place, targets)
+    straight = place + targets.reshape(rows, -1) * world.dt
+    assert np.abs(stepped[clear] - straight[clear]).max() < 1e-12
