@@ -344,18 +344,19 @@ def _clear(place: np.ndarray, seen: np.ndarray, obstacles: np.ndarray,
     """(R,) whether no moving body (the prey, the rolled predators) of a row at `place` (R, 8)
     can touch another body, an obstacle ((R, 2, 2) their centres) or a wall during the step:
     two bodies that touch nothing close by at most the sum of their speeds times dt."""
-    step = np.array([world.prey_speed] + [world.predator_speed] * N_PREDATORS) * world.dt
-    bodies = place.reshape(-1, 1 + N_PREDATORS, 2)
+    speeds = np.array([world.prey_speed] + [world.predator_speed] * N_PREDATORS)
     moving = np.concatenate([np.ones((len(place), 1), dtype=bool), seen], axis=1)
+    step = speeds * world.dt * moving  # (R, 4) the most each body moves
+    bodies = place.reshape(-1, 1 + N_PREDATORS, 2)
     pairs = ((bodies[:, :, None] - bodies[:, None]) ** 2).sum(axis=-1)
-    reach = 2 * world.agent_radius + step[:, None] + step[None] + CLEARANCE_MARGIN
-    near = (pairs < reach ** 2) & moving[:, :, None] & moving[:, None]
+    reach = 2 * world.agent_radius + step[:, :, None] + step[:, None] + CLEARANCE_MARGIN
+    near = (pairs < reach ** 2) & (moving[:, :, None] | moving[:, None])
     np.einsum("rii->ri", near)[:] = False  # a body and itself
     to_obstacle = ((bodies[:, :, None] - obstacles[:, None]) ** 2).sum(axis=-1)
-    apart = world.agent_radius + world.obstacle_radius + step[:, None] + CLEARANCE_MARGIN
-    wall = world.half_size - world.agent_radius - step - CLEARANCE_MARGIN
+    apart = world.agent_radius + world.obstacle_radius + step[:, :, None] + CLEARANCE_MARGIN
+    wall = world.half_size - world.agent_radius - step[:, :, None] - CLEARANCE_MARGIN
     blocked = (near.any(axis=2) | (to_obstacle < apart ** 2).any(axis=2)
-               | (np.abs(bodies) > wall[:, None]).any(axis=2))
+               | (np.abs(bodies) > wall).any(axis=2))
     return ~(blocked & moving).any(axis=1)
 
 

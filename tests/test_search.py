@@ -158,6 +158,7 @@ def test_search_changes_both_forms_moves_is_batch_free_and_never_nan():
 
 
 def test_rows_judged_clear_move_as_the_planning_world_steps_them():
+    from detection.planning import PARKED
     from detection.search import _clear
     from sim.actions import DIRECTIONS
     from sim.physics import PlanningWorld, plan_steps
@@ -165,8 +166,10 @@ def test_rows_judged_clear_move_as_the_planning_world_steps_them():
     world, rng = LIBRARY.world, np.random.default_rng(9731)
     obstacles = np.array([[2.0, 2.0], [-2.0, -1.0]])
     rows = 3000
-    place = rng.uniform(-3.7, 3.7, (rows, 8))
     seen = rng.random((rows, 3)) < 0.8
+    place = rng.uniform(-3.7, 3.7, (rows, 8))
+    for k in range(3):  # the predators not seen are parked outside, as `_start` puts them
+        place[~seen[:, k], 2 + 2 * k:4 + 2 * k] = (PARKED + 3.0 * k, PARKED)
     targets = np.empty((rows, 4, 2))
     targets[:, 0] = DIRECTIONS[rng.integers(0, 5, rows)] * world.prey_speed
     targets[:, 1:] = (DIRECTIONS[rng.integers(0, 5, (rows, 3))] * world.predator_speed
