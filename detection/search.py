@@ -273,18 +273,19 @@ class Searcher:
 
     def _networks(self, obs: np.ndarray, responses: np.ndarray, latents: np.ndarray,
                   head: str) -> np.ndarray:
-        """(R, 5) logits ("actor") or (R, 1) values ("critic") of each row's response."""
+        """(R, 5) logits ("actor") or (R, 1) values ("critic") of each row's response. The
+        responses share one world, so their features are computed once for every row (each
+        row's with the bits it has alone)."""
         out = np.zeros((len(obs), N_ACTIONS if head == "actor" else 1))
+        x = torch.cat([torch.from_numpy(self.policies[0].features.numpy(obs)),
+                       torch.from_numpy(latents.astype(np.float32))], dim=-1)
         for j in np.unique(responses).tolist():
-            policy = self.policies[j]
+            layers = getattr(self.policies[j], head)
             mine = np.flatnonzero(responses == j)
             for lo in range(0, len(mine), CHUNK_ROWS):
                 rows = mine[lo:lo + CHUNK_ROWS]
-                x = torch.cat([torch.from_numpy(policy.features.numpy(obs[rows])),
-                               torch.from_numpy(latents[rows].astype(np.float32))], dim=-1)
                 with torch.no_grad():
-                    y = run_layers(getattr(policy, head), pad_rows(x))[:len(rows)]
-                out[rows] = y.numpy()
+                    out[rows] = run_layers(layers, pad_rows(x[rows]))[:len(rows)].numpy()
         return out
 
     def _greedy(self, obs: np.ndarray, responses: np.ndarray, latents: np.ndarray) -> np.ndarray:
