@@ -214,3 +214,22 @@ def test_two_processes_give_the_rows_of_one(forget_plugins):
     library = load_library(DEFAULT_LIBRARY)
     one = run_protocol(library, config, progress=False)
     assert run_protocol(library, config, workers=2, progress=False) == one
+
+
+def test_search_adds_a_row_per_detector_on_the_same_runs(tmp_path, forget_plugins):
+    out = tmp_path / "protocol"
+    assert bayeslab.main(["protocol", *POOL_ARGS, "--ratios", "0:3", "--switch-every", "2",
+                          "--seeds", "2", "--runs", "1", "--episodes", "3", "--detectors",
+                          "bayes-lab-sync-step", "oracle", "--search", "1,2", "--workers", "1",
+                          "--out", str(out), "--quiet"]) == 0
+    report = json.loads((out / "protocol.json").read_text())
+    assert report["search"]["rollouts"] == 1 and report["search"]["depth"] == 2
+    (row,) = report["rows"]
+    assert list(row["detectors"]) == ["bayes-lab-sync-step", "oracle", "best-single",
+                                      "bayes-lab-sync-step+search", "oracle+search"]
+    for name in ("bayes-lab-sync-step", "oracle"):
+        assert math.isfinite(row["detectors"][name + "+search"]["return"]["mean"])
+    # the oracle's flag reads the truth, whatever moves it plays
+    assert row["detectors"]["oracle+search"]["flag_delay"] == row["detectors"]["oracle"][
+        "flag_delay"]
+    assert "oracle+search" in (out / "protocol.md").read_text()
