@@ -99,15 +99,18 @@ def _novelty_table(per_interval: dict, intervals: list[str], novel: Sequence[str
         cells = []
         for i in intervals:
             n = per_interval[i][d]["novelty"]
-            alarms = n["false_alarm_rate"]
+            alarms = _rate(n["false_alarm_rate"])
             if "false_alarm_steps" in n:
-                alarms = f"{alarms:.3f} ({n['false_alarm_steps']:.3f} of steps)"
-            else:
-                alarms = f"{alarms:.3f}"
+                alarms += f" ({_rate(n['false_alarm_steps'])} of steps)"
             cells += [alarms, delay(n["delay_episodes"], SOON_EPISODES),
                       delay(n["delay_steps"], SOON_STEPS) if "delay_steps" in n else "—"]
         lines.append(f"| {d} | " + " | ".join(cells) + " |")
     return [*lines, ""]
+
+
+def _rate(value: float | None) -> str:
+    """A rate's cell: "—" where there was nothing to count (no library type ever played)."""
+    return "—" if value is None else f"{value:.3f}"
 
 
 def _ci(measure: dict, runs: int, form: str) -> str:

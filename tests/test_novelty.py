@@ -261,3 +261,18 @@ def test_extend_refuses_bad_input_in_one_line_before_writing(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and message in err[0], err
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.usefixtures("forget_plugins")
+def test_a_schedule_of_novel_teams_alone_has_a_table_without_false_alarms(untrained_library):
+    from detection.report import table1
+
+    lib, _ = untrained_library
+    load_plugins([AMBUSH])
+    config = ExperimentConfig(runs=1, intervals=(2,), episodes=2, seed=3, novel=("ambush",),
+                              order=("ambush",), detectors=("oracle", "bayes-lab-sync-step"))
+    results = run_experiment(lib, config, progress=False)
+    assert results.results["2"]["oracle"]["novelty"]["false_alarm_rate"] is None
+    rows = [line for line in table1(results.to_dict()).splitlines()
+            if line.startswith("| bayes-lab-sync-step |")]
+    assert rows and "—" in rows[-1]
