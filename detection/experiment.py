@@ -223,7 +223,7 @@ class EpisodeRecord:
                    step_policies=None if step is None else step.policies,
                    synced=None if step is None else step.synced, novel=outcome.flagged,
                    step_novel=None if step is None else step.novel,
-                   search=None if step is None else step.search)
+                   search=outcome.search if step is None else step.search)
 
 
 Observer = Callable[[EpisodeRecord], None]
@@ -428,7 +428,8 @@ def _play_episode(e: int, run_plan: RunPlan, table: _DetectorTable, agents: Sequ
                   else None)
         outcomes.append((by_episode, EpisodeOutcome.lifted(
             policies, through_episode, table.episode_level, played, signals,
-            run_plan.types.shape[2])))
+            run_plan.types.shape[2],
+            None if shared.search is None else shared.search.select(ep_world))))
     if len(by_step):
         outcomes.append((by_step, EpisodeOutcome.stepped(shared.step, table.step_level)))
     return outcomes
@@ -457,19 +458,21 @@ class EpisodeOutcome:
     signals: dict[str, np.ndarray]
     step: StepEpisode | None = None
     """The step-level detectors' steps (None for episode-level ones)."""
+    search: SearchTrace | None = None
+    """What the detectors' searches gave at every step (kept for a recording only)."""
 
     @classmethod
     def lifted(cls, policies: np.ndarray, through_episode: tuple[np.ndarray, np.ndarray],
              detectors: DetectorBatch, played: PlayedEpisodes | None,
-             signals: dict[str, np.ndarray],
-             steps: int) -> EpisodeOutcome:
+             signals: dict[str, np.ndarray], steps: int,
+             search: SearchTrace | None = None) -> EpisodeOutcome:
         """Episode-level detectors that held `through_episode` (beliefs, flags) through the
         episode and have just updated."""
         beliefs, flags = through_episode
         return cls(signals["reward"], np.repeat(policies[:, None], steps, axis=1),
                    np.repeat(beliefs.argmax(axis=1)[:, None], steps, axis=1),
                    np.repeat(flags[:, None], steps, axis=1), detectors.beliefs(),
-                   detectors.novel(), played, signals)
+                   detectors.novel(), played, signals, search=search)
 
     @classmethod
     def stepped(cls, episode: StepEpisode, detectors: DetectorBatch) -> EpisodeOutcome:

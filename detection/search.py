@@ -167,6 +167,10 @@ class SearchTrace:
     paths: np.ndarray
     """(N, T, 5 M, L + 1, 2) the prey's rolled positions (`Rollouts.paths`)."""
 
+    def select(self, rows: np.ndarray) -> SearchTrace:
+        """The trace of `rows` (M,), in that order."""
+        return SearchTrace(self.values[rows], self.trusted[rows], self.paths[rows])
+
     @classmethod
     def empty(cls, n: int, steps: int, config: SearchConfig) -> SearchTrace:
         return cls(np.full((n, steps, N_ACTIONS), np.nan), np.zeros((n, steps), dtype=bool),

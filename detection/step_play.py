@@ -84,6 +84,9 @@ class SharedEpisode:
     the shared worlds `planned` at every step (None without step-level detectors)."""
     step: StepEpisode | None
     """What the step-level detectors did (None without them)."""
+    search: SearchTrace | None = None
+    """(K worlds) what the searches of the episode-level detectors gave at every step, in the
+    worlds they search alone (with `keep_synced`; NaN elsewhere)."""
 
 
 def first_choices(detectors: DetectorBatch) -> np.ndarray:
@@ -178,8 +181,8 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
     searching = search is not None or worlds.search is not None
     planner = (SyncedPlanner(offline.library.world, obs)
                if plans.any() or len(worlds.planned) or searching else None)
-    looking = (_EpisodeSearch(search, followers.detectors, rows, planner, worlds, log)
-               if searching else None)
+    looking = (_EpisodeSearch(search, followers.detectors, rows, planner, worlds, log,
+                              keep=keep_synced) if searching else None)
     trace = StepTrace(n, steps, len(offline.library.names), keep_synced,
                       None if search is None else search.searcher.config)
     ep_candidates = np.full((steps, len(worlds.planned), 3, 5, 2), np.nan)
@@ -219,7 +222,7 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
     mine = StepEpisode(u[rows.of], trace.beliefs.argmax(axis=2), trace.policies, trace.beliefs,
                        caught[rows.of], played.select(rows.of), trace.synced, trace.novel,
                        trace.search)
-    return SharedEpisode(shared, ep_candidates, mine)
+    return SharedEpisode(shared, ep_candidates, mine, None if looking is None else looking.kept)
 
 
 def _played_alone(vec: VectorPredatorPrey, agents: Sequence[Agent],
@@ -375,12 +378,16 @@ class _EpisodeSearch:
 
     def __init__(self, search: SearchingDetectors | None, detectors: DetectorBatch,
                  rows: _Rows, planner: SyncedPlanner, worlds: SharedWorlds,
-                 log: EpisodeLog) -> None:
+                 log: EpisodeLog, *, keep: bool = False) -> None:
         self.search, self.detectors, self.rows = search, detectors, rows
         self.planner, self.worlds, self.log = planner, worlds, log
         self.shared = (np.zeros(0, np.int64) if worlds.search is None
                        else np.flatnonzero(worlds.search.detectors >= 0))
         """The shared worlds whose episode-level detector searches."""
+        self.kept = (SearchTrace.empty(len(worlds.policies), worlds.types.shape[1],
+                                       worlds.search.search.searcher.config)
+                     if keep and len(self.shared) else None)
+        """What their searches gave at every step, kept for a recording."""
 
     def act(self, t: int, actions: np.ndarray, agents: Sequence[Agent],
             trace: StepTrace) -> np.ndarray:
@@ -391,7 +398,9 @@ class _EpisodeSearch:
         if held is not None and len(self.shared):
             which = held.detectors[self.shared]
             teams = held.search.teams(which, held.beliefs[self.shared], held.novel[self.shared])
-            _, wanted = self._rollouts(held.search, which, self.shared, teams, t, actions)
+            rolled, wanted = self._rollouts(held.search, which, self.shared, teams, t, actions)
+            if self.kept is not None:
+                _keep(self.kept, self.shared, t, rolled, wanted != actions[self.shared])
             actions[self.shared] = self.log.actions[t, self.shared] = wanted
         if self.search is None:
             return actions
@@ -399,8 +408,7 @@ class _EpisodeSearch:
         teams = self.search.teams(which, self.detectors.beliefs(), self.detectors.novel())
         rolled, wanted = self._rollouts(self.search, which, self.rows.of, teams, t, actions)
         if trace.search is not None:
-            trace.search.values[:, t], trace.search.paths[:, t] = rolled.values, rolled.paths
-            trace.search.trusted[:, t] = wanted != actions[self.rows.of]
+            _keep(trace.search, which, t, rolled, wanted != actions[self.rows.of])
         return self.rows.divert(wanted, actions, t, self.log, agents)
 
     def _rollouts(self, search: SearchingDetectors, which: np.ndarray, row_of: np.ndarray,
@@ -436,6 +444,13 @@ class _EpisodeSearch:
         for search, which, row_of in imitating:
             search.observe(which, log.obs[t, row_of], log.obs[t + 1, row_of],
                            candidates[np.searchsorted(plan_rows, row_of)], self.rows.vec.config)
+
+
+def _keep(kept: SearchTrace, rows: np.ndarray, t: int, rolled: Rollouts,
+          trusted: np.ndarray) -> None:
+    """Step t's searches of the trace's `rows` into `kept`."""
+    kept.values[rows, t], kept.paths[rows, t], kept.trusted[rows, t] = (
+        rolled.values, rolled.paths, trusted)
 
 
 def _act_in(agent: Agent, read: np.ndarray, rows: np.ndarray, log: EpisodeLog,

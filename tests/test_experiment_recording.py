@@ -253,13 +253,20 @@ def test_a_search_records_its_rollouts_beside_the_real_world(library, tmp_path: 
 
     lib, _ = library
     config = ExperimentConfig(runs=1, intervals=(INTERVAL,), episodes=1,
-                              detectors=("bayes-lab-sync-step",), search=SearchConfig(2, 2))
+                              detectors=("bayes-lab-sync-step", "oracle"),
+                              search=SearchConfig(2, 2))
     records: list[EpisodeRecord] = []
     with ExperimentRecorder(tmp_path / "search.rrd") as recorder:
         run_interval(lib, config, INTERVAL, observers=[records.append, recorder],
                      progress=False)
+    # an episode-level detector's search is recorded too
+    (oracle,) = [r for r in records if r.detectors == ["oracle"]]
+    steps, values = read_component(recorder.path, recorder.world_prefix(
+        INTERVAL, "oracle", 0) + "/search/values", "Scalars:scalars")
+    assert np.array_equal(values.reshape(STEPS, 5), oracle.search.values[0])
+    (stepped,) = [r for r in records if r.detectors == ["bayes-lab-sync-step"]]
     prefix = recorder.world_prefix(INTERVAL, "bayes-lab-sync-step", 0)
-    search = records[0].search
+    search = stepped.search
     steps, values = read_component(recorder.path, prefix + "/search/values", "Scalars:scalars")
     assert np.array_equal(steps, np.arange(STEPS))
     assert np.array_equal(values.reshape(STEPS, 5), search.values[0])
@@ -268,6 +275,6 @@ def test_a_search_records_its_rollouts_beside_the_real_world(library, tmp_path: 
                               "LineStrips2D:strips")
     # every step's 10 rollouts of 3 positions, each starting where the real prey stood
     assert paths.size == STEPS * 10 and all(len(strip) == 3 for strip in paths.ravel())
-    real = records[0].played.positions[:-1, 0, 0]
+    real = stepped.played.positions[:-1, 0, 0]
     assert np.allclose(search.paths[0, :, :, 0], real[:, None], atol=1e-5)
     assert prefix + "/search/trusted" in summarize(recorder.path)["entities"]

@@ -411,6 +411,9 @@ class ExperimentRecorder:
         stepwise = [o for o in outcomes if o.step_beliefs is not None]
         if stepwise:
             self._send_steps(p, stepwise, send)
+        searched = [o for o in outcomes if o.search_values is not None]
+        if searched:
+            self._send_search(p, searched, send)
 
     def _send_steps(self, p: str, outcomes: list[_Outcome], send: Any) -> None:
         """The step-level entities of prefix `p`: the belief and the response at every step,
@@ -434,9 +437,6 @@ class ExperimentRecorder:
             send("planning/synced", self._recorder.time_columns(p, steps[rows], index[rows]),
                  rr.Points2D.columns(positions=points[known]).partition(
                      known[rows].sum(axis=1)))
-        searched = [o for o in outcomes if o.search_values is not None]
-        if searched:
-            self._send_search(p, searched, send)
 
     def _send_search(self, p: str, outcomes: list[_Outcome], send: Any) -> None:
         """The search's entities of prefix `p` at every step: its rollouts, values and trust."""
