@@ -210,7 +210,7 @@ class EpisodeRecord:
     step_novel: np.ndarray | None = None
     """(N, T) the flag after every step (step-level worlds)."""
     search: SearchTrace | None = None
-    """What each step-level detector's search gave at every step (`ExperimentConfig.search`)."""
+    """What each detector's search gave at every step (`ExperimentConfig.search`)."""
 
     @classmethod
     def of(cls, interval: int, episode: int, detectors: list[str], runs: np.ndarray,
