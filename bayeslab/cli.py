@@ -203,10 +203,11 @@ def build_parser() -> argparse.ArgumentParser:
                             "(two or more for detection; default: the paper's four, "
                             f"{' '.join(OPPONENT_NAMES)})")
     add_opponent_plugin_argument(train)
-    train.add_argument("--reuse", metavar="LIBRARY",
-                       help="take the pairs of this library that were trained with exactly this "
-                            "run's seed, steps and hyper-parameters as they are (training is "
-                            "deterministic: they are the pairs this run would train)")
+    train.add_argument("--reuse", metavar="LIBRARY", nargs="+",
+                       help="take the pairs of these libraries that were trained with exactly "
+                            "this run's seed, steps and hyper-parameters as they are (training "
+                            "is deterministic: they are the pairs this run would train); the "
+                            "first library's where two hold one")
     train.add_argument("--seed", type=seed_int, default=0, help="run seed")
     from learning.config import TrainConfig
 

@@ -113,7 +113,7 @@ def train(args: argparse.Namespace) -> int:
     from learning.infra.cluster import check_ray
     from learning.infra.files import folder_lock, remove_made
     from learning.library import check_library_target
-    from learning.train import reusable, train_library
+    from learning.train import reusable, reuse_from, train_library
     from sim.opponents import OPPONENT_NAMES
 
     opponents = list(args.opponents)
@@ -126,7 +126,7 @@ def train(args: argparse.Namespace) -> int:
     check_library_target(out, overwrite=args.overwrite)  # before hours of training, not after
     reuse = None
     if args.reuse:
-        _, reuse = _load_library(args.reuse)
+        reuse = reuse_from([_load_library(path)[1] for path in args.reuse])
     checkpoints = out.with_name(out.name + ".checkpoints")  # survives an interruption
     checkpoints.mkdir(exist_ok=True)
     args.kept = f"the checkpoints are kept in {checkpoints}: rerun the same command to resume"
@@ -137,7 +137,8 @@ def train(args: argparse.Namespace) -> int:
     print(f"training {len(opponents) - len(kept)} pair(s) ("
           + ", ".join(n for n in opponents if n not in kept)
           + f"), {config.total_timesteps} steps each, seed {args.seed}"
-          + (f"; reusing {', '.join(kept)} from {args.reuse} (trained with this config)"
+          + (f"; reusing {', '.join(kept)} from {', '.join(args.reuse)} (trained with this "
+             "config)"
              if kept else "")
           + f"; checkpoints in {checkpoints} (rerun the same command to resume)")
     import time

@@ -602,6 +602,16 @@ def reusable(library: Library, config: TrainConfig, opponents: Sequence[str],
             and library.pairs[name].config == replace(config, opponent=name)]
 
 
+def reuse_from(libraries: Sequence[Library], world: WorldConfig = DEFAULT_CONFIG) -> Library:
+    """One library of the pairs of `libraries` trained in `world`, for `train_library(reuse=...)`:
+    where several hold a pair for one opponent, the first one's."""
+    pairs: dict[str, TrainedPair] = {}
+    for library in libraries:
+        if library.world == world:
+            pairs.update({n: p for n, p in library.pairs.items() if n not in pairs})
+    return Library(pairs, world)
+
+
 def train_library(
     config: TrainConfig,
     *,

@@ -213,6 +213,21 @@ def test_reused_pairs_are_the_pairs_training_would_give(tmp_path):
         assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
+def test_pairs_are_reused_from_several_libraries_the_first_ones_first():
+    from learning.train import reuse_from
+    from tests.tiny import TINY
+
+    one = train_library(TINY, opponents=["vertical"], progress=False)
+    two = train_library(TINY, opponents=["horizontal", "vertical"], progress=False)
+    both = reuse_from([one, two])
+    assert both.names == ["vertical", "horizontal"]
+    assert both.pairs["vertical"] is one.pairs["vertical"]
+    assert both.pairs["horizontal"] is two.pairs["horizontal"]
+    assert reusable(both, TINY, ["vertical", "horizontal"]) == ["vertical", "horizontal"]
+    elsewhere = Library(two.pairs, replace(two.world, vision_radius=3.0))
+    assert reuse_from([elsewhere, one]).names == ["vertical"]  # trained in another world
+
+
 def test_a_tiny_five_type_library_with_the_plugin_trains_fits_and_reports_every_detector(
         tmp_path):
     from detection.detectors import DETECTORS
