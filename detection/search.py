@@ -3,7 +3,8 @@
 From what the prey senses at step t (`detection.planning`: the prey, the obstacles and every
 predator seen in o_t where o_t shows them; the unseen ones parked, taking no part), each of
 its five moves a is rolled out M times over L steps in planning worlds (`sim.physics.
-plan_steps`, each step a world freshly built at the rolled positions). In rollout m the
+plan_steps`, each step a world freshly built at the rolled positions; a step where no body can
+touch anything moves them in straight lines, as Chipmunk would). In rollout m the
 predators' team is a type tau_m drawn from the detector's belief, or, while the detector flags
 "none of these", an imitator of the team fitted online from the moves seen so far
 (`MoveTable`); at every step each rolled predator draws its move from P_tau(. | o), the
