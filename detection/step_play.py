@@ -289,52 +289,51 @@ class _Rows:
     def follow(self, choice: np.ndarray, t: int, log: EpisodeLog,
                agents: Sequence[Agent]) -> None:
         """Detectors whose choice is not their world's response leave it for a fork, taken
-        before step t; detectors in one world that choose alike stay together, and a world
-        no episode-level detector plays switches in place for one of them."""
-        forks: list[tuple[int, int]] = []  # (source row, new row)
-        for row in np.unique(self.of[choice != self.policy[self.of]]).tolist():
-            members = np.flatnonzero(self.of == row)
-            wanted = choice[members]
-            if not self.keeps_response[row] and not (wanted == self.policy[row]).any():
-                self.policy[row] = wanted[0]  # one of them takes the world over
-            for q in np.unique(wanted[wanted != self.policy[row]]).tolist():
-                self.of[members[wanted == q]] = self.count
-                self.policy[self.count], self.root[self.count] = q, self.root[row]
-                forks.append((row, self.count))
-                self.count += 1
+        before step t (`_regroup`)."""
+        forks = self._regroup(self.policy, choice)
+        for _, new, q in forks:
+            self.policy[new] = q
         self._take(forks, t, log, agents)
 
     def divert(self, wanted: np.ndarray, actions: np.ndarray, t: int, log: EpisodeLog,
                agents: Sequence[Agent]) -> np.ndarray:
         """Step t's actions (`actions` (rows,) extended) once the detectors play the moves
         they want (`wanted` (N,), a search's): those whose move is not their world's leave it
-        for a fork, taken before step t, as `follow` forks them; a world no episode-level
-        detector plays takes one of its detectors' moves in place."""
-        forks: list[tuple[int, int]] = []
-        actions = np.concatenate([actions, np.zeros(len(self.of), dtype=np.int64)])
-        for row in np.unique(self.of[wanted != actions[self.of]]).tolist():
-            members = np.flatnonzero(self.of == row)
-            moves = wanted[members]
-            if not self.keeps_response[row] and not (moves == actions[row]).any():
-                actions[row] = moves[0]
-            for q in np.unique(moves[moves != actions[row]]).tolist():
-                self.of[members[moves == q]] = self.count
-                self.policy[self.count], self.root[self.count] = self.policy[row], self.root[row]
-                actions[self.count] = q
-                forks.append((row, self.count))
-                self.count += 1
+        for a fork, taken before step t (`_regroup`), that keeps the world's response."""
+        moves = np.concatenate([actions, np.zeros(len(self.of), dtype=np.int64)])
+        forks = self._regroup(moves, wanted)
+        for row, new, q in forks:
+            self.policy[new], moves[new] = self.policy[row], q
         self._take(forks, t, log, agents)
-        log.actions[t, :self.count] = actions[:self.count]
-        return actions[:self.count]
+        log.actions[t, :self.count] = moves[:self.count]
+        return moves[:self.count]
 
-    def _take(self, forks: list[tuple[int, int]], t: int, log: EpisodeLog,
+    def _regroup(self, held: np.ndarray, wanted: np.ndarray) -> list[tuple[int, int, int]]:
+        """The detectors whose `wanted` (N,) value (a response, a move) is not the `held` one
+        of their row move to new rows: detectors in one row that want alike stay together, and
+        a row no episode-level detector plays takes one of its detectors' values in place
+        (`held` updated). (source row, new row, its value) of each new row."""
+        forks: list[tuple[int, int, int]] = []
+        for row in np.unique(self.of[wanted != held[self.of]]).tolist():
+            members = np.flatnonzero(self.of == row)
+            asked = wanted[members]
+            if not self.keeps_response[row] and not (asked == held[row]).any():
+                held[row] = asked[0]  # one of them takes the world over
+            for q in np.unique(asked[asked != held[row]]).tolist():
+                self.of[members[asked == q]] = self.count
+                self.root[self.count] = self.root[row]
+                forks.append((row, self.count, q))
+                self.count += 1
+        return forks
+
+    def _take(self, forks: list[tuple[int, int, int]], t: int, log: EpisodeLog,
               agents: Sequence[Agent]) -> None:
-        """Take the forks (source row, new row) before step t: the log's rows, every agent's
-        memory and the worlds."""
+        """Take the forks (source row, new row, its value) before step t: the log's rows,
+        every agent's memory and the worlds."""
         if not forks:
             return
-        sources = np.array([s for s, _ in forks])
-        new = np.array([r for _, r in forks])
+        sources = np.array([s for s, _, _ in forks])
+        new = np.array([r for _, r, _ in forks])
         log.fork(sources, new, t)
         for agent in agents:
             agent.fork(sources)
