@@ -48,6 +48,9 @@ from sim.scenario import PREY_POSITION, obstacle_positions, predator_positions, 
 PARKED = 30.0
 """Unseen predators wait at (PARKED + 3k, PARKED) (m), far outside the walls."""
 
+PARKED_AT = np.array([[PARKED + 3.0 * k, PARKED] for k in range(N_PREDATORS)])
+"""(3, 2) where each unseen predator waits (m)."""
+
 JOINT_PASSES = 2
 """How often the moves of predators that may touch are planned again, each time with the others'
 moves read off the last pass."""
@@ -81,7 +84,6 @@ once per move of the seen predators, each time afresh.
         self.config = config
         self._obstacles = obstacle_positions(np.asarray(obs, dtype=np.float64))  # (N, 2, 2)
         self.worlds = [PlanningWorld(config, o) for o in self._obstacles]
-        self._parked = np.array([[PARKED + 3.0 * k, PARKED] for k in range(3)])
         self._move_velocities = DIRECTIONS * config.predator_speed  # (5, 2) per move (m/s)
         step = config.dt * config.predator_speed
         # Two bodies closer than this may touch during the step: two moves and a margin apart.
@@ -104,7 +106,7 @@ once per move of the seen predators, each time afresh.
         seen = seen_in(obs, self.config)
         seen_next = seen_in(next_obs, self.config)
         predators = np.where(seen[:, :, None], predator_positions(obs).astype(np.float64),
-                             self._parked)
+                             PARKED_AT)
         after = predator_positions(next_obs).astype(np.float64)
         prey_targets = target_velocities(np.asarray(prey_actions, dtype=np.int64),
                                          np.zeros((len(obs), 3), dtype=np.int64), self.config)

@@ -37,18 +37,18 @@ import torch
 
 from detection.move_networks import MoveModels, offsets
 from detection.offline import OfflineContext
-from detection.planning import CLEARANCE_MARGIN, PARKED, seen_in
+from detection.planning import CLEARANCE_MARGIN, PARKED_AT, seen_in, seen_moves
 from learning.networks import ActorCritic, pad_rows, run_layers
-from sim.actions import DIRECTIONS, N_ACTIONS
+from sim.actions import N_ACTIONS, STANDBY
 from sim.config import WorldConfig
 from sim.physics import N_PREDATORS, PlanningWorld, plan_steps
 from sim.scenario import (
-    OBS_DIM,
-    OBSTACLES,
-    PREDATORS,
     PREY_POSITION,
-    PREY_VELOCITY,
-    REWARD_TABLE,
+    observe,
+    obstacle_positions,
+    predator_positions,
+    rewards,
+    target_velocities,
     vision,
 )
 
@@ -138,10 +138,10 @@ def bearing_bins(obs: np.ndarray) -> np.ndarray:
     return sector % BEARING_BINS
 
 
-def seen_moves(candidates: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
+def nearest_moves(candidates: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
     """(3,) the move whose predicted position (`SyncedPlanner.predict`'s (3, 5, 2)) lies
     nearest where next_obs (14,) shows each predator (arbitrary where it is not seen)."""
-    after = next_obs[PREDATORS].reshape(N_PREDATORS, 1, 2).astype(np.float64)
+    after = predator_positions(next_obs)[:, None].astype(np.float64)
     gap = np.where(np.isnan(candidates), np.inf, (candidates - after) ** 2).sum(axis=-1)
     return gap.argmin(axis=-1)
 
@@ -318,12 +318,10 @@ def _draw_types(team: np.ndarray | MoveTable, m: int, rng: np.random.Generator) 
 
 
 def _start(obs: np.ndarray, world: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 8) the bodies' positions the prey senses (the unseen predators parked) and (N, 3)
-    which predators are seen."""
+    """(N, 8) the bodies' positions the prey senses (the unseen predators parked, as the
+    synced planner parks them) and (N, 3) which predators are seen."""
     seen = seen_in(obs, world)
-    predators = obs[:, PREDATORS].reshape(-1, N_PREDATORS, 2).astype(np.float64)
-    parked = np.array([[PARKED + 3.0 * k, PARKED] for k in range(N_PREDATORS)])
-    predators = np.where(seen[:, :, None], predators, parked)
+    predators = np.where(seen[:, :, None], predator_positions(obs).astype(np.float64), PARKED_AT)
     return np.concatenate([obs[:, PREY_POSITION].astype(np.float64),
                            predators.reshape(-1, 2 * N_PREDATORS)], axis=1), seen
 
@@ -334,9 +332,7 @@ def _rolled_step(worlds: Sequence[PlanningWorld], obstacles: np.ndarray, place: 
     """(R, 8) the positions after one rolled step (the parked predators stand by): a row whose
     moving bodies are all clear of contact moves them in straight lines, the others step in
     their planning worlds."""
-    targets = np.empty((len(place), 1 + N_PREDATORS, 2))
-    targets[:, 0] = DIRECTIONS[prey] * world.prey_speed
-    targets[:, 1:] = DIRECTIONS[moves] * world.predator_speed * seen[:, :, None]
+    targets = target_velocities(prey, np.where(seen, moves, STANDBY), world)
     after = place + targets.reshape(len(place), -1) * world.dt
     touching = np.flatnonzero(~_clear(place, seen, obstacles, world))
     if len(touching):
@@ -370,22 +366,16 @@ def _rewards(place: np.ndarray, seen: np.ndarray, world: WorldConfig) -> np.ndar
     """(R,) the prey's reward for the predators touching it at `place` (R, 8)."""
     gap = place[:, 2:].reshape(-1, N_PREDATORS, 2) - place[:, None, :2]
     touching = (gap ** 2).sum(axis=-1) < (2 * world.agent_radius + CONTACT_TOLERANCE) ** 2
-    return REWARD_TABLE[(touching & seen).sum(axis=1)]
+    return rewards(touching & seen)
 
 
 def _observation(after: np.ndarray, before: np.ndarray, last: np.ndarray, shown: np.ndarray,
                  world: WorldConfig) -> np.ndarray:
-    """(R, 14) float32 the rolled observation: the prey where it went, its velocity the step's
-    displacement over dt, the predators `shown` (R, 3) where they went (the others masked),
-    and the obstacles as in `last`."""
-    obs = np.empty((len(after), OBS_DIM), dtype=np.float32)
-    obs[:, PREY_POSITION] = after[:, :2]
-    obs[:, PREY_VELOCITY] = (after[:, :2] - before[:, :2]) / world.dt
-    predators = np.where(shown[:, :, None], after[:, 2:].reshape(-1, N_PREDATORS, 2),
-                         world.mask_value)
-    obs[:, PREDATORS] = predators.reshape(-1, 2 * N_PREDATORS)
-    obs[:, OBSTACLES] = last[:, OBSTACLES]
-    return obs
+    """(R, 14) float32 the rolled observation (`sim.scenario.observe`): the prey where it went,
+    its velocity the step's displacement over dt, the predators `shown` (R, 3) where they went
+    (the others masked), and the obstacles as in `last`."""
+    return observe(after.reshape(-1, 1 + N_PREDATORS, 2), (after[:, :2] - before[:, :2]) / world.dt,
+                   obstacle_positions(last), shown, world)
 
 
 class SearchingDetectors:
@@ -432,8 +422,8 @@ class SearchingDetectors:
         """Count the moves that the imitating detectors `which` (M,) saw at a step (obs,
         next_obs (M, 14), the synced planning world's candidates (M, 3, 5, 2)) into their
         imitators."""
-        both = seen_in(obs, world) & seen_in(next_obs, world)
+        both = seen_moves(np.stack([obs, next_obs]), world)[0]
         for row, i in enumerate(which.tolist()):
             if both[row].any():
-                self.imitators[i].observe(obs[row], seen_moves(candidates[row], next_obs[row]),
+                self.imitators[i].observe(obs[row], nearest_moves(candidates[row], next_obs[row]),
                                           both[row])

@@ -14,8 +14,8 @@ from detection.search import (
     MoveTable,
     SearchConfig,
     Searcher,
+    nearest_moves,
     searched_actions,
-    seen_moves,
 )
 from sim.actions import DOWN, LEFT, RIGHT, STANDBY, UP
 from sim.vector import VectorPredatorPrey
@@ -89,7 +89,7 @@ def test_the_imitator_learns_the_moves_it_sees():
     candidates = np.full((3, 5, 2), np.nan)
     candidates[0] = [[1.0, 0.05], [1.05, 0.0], [1.0, -0.05], [0.95, 0.0], [1.0, 0.0]]
     seen_next = _obs((0.0, 0.0), [(0.951, 0.0), None, None])
-    assert seen_moves(candidates, seen_next)[0] == LEFT
+    assert nearest_moves(candidates, seen_next)[0] == LEFT
 
 
 def test_search_leaves_the_real_world_bit_for_bit(searcher):
