@@ -37,7 +37,6 @@ from detection.planning import SyncedPlanner, move_densities, scored_under
 from detection.rollouts import EpisodeLog, PlayedEpisodes, play_episodes, sightings_in
 from detection.search import (
     Rollouts,
-    SearchConfig,
     SearchingDetectors,
     SearchTrace,
     searched_actions,
@@ -183,8 +182,7 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
                if plans.any() or len(worlds.planned) or searching else None)
     looking = (_EpisodeSearch(search, followers.detectors, rows, planner, worlds, log,
                               keep=keep_synced) if searching else None)
-    trace = StepTrace(n, steps, len(offline.library.names), keep_synced,
-                      None if search is None else search.searcher.config)
+    trace = StepTrace(n, steps, len(offline.library.names), keep_synced)
     ep_candidates = np.full((steps, len(worlds.planned), 3, 5, 2), np.nan)
     for t in range(steps):
         choice = followers.first_responses if t == 0 else followers.detectors.choices(per_step=True)
@@ -192,7 +190,7 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
         rows.follow(choice, t, log, agents)
         actions = rows.act(agents, log, t)
         if looking is not None:
-            actions = looking.act(t, actions, agents, trace)
+            actions = looking.act(t, actions, agents)
         rows.step(log, t)
         # The synced planning world, once per world: the followed worlds whose detectors plan,
         # the shared worlds the episode-level detectors score, and those of imitating searches.
@@ -221,7 +219,7 @@ def play_shared_episode(vec: VectorPredatorPrey, agents: Sequence[Agent], worlds
     shared = log.played(start, np.asarray(worlds.fork_worlds, dtype=np.int64), count=k)
     mine = StepEpisode(u[rows.of], trace.beliefs.argmax(axis=2), trace.policies, trace.beliefs,
                        caught[rows.of], played.select(rows.of), trace.synced, trace.novel,
-                       trace.search)
+                       None if looking is None else looking.kept_steps)
     return SharedEpisode(shared, ep_candidates, mine, None if looking is None else looking.kept)
 
 
@@ -239,14 +237,11 @@ def _played_alone(vec: VectorPredatorPrey, agents: Sequence[Agent],
 class StepTrace:
     """What the step-level detectors did at every step of an episode, detector-major."""
 
-    def __init__(self, n: int, steps: int, n_types: int, keep_synced: bool,
-                 search: SearchConfig | None = None) -> None:
+    def __init__(self, n: int, steps: int, n_types: int, keep_synced: bool) -> None:
         self.policies = np.zeros((n, steps), dtype=np.int64)
         self.beliefs = np.empty((n, steps, n_types))
         self.novel = np.zeros((n, steps), dtype=bool)
         self.synced = np.full((n, steps, 3, 5, 2), np.nan) if keep_synced else None
-        self.search = (SearchTrace.empty(n, steps, search)
-                       if keep_synced and search is not None else None)
 
 
 def _update_followers(detectors: DetectorBatch, row_of: np.ndarray,
@@ -383,13 +378,16 @@ class _EpisodeSearch:
         self.shared = (np.zeros(0, np.int64) if worlds.search is None
                        else np.flatnonzero(worlds.search.detectors >= 0))
         """The shared worlds whose episode-level detector searches."""
-        self.kept = (SearchTrace.empty(len(worlds.policies), worlds.types.shape[1],
+        steps = worlds.types.shape[1]
+        self.kept = (SearchTrace.empty(len(worlds.policies), steps,
                                        worlds.search.search.searcher.config)
                      if keep and len(self.shared) else None)
-        """What their searches gave at every step, kept for a recording."""
+        """What their searches gave at every step (K worlds), kept for a recording."""
+        self.kept_steps = (SearchTrace.empty(len(detectors), steps, search.searcher.config)
+                           if keep and search is not None else None)
+        """What the step-level detectors' searches gave at every step, kept likewise."""
 
-    def act(self, t: int, actions: np.ndarray, agents: Sequence[Agent],
-            trace: StepTrace) -> np.ndarray:
+    def act(self, t: int, actions: np.ndarray, agents: Sequence[Agent]) -> np.ndarray:
         """Step t's actions once every searching detector plays the move its search trusts:
         in place in its own world (episode-level), or in a fork of its world where that move
         is not the world's (step-level)."""
@@ -406,8 +404,8 @@ class _EpisodeSearch:
         which = np.arange(len(self.detectors))
         teams = self.search.teams(which, self.detectors.beliefs(), self.detectors.novel())
         rolled, wanted = self._rollouts(self.search, which, self.rows.of, teams, t, actions)
-        if trace.search is not None:
-            _keep(trace.search, which, t, rolled, wanted != actions[self.rows.of])
+        if self.kept_steps is not None:
+            _keep(self.kept_steps, which, t, rolled, wanted != actions[self.rows.of])
         return self.rows.divert(wanted, actions, t, self.log, agents)
 
     def _rollouts(self, search: SearchingDetectors, which: np.ndarray, row_of: np.ndarray,
