@@ -66,6 +66,7 @@ import numpy as np
 import rerun as rr
 
 from detection.detectors import UNKNOWN
+from sim.actions import ACTION_NAMES
 from sim.config import DEFAULT_CONFIG, WorldConfig
 from sim.opponents import OPPONENT_NAMES
 from sim.physics import N_BODIES
@@ -83,7 +84,6 @@ if TYPE_CHECKING:  # viz -> detection is allowed, but only the type is needed he
 
 PLANNING_COLOR = (255, 160, 0, 255)
 SEARCH_COLOR = (120, 200, 255, 160)
-MOVE_NAMES = ("up", "right", "down", "left", "standby")
 REAL_TRACK_COLOR = PREY_COLOR
 POLICY_SERIES = ("true", "played", "detected")
 SIGNAL_NAMES = {"signals/u": "u: episodic reward", "signals/w": "w: reconstruction accuracy",
@@ -129,6 +129,14 @@ class _Outcome:
     """(T,) where the search's move replaced the response's, with `search_values`."""
     search_paths: np.ndarray | None = None
     """(T, 5 M, L + 1, 2) the prey's rolled positions, with `search_values`."""
+
+
+def _every_step(outcomes: list[_Outcome], lengths: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """The `step` and `episode` timeline values of every step of the outcomes' episodes (each
+    of `lengths` steps)."""
+    return (np.concatenate([o.first + np.arange(n) for o, n in zip(outcomes, lengths,
+                                                                   strict=True)]),
+            np.concatenate([np.full(n, o.index) for o, n in zip(outcomes, lengths, strict=True)]))
 
 
 def _searched(search: Any, w: int) -> dict[str, np.ndarray | None]:
@@ -338,7 +346,7 @@ class ExperimentRecorder:
         elif leaf == "search/rollouts":
             style = rr.LineStrips2D.from_fields(colors=[SEARCH_COLOR], radii=[0.01])
         elif leaf == "search/values":
-            style = rr.SeriesLines(names=list(MOVE_NAMES))
+            style = rr.SeriesLines(names=list(ACTION_NAMES))
         elif leaf == "search/trusted":
             style = rr.SeriesPoints(names=["search's move"], markers=["cross"])
         else:
@@ -418,8 +426,7 @@ class ExperimentRecorder:
     def _send_steps(self, p: str, outcomes: list[_Outcome], send: Any) -> None:
         """The step-level entities of prefix `p`: the belief and the response at every step,
         and the synced planning world's predictions where there are some."""
-        steps = np.concatenate([o.first + np.arange(len(o.step_beliefs)) for o in outcomes])
-        index = np.concatenate([np.full(len(o.step_beliefs), o.index) for o in outcomes])
+        steps, index = _every_step(outcomes, [len(o.step_beliefs) for o in outcomes])
         at = self._recorder.time_columns(p, steps, index)
         beliefs = np.concatenate([o.step_beliefs for o in outcomes])
         send("belief_step", at, _scalars(beliefs, len(steps), beliefs.shape[1]))
@@ -440,15 +447,15 @@ class ExperimentRecorder:
 
     def _send_search(self, p: str, outcomes: list[_Outcome], send: Any) -> None:
         """The search's entities of prefix `p` at every step: its rollouts, values and trust."""
-        steps = np.concatenate([o.first + np.arange(len(o.search_values)) for o in outcomes])
-        index = np.concatenate([np.full(len(o.search_values), o.index) for o in outcomes])
-        at = self._recorder.time_columns(p, steps, index)
+        at = self._recorder.time_columns(
+            p, *_every_step(outcomes, [len(o.search_values) for o in outcomes]))
         values = np.concatenate([o.search_values for o in outcomes])
-        send("search/values", at, _scalars(values, len(steps), values.shape[1]))
+        steps = len(values)
+        send("search/values", at, _scalars(values, steps, values.shape[1]))
         trusted = np.concatenate([o.search_trusted for o in outcomes])
-        send("search/trusted", at, _scalars(trusted, len(steps)))
+        send("search/trusted", at, _scalars(trusted, steps))
         paths = np.concatenate([o.search_paths for o in outcomes])  # (steps, 5 M, L + 1, 2)
         send("search/rollouts", at, rr.LineStrips2D.columns(
             strips=list(paths.reshape(-1, *paths.shape[2:]))).partition(
-                np.full(len(steps), paths.shape[1])))
+                np.full(steps, paths.shape[1])))
 
