@@ -38,10 +38,13 @@ ROWS = {"senses": "in-context", "actions": "in-context-actions"}
 """The protocol's row of a model by what it reads; the second is a reference."""
 
 
-def _episodes(played, world, teams: np.ndarray, labels: np.ndarray | None = None) -> Episodes:
+def _episodes(played, features: np.ndarray, teams: np.ndarray,
+              labels: np.ndarray | None = None) -> Episodes:
+    """N played episodes as `Episodes`, episode-major, with their observations' `features`
+    (N, T + 1, POLICY_FEATURE_DIM); each step labelled with the action played unless
+    `labels` (T, N) are given."""
     actions = played.actions.T.copy()
-    return Episodes(features_of(np.swapaxes(played.obs, 0, 1), world), actions,
-                    played.rewards.T.astype(np.float32),
+    return Episodes(features, actions, played.rewards.T.astype(np.float32),
                     np.swapaxes(played.predator_actions, 0, 1).copy(), teams,
                     actions if labels is None else labels.T.copy())
 
@@ -65,7 +68,9 @@ def _sampled_episodes(library: Library, k: int, episodes: int, seed: int) -> Epi
         labels[t] = greedy.act_in(rows, log.obs[t], prev)
         log.actions[t] = prev = sampler.act(log.obs[t])
         log.step(vec, t)
-    return _episodes(log.played(), library.world, np.full(episodes, k), labels)
+    played = log.played()
+    return _episodes(played, features_of(np.swapaxes(played.obs, 0, 1), library.world),
+                     np.full(episodes, k), labels)
 
 
 @torch_threads(1)
@@ -127,9 +132,7 @@ def play_in_context(model: InContextModel, library: Library, config: ExperimentC
             log.step(vec, t)
         played = log.played()
         features[:, steps] = read.numpy(log.obs[steps])
-        episode = Episodes(features, actions, played.rewards.T.astype(np.float32),
-                           np.swapaxes(played.predator_actions, 0, 1), np.zeros(n, np.int64),
-                           actions)
+        episode = _episodes(played, features, np.zeros(n, np.int64))
         for run, tokens in enumerate(step_tokens(episode, model.config.reads)):
             contexts[run].append(tokens)
         rewards[:, e] = played.episodic_rewards
