@@ -13,37 +13,20 @@ Usage (tuning seed 9680; the pool of 20's seen half, a library of 10 types):
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from bayeslab.arguments import ratios
+from protocol_screens import PLUGINS, add_pool_arguments, pool_halves
+
 from detection.protocol import ProtocolConfig, run_protocol
-from learning.library import DEFAULT_LIBRARY, load_library
-from sim.plugins import load_plugins
-
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-PLUGINS = ("sim.pool", str(EXAMPLES / "chaser.py"), str(EXAMPLES / "ambush.py"))
+from learning.library import load_library
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
-    parser.add_argument("--pool-of-20", action="store_true",
-                        help="the pool of 20 split at --split (default: seven teams, split 41)")
-    parser.add_argument("--split", type=int, default=None)
-    parser.add_argument("--ratios", type=ratios, default=((4, 0), (0, 3)))
-    parser.add_argument("--switch-every", type=int, default=20)
+    add_pool_arguments(parser, episodes=100, seed=9680)
     parser.add_argument("--seeds", type=int, default=2)
-    parser.add_argument("--runs", type=int, default=4)
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--seed", type=int, default=9680)
     parser.add_argument("--step", action="store_true", help="the step forms too")
     args = parser.parse_args()
-    load_plugins(PLUGINS)
-    from sim.pool import POOL, SEVEN, SEVEN_SPLIT, split
-
-    pool = list(POOL) if args.pool_of_20 else list(SEVEN)
-    seen, unseen = split(pool, args.split if args.split is not None
-                         else 0 if args.pool_of_20 else SEVEN_SPLIT)
+    seen, unseen = pool_halves(args)
     detectors = ("bayes-lab-sync", "bayes-lab-sync-map", "oracle")
     if args.step:
         detectors += ("bayes-lab-sync-step", "bayes-lab-sync-step-map")

@@ -15,18 +15,14 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
+from protocol_screens import PLUGINS, add_pool_arguments, pool_halves
 
-from bayeslab.arguments import ratios, search
+from bayeslab.arguments import search
 from detection.experiment import blocks, run_experiment
 from detection.protocol import ProtocolConfig, experiment_config, protocol_detectors
-from learning.library import DEFAULT_LIBRARY, load_library
-from sim.plugins import load_plugins
-
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-PLUGINS = ("sim.pool", str(EXAMPLES / "chaser.py"), str(EXAMPLES / "ambush.py"))
+from learning.library import load_library
 
 
 def average_return(library, experiment, workers: int) -> float:
@@ -39,26 +35,13 @@ def average_return(library, experiment, workers: int) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--library", default=str(DEFAULT_LIBRARY))
-    parser.add_argument("--pool-of-20", action="store_true",
-                        help="the pool of 20 split at --split (default: seven teams, split 41)")
-    parser.add_argument("--split", type=int, default=None)
-    parser.add_argument("--ratios", type=ratios, default=((4, 0), (0, 3)))
-    parser.add_argument("--switch-every", type=int, default=20)
-    parser.add_argument("--runs", type=int, default=4)
-    parser.add_argument("--episodes", type=int, default=40)
-    parser.add_argument("--seed", type=int, default=9720)
+    add_pool_arguments(parser, episodes=40, seed=9720)
     parser.add_argument("--detector", default="bayes-lab-sync-step-map")
     parser.add_argument("--search", type=search, default=search("3,3"), metavar="M,L")
     parser.add_argument("--margins", type=float, nargs="+", default=[0.0, 0.25, 0.5, 1.0, 2.0])
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    load_plugins(PLUGINS)
-    from sim.pool import POOL, SEVEN, SEVEN_SPLIT, split
-
-    pool = list(POOL) if args.pool_of_20 else list(SEVEN)
-    seen, unseen = split(pool, args.split if args.split is not None
-                         else 0 if args.pool_of_20 else SEVEN_SPLIT)
+    seen, unseen = pool_halves(args)
     config = ProtocolConfig(tuple(seen), tuple(unseen), ratios=args.ratios,
                             switch_every=(args.switch_every,), seeds=1, runs=args.runs,
                             episodes=args.episodes, seed=args.seed,

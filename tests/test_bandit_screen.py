@@ -1,20 +1,13 @@
 """The bandit screen (`research/bandit_screen.py`): every variant plays, and each prints a row."""
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
-SCREEN = Path(__file__).resolve().parents[1] / "research" / "bandit_screen.py"
+from tests.screens import run_screen
 
 
 def test_every_variant_of_the_bandit_screen_plays_a_row(monkeypatch, capsys, forget_plugins):
-    spec = importlib.util.spec_from_file_location("bandit_screen", SCREEN)
-    screen = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(screen)
-    monkeypatch.setattr(sys, "argv", ["bandit_screen", "--runs", "1", "--episodes", "6",
-                                      "--switch-every", "2", "--unseen", "1"])
-    screen.main()
+    screen = run_screen("bandit_screen", ["--runs", "1", "--episodes", "6", "--switch-every",
+                                          "2", "--unseen", "1"], monkeypatch)
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| bayes")]
     assert [r.split(" | ")[0][2:] for r in rows] == [
         "bayes-lab-sync", *(f"bayes-lab-sync-{tag}" for tag in screen.VARIANTS)]

@@ -1,21 +1,14 @@
 """The search margin screen (`research/search_margin_screen.py`): every row plays."""
 
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
-SCREEN = Path(__file__).resolve().parents[1] / "research" / "search_margin_screen.py"
+from tests.screens import run_screen
 
 
 def test_every_row_of_the_search_margin_screen_plays(monkeypatch, capsys, forget_plugins):
-    spec = importlib.util.spec_from_file_location("search_margin_screen", SCREEN)
-    screen = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(screen)
-    monkeypatch.setattr(sys, "argv", ["search_margin_screen", "--runs", "1", "--episodes", "2",
-                                      "--switch-every", "2", "--search", "1,1", "--margins",
-                                      "0", "1", "--workers", "1"])
-    screen.main()
+    run_screen("search_margin_screen", ["--runs", "1", "--episodes", "2", "--switch-every", "2",
+                                        "--search", "1,1", "--margins", "0", "1",
+                                        "--workers", "1"], monkeypatch)
     rows = [r.strip("| ").split(" | ") for r in capsys.readouterr().out.splitlines()[2:]]
     assert [r[:2] for r in rows] == [["4:0", "off"], ["4:0", "margin 0"], ["4:0", "margin 1"],
                                      ["0:3", "off"], ["0:3", "margin 0"], ["0:3", "margin 1"]]
