@@ -270,9 +270,10 @@ class Searcher:
         for i in np.unique(owner[kinds < 0]).tolist():
             rows = np.flatnonzero((owner == i) & (kinds < 0))
             probs[rows] = teams[i].probabilities(obs[rows])
-        # one uniform draw per rolled predator, each detector's from its own generator
-        u = np.concatenate([rngs[i].random((np.count_nonzero(owner == i), N_PREDATORS))
-                            for i in range(len(rngs))])
+        # one uniform draw per rolled predator, each detector's (its 5 M rows, in order) from
+        # its own generator
+        per = len(obs) // len(rngs)
+        u = np.concatenate([rng.random((per, N_PREDATORS)) for rng in rngs])
         moves = (np.cumsum(probs, axis=-1) < u[..., None]).sum(axis=-1)
         return np.minimum(moves, N_ACTIONS - 1)
 
