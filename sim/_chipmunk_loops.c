@@ -282,11 +282,19 @@ static PyObject *step_worlds(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
+/* The space every plan_steps row is stepped in. A row adds its bodies and shapes and takes
+ * them all out again; what the space then keeps (its pools, its stamps, its contact buffers,
+ * the sizes of its hash sets) changes no motion, so each row moves as in a new space, without
+ * the cost of building one (see `sim.physics.PlanningWorld`). Rows add 10 shapes each, so the
+ * agents' hash ids fall in the same bins of the broad phase's leaf set (5 of them) every row
+ * and its leaves are visited in the same order as in a new space. */
+static void *plan_space = NULL;
+
 /* plan_steps(n, statics, n_static, positions, targets, iterations, slop, mass, radius,
- * substeps, h, out): n times `PlanningWorld.step_from`: a new space with new bodies at
- * positions (n, 4, 2), at rest, with the static body and n_static shapes of statics (n,
- * 1 + n_static) pointers, stepped `substeps` times by h after the velocities targets (n, 4, 2);
- * the 4 positions into out (n, 8); the static body and shapes taken out again. */
+ * substeps, h, out): n times `PlanningWorld.step_from`: new bodies at positions (n, 4, 2),
+ * at rest, with the static body and n_static shapes of statics (n, 1 + n_static) pointers,
+ * stepped `substeps` times by h after the velocities targets (n, 4, 2); the 4 positions into
+ * out (n, 8); every body and shape taken out of the space again. */
 static PyObject *plan_steps(PyObject *self, PyObject *args) {
     Py_ssize_t n, n_static, substeps;
     unsigned long long statics_at, positions_at, targets_at, out_at;
@@ -301,15 +309,16 @@ static PyObject *plan_steps(PyObject *self, PyObject *args) {
     const double *positions = (const double *)(uintptr_t)positions_at;
     const double *targets = (const double *)(uintptr_t)targets_at;
     double *out = (double *)(uintptr_t)out_at;
+    if (plan_space == NULL) plan_space = space_new();
+    void *space = plan_space;
+    set_iterations(space, iterations);
+    set_slop(space, slop);
     for (Py_ssize_t i = 0; i < n; i++) {
         void *const *st = statics + (1 + n_static) * i;
         const double *p = positions + 2 * N_AGENTS * i;
-        void *space = space_new();
         void *bodies[N_AGENTS], *shapes[N_AGENTS];
         for (int k = 0; k < N_AGENTS; k++) bodies[k] = body_new(mass, INFINITY);
         for (int k = 0; k < N_AGENTS; k++) shapes[k] = circle_new(bodies[k], radius, (cpVect){0.0, 0.0});
-        set_iterations(space, iterations);
-        set_slop(space, slop);
         for (int k = 0; k < N_AGENTS; k++) {
             set_position(bodies[k], (cpVect){p[2 * k], p[2 * k + 1]});
             add_body(space, bodies[k]);
@@ -320,7 +329,8 @@ static PyObject *plan_steps(PyObject *self, PyObject *args) {
         advance(space, bodies, targets + 2 * N_AGENTS * i, substeps, h, out + 2 * N_AGENTS * i);
         for (Py_ssize_t j = 0; j < n_static; j++) remove_shape(space, st[1 + j]);
         remove_body(space, st[0]);
-        space_free(space);
+        for (int k = 0; k < N_AGENTS; k++) remove_shape(space, shapes[k]);
+        for (int k = 0; k < N_AGENTS; k++) remove_body(space, bodies[k]);
         for (int k = 0; k < N_AGENTS; k++) shape_free(shapes[k]);
         for (int k = 0; k < N_AGENTS; k++) body_free(bodies[k]);
     }

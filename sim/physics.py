@@ -402,8 +402,10 @@ class PlanningWorld:
     bit for bit, whatever was asked before. A Pymunk space that only moves its bodies keeps
     state the positions do not hold (the solver's cached contacts, the broad phase's tree and
     its stamps, the bodies' pending corrections), so a planning world placed anew and stepped
-    would answer by its own past; here every step gets a new Chipmunk space and new bodies,
-    and only the static shapes are kept. Built with Chipmunk's C calls directly: the same
+    would answer by its own past; here every step gets new bodies in a new Chipmunk space (in
+    `plan_steps`'s C loop, a space that every row leaves empty, which moves them as a new one
+    does and costs less to fill than one costs to build), and only the static shapes are
+    kept. Built with Chipmunk's C calls directly: the same
     objects with the same settings as `PhysicsWorld`, at about a sixth of the cost of
     building one (no collision handler: it counts contacts and changes no motion).
 

@@ -59,9 +59,18 @@ def test_a_planning_world_steps_as_a_world_built_afresh_whatever_came_before():
     backward = [world.step_from(p.reshape(-1).tolist(), t) for p, t in cases[::-1]][::-1]
     assert forward == fresh
     assert backward == fresh
-    together = plan_steps([world] * len(cases), np.array([p.reshape(-1) for p, _ in cases]),
-                          np.array([t for _, t in cases]))  # in one C loop, where it is built
+    positions = np.array([p.reshape(-1) for p, _ in cases])
+    targets = np.array([t for _, t in cases])
+    together = plan_steps([world] * len(cases), positions, targets)  # one C loop, where built
     assert together.tolist() == fresh
+    # the C loop's space, emptied after each row, carries nothing from call to call or from
+    # another layout's rows
+    other = PlanningWorld(config, np.array([[-0.5, 2.0], [2.5, -2.0]]))
+    mixed = plan_steps([world, other] * len(cases), np.repeat(positions[::-1], 2, axis=0),
+                       np.repeat(targets[::-1], 2, axis=0))
+    assert mixed[::2].tolist() == fresh[::-1]
+    assert mixed[1::2].tolist() == [other.step_from(p.reshape(-1).tolist(), t)
+                                    for p, t in cases[::-1]]
     moved_apart = sum(not np.allclose(np.array(f).reshape(4, 2), p + 0.1 * np.array(t))
                       for f, (p, t) in zip(fresh, cases, strict=True))
     assert moved_apart > 100  # most of these steps have contacts
