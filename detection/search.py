@@ -224,10 +224,8 @@ class Searcher:
         """
         m, n = self.config.rollouts, len(obs)
         per = N_ACTIONS * m  # rollouts of one detector
-        rngs = [np.random.default_rng(s) for s in seeds]
         owner = np.repeat(np.arange(n), per)
-        kinds = np.concatenate([_draw_types(team, m, rng) for team, rng in zip(teams, rngs,
-                                                                                 strict=True)])
+        kinds, draws = _draws(teams, seeds, per, self.config.depth)
         first = np.tile(np.repeat(np.arange(N_ACTIONS), m), n)
         place, seen = _start(np.asarray(obs), self.world)
         place, seen = place[owner], seen[owner]
@@ -238,7 +236,7 @@ class Searcher:
         paths = [place[:, :2]]
         for step in range(self.config.depth):
             prey = first if step == 0 else self._greedy(sensed, responses[owner], latents[owner])
-            moves = self._predator_moves(known, seen, kinds, owner, teams, rngs)
+            moves = self._predator_moves(known, seen, kinds, owner, teams, draws[:, step])
             after = _rolled_step(worlds, obstacles, place, prey, moves, seen, self.world)
             total += self.config.gamma ** step * _rewards(after, seen, self.world)
             known = _observation(after, place, known, seen, self.world)
@@ -253,10 +251,11 @@ class Searcher:
 
     def _predator_moves(self, obs: np.ndarray, seen: np.ndarray, kinds: np.ndarray,
                         owner: np.ndarray, teams: Sequence[np.ndarray | MoveTable],
-                        rngs: Sequence[np.random.Generator]) -> np.ndarray:
-        """(R, 3) each rolled predator's move, drawn from its rollout's team model (each type's
-        network run on its own rollouts' predators only), which reads where the rollout has put
-        every predator it knows of (`obs`, in sight or not; `seen` (R, 3) the rolled ones)."""
+                        draws: np.ndarray) -> np.ndarray:
+        """(R, 3) each rolled predator's move, drawn (by its uniform of `draws` (N, R / N, 3))
+        from its rollout's team model (each type's network run on its own rollouts' predators
+        only), which reads where the rollout has put every predator it knows of (`obs`, in
+        sight or not; `seen` (R, 3) the rolled ones)."""
         probs = np.full((len(obs), N_PREDATORS, N_ACTIONS), 1.0 / N_ACTIONS)
         gaps = offsets(obs).astype(np.float32) / np.float32(self.move_models.scale)
         for k in np.unique(kinds[kinds >= 0]).tolist():
@@ -270,10 +269,7 @@ class Searcher:
         for i in np.unique(owner[kinds < 0]).tolist():
             rows = np.flatnonzero((owner == i) & (kinds < 0))
             probs[rows] = teams[i].probabilities(obs[rows])
-        # one uniform draw per rolled predator, each detector's (its 5 M rows, in order) from
-        # its own generator
-        per = len(obs) // len(rngs)
-        u = np.concatenate([rng.random((per, N_PREDATORS)) for rng in rngs])
+        u = draws.reshape(-1, N_PREDATORS)
         moves = (np.cumsum(probs, axis=-1) < u[..., None]).sum(axis=-1)
         return np.minimum(moves, N_ACTIONS - 1)
 
@@ -310,12 +306,24 @@ def searched_actions(values: np.ndarray, own: np.ndarray, margin: float) -> np.n
     return np.where(values[rows, best] - values[rows, own] > margin, best, own)
 
 
-def _draw_types(team: np.ndarray | MoveTable, m: int, rng: np.random.Generator) -> np.ndarray:
-    """(5 m,) the type of each rollout of one detector (-1: its imitator)."""
-    if isinstance(team, MoveTable):
-        return np.full(N_ACTIONS * m, -1, dtype=np.int64)
-    belief = np.asarray(team, dtype=np.float64)
-    return rng.choice(len(belief), size=N_ACTIONS * m, p=belief / belief.sum())
+def _draws(teams: Sequence[np.ndarray | MoveTable], seeds: Sequence[int], per: int,
+           depth: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each detector's draws, from its own generator: the type of each of its `per` rollouts
+    (-1: its imitator), drawn from its belief as `Generator.choice` draws (the uniforms, then
+    the inverse of the belief's distribution function), then a uniform for every rolled
+    predator at every step. Returns (N per,) the types and (N, depth, per, 3) the uniforms."""
+    kinds, uniforms = [], []
+    for team, seed in zip(teams, seeds, strict=True):
+        rng = np.random.default_rng(seed)
+        if isinstance(team, MoveTable):
+            kinds.append(np.full(per, -1, dtype=np.int64))
+        else:
+            belief = np.asarray(team, dtype=np.float64)
+            cdf = (belief / belief.sum()).cumsum()
+            cdf /= cdf[-1]
+            kinds.append(cdf.searchsorted(rng.random(per), side="right").astype(np.int64))
+        uniforms.append(rng.random((depth, per, N_PREDATORS)))
+    return np.concatenate(kinds), np.stack(uniforms)
 
 
 def _start(obs: np.ndarray, world: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
