@@ -236,7 +236,8 @@ class Searcher:
         paths = [place[:, :2]]
         for step in range(self.config.depth):
             prey = first if step == 0 else self._greedy(sensed, responses[owner], latents[owner])
-            moves = self._predator_moves(known, seen, kinds, owner, teams, draws[:, step])
+            moves = self._predator_moves(known, seen, kinds, owner, teams, draws[:, step],
+                                         alike=step == 0)
             after = _rolled_step(worlds, obstacles, place, prey, moves, seen, self.world)
             total += self.config.gamma ** step * _rewards(after, seen, self.world)
             known = _observation(after, place, known, seen, self.world)
@@ -251,11 +252,27 @@ class Searcher:
 
     def _predator_moves(self, obs: np.ndarray, seen: np.ndarray, kinds: np.ndarray,
                         owner: np.ndarray, teams: Sequence[np.ndarray | MoveTable],
-                        draws: np.ndarray) -> np.ndarray:
+                        draws: np.ndarray, alike: bool = False) -> np.ndarray:
         """(R, 3) each rolled predator's move, drawn (by its uniform of `draws` (N, R / N, 3))
-        from its rollout's team model (each type's network run on its own rollouts' predators
-        only), which reads where the rollout has put every predator it knows of (`obs`, in
-        sight or not; `seen` (R, 3) the rolled ones)."""
+        from its rollout's team model, which reads where the rollout has put every predator it
+        knows of (`obs`, in sight or not; `seen` (R, 3) the rolled ones). `alike`: a detector's
+        rows are all at its start, so each of its team models runs once on them."""
+        if alike:  # one row of each (detector, team model)
+            _, one, like = np.unique(owner * (len(self.move_models.networks) + 1) + kinds,
+                                     return_index=True, return_inverse=True)
+            probs = self._move_probabilities(obs[one], seen[one], kinds[one], owner[one],
+                                             teams)[like]
+        else:
+            probs = self._move_probabilities(obs, seen, kinds, owner, teams)
+        u = draws.reshape(-1, N_PREDATORS)
+        moves = (np.cumsum(probs, axis=-1) < u[..., None]).sum(axis=-1)
+        return np.minimum(moves, N_ACTIONS - 1)
+
+    def _move_probabilities(self, obs: np.ndarray, seen: np.ndarray, kinds: np.ndarray,
+                            owner: np.ndarray,
+                            teams: Sequence[np.ndarray | MoveTable]) -> np.ndarray:
+        """(R, 3, 5) P(a | o) of each rolled predator by its row's team model (each type's
+        network run on its own rows' predators only; uniform for the others)."""
         probs = np.full((len(obs), N_PREDATORS, N_ACTIONS), 1.0 / N_ACTIONS)
         gaps = offsets(obs).astype(np.float32) / np.float32(self.move_models.scale)
         for k in np.unique(kinds[kinds >= 0]).tolist():
@@ -269,9 +286,7 @@ class Searcher:
         for i in np.unique(owner[kinds < 0]).tolist():
             rows = np.flatnonzero((owner == i) & (kinds < 0))
             probs[rows] = teams[i].probabilities(obs[rows])
-        u = draws.reshape(-1, N_PREDATORS)
-        moves = (np.cumsum(probs, axis=-1) < u[..., None]).sum(axis=-1)
-        return np.minimum(moves, N_ACTIONS - 1)
+        return probs
 
     def _networks(self, obs: np.ndarray, responses: np.ndarray, latents: np.ndarray,
                   head: str) -> np.ndarray:
@@ -358,16 +373,16 @@ def _clear(place: np.ndarray, seen: np.ndarray, obstacles: np.ndarray,
     speeds = np.array([world.prey_speed] + [world.predator_speed] * N_PREDATORS)
     moving = np.concatenate([np.ones((len(place), 1), dtype=bool), seen], axis=1)
     step = speeds * world.dt * moving  # (R, 4) the most each body moves
-    bodies = place.reshape(-1, 1 + N_PREDATORS, 2)
-    pairs = ((bodies[:, :, None] - bodies[:, None]) ** 2).sum(axis=-1)
+    x, y = place[:, 0::2], place[:, 1::2]  # (R, 4): coordinates apart, for fast broadcasting
+    pairs = (x[:, :, None] - x[:, None]) ** 2 + (y[:, :, None] - y[:, None]) ** 2
     reach = 2 * world.agent_radius + step[:, :, None] + step[:, None] + CLEARANCE_MARGIN
-    near = (pairs < reach ** 2) & (moving[:, :, None] | moving[:, None])
-    np.einsum("rii->ri", near)[:] = False  # a body and itself
-    to_obstacle = ((bodies[:, :, None] - obstacles[:, None]) ** 2).sum(axis=-1)
-    apart = world.agent_radius + world.obstacle_radius + step[:, :, None] + CLEARANCE_MARGIN
-    wall = world.half_size - world.agent_radius - step[:, :, None] - CLEARANCE_MARGIN
-    blocked = (near.any(axis=2) | (to_obstacle < apart ** 2).any(axis=2)
-               | (np.abs(bodies) > wall).any(axis=2))
+    blocked = ((pairs < reach ** 2) & ~np.eye(1 + N_PREDATORS, dtype=bool)).any(axis=2)
+    ox, oy = obstacles[:, :, 0], obstacles[:, :, 1]
+    to_obstacle = (x[:, :, None] - ox[:, None]) ** 2 + (y[:, :, None] - oy[:, None]) ** 2
+    apart = world.agent_radius + world.obstacle_radius + step + CLEARANCE_MARGIN
+    blocked |= (to_obstacle < (apart ** 2)[:, :, None]).any(axis=2)
+    wall = world.half_size - world.agent_radius - step - CLEARANCE_MARGIN
+    blocked |= (np.abs(x) > wall) | (np.abs(y) > wall)
     return ~(blocked & moving).any(axis=1)
 
 
