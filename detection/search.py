@@ -327,18 +327,20 @@ def _draws(teams: Sequence[np.ndarray | MoveTable], seeds: Sequence[int], per: i
     (-1: its imitator), drawn from its belief as `Generator.choice` draws (the uniforms, then
     the inverse of the belief's distribution function), then a uniform for every rolled
     predator at every step. Returns (N per,) the types and (N, depth, per, 3) the uniforms."""
-    kinds, uniforms = [], []
-    for team, seed in zip(teams, seeds, strict=True):
-        rng = np.random.default_rng(seed)
-        if isinstance(team, MoveTable):
-            kinds.append(np.full(per, -1, dtype=np.int64))
-        else:
-            belief = np.asarray(team, dtype=np.float64)
-            cdf = (belief / belief.sum()).cumsum()
-            cdf /= cdf[-1]
-            kinds.append(cdf.searchsorted(rng.random(per), side="right").astype(np.int64))
-        uniforms.append(rng.random((depth, per, N_PREDATORS)))
-    return np.concatenate(kinds), np.stack(uniforms)
+    imitating = np.array([isinstance(team, MoveTable) for team in teams], dtype=bool)
+    rolled = depth * per * N_PREDATORS
+    draws = [np.random.default_rng(seed).random(rolled + (0 if i else per))
+             for seed, i in zip(seeds, imitating.tolist(), strict=True)]
+    kinds = np.full((len(teams), per), -1, dtype=np.int64)
+    believing = np.flatnonzero(~imitating)
+    if len(believing):
+        beliefs = np.stack([np.asarray(teams[i], dtype=np.float64) for i in believing])
+        cdf = (beliefs / beliefs.sum(axis=1, keepdims=True)).cumsum(axis=1)
+        cdf /= cdf[:, -1:]
+        u = np.stack([draws[i][:per] for i in believing.tolist()])
+        kinds[believing] = (cdf[:, None, :] <= u[:, :, None]).sum(axis=2)  # searchsorted right
+    uniforms = np.stack([d[len(d) - rolled:] for d in draws])
+    return kinds.reshape(-1), uniforms.reshape(len(teams), depth, per, N_PREDATORS)
 
 
 def _start(obs: np.ndarray, world: WorldConfig) -> tuple[np.ndarray, np.ndarray]:
