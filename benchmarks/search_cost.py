@@ -2,18 +2,19 @@
 
 Times one interval of the online experiment (`detection.experiment.run_interval`) with the
 step-level detectors alone, first without search (the reference), then with every (M, L) of
-`--grid`, one after the other in this process on one thread. Prints the seconds per step of
-each and its ratio to the reference: the cost of a step with search over the same step form
-without it, and how it grows with M and L.
+`--grid`, one after the other in this process on one thread, `--repeats` times over. Prints
+the median milliseconds per step of each and its ratio to the reference's median: the cost of
+a step with search over the same step form without it, and how it grows with M and L.
 
 Usage:
     .venv/bin/python benchmarks/search_cost.py [--runs 8] [--episodes 4] [--seed 0]
-        [--grid 3,3 1,3 5,3 3,1 3,5] [--detectors NAME ...]
+        [--grid 3,3 1,3 5,3 3,1 3,5] [--repeats 3] [--detectors NAME ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import time
 from dataclasses import replace
 
@@ -40,6 +41,7 @@ def main() -> None:
     parser.add_argument("--grid", nargs="+", type=SearchConfig.parse,
                         default=[SearchConfig.parse(g) for g in ("3,3", "1,3", "5,3", "3,1",
                                                                  "3,5")])
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--detectors", nargs="+", default=list(STEP_LEVEL))
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -48,14 +50,19 @@ def main() -> None:
                               seed=args.seed, detectors=tuple(args.detectors))
     steps = args.runs * args.episodes * library.world.episode_steps * len(args.detectors)
     timed(library, config)  # warm the caches and the lazy imports
-    reference = timed(library, config)
-    print(f"{args.runs} runs x {args.episodes} episodes, {', '.join(args.detectors)}")
+    configs = [config] + [replace(config, search=search) for search in args.grid]
+    seconds = [[] for _ in configs]
+    for _ in range(args.repeats):  # interleaved, so that a slow spell of the machine hits all
+        for times, c in zip(seconds, configs, strict=True):
+            times.append(timed(library, c))
+    reference, *searched = map(statistics.median, seconds)
+    print(f"{args.runs} runs x {args.episodes} episodes, {', '.join(args.detectors)}, "
+          f"median of {args.repeats}")
     print(f"{'search':>8} {'ms/step':>9} {'ratio':>7}")
     print(f"{'off':>8} {1000 * reference / steps:9.3f} {1.0:7.2f}")
-    for search in args.grid:
-        seconds = timed(library, replace(config, search=search))
-        print(f"{search.rollouts},{search.depth:<6} {1000 * seconds / steps:9.3f} "
-              f"{seconds / reference:7.2f}")
+    for search, median in zip(args.grid, searched, strict=True):
+        print(f"{search.rollouts},{search.depth:<6} {1000 * median / steps:9.3f} "
+              f"{median / reference:7.2f}")
 
 
 if __name__ == "__main__":

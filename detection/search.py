@@ -38,6 +38,7 @@ import torch
 from detection.move_networks import MoveModels, offsets
 from detection.offline import OfflineContext
 from detection.planning import CLEARANCE_MARGIN, PARKED_AT, seen_in, seen_moves
+from learning.agent import policy_features
 from learning.networks import ActorCritic, pad_rows, run_layers
 from sim.actions import N_ACTIONS, STANDBY
 from sim.config import WorldConfig
@@ -294,7 +295,7 @@ class Searcher:
         responses share one world, so their features are computed once for every row (each
         row's with the bits it has alone)."""
         out = np.zeros((len(obs), N_ACTIONS if head == "actor" else 1))
-        x = torch.cat([torch.from_numpy(self.policies[0].features.numpy(obs)),
+        x = torch.cat([policy_features(self.policies[0], obs),
                        torch.from_numpy(latents.astype(np.float32))], dim=-1)
         for j in np.unique(responses).tolist():
             layers = getattr(self.policies[j], head)

@@ -57,6 +57,15 @@ def _inputs(model: OpponentModel, policy: ActorCritic, obs: np.ndarray,
     return _embed_inputs(features[np.newaxis], prev[np.newaxis]), torch.from_numpy(policy_features)
 
 
+def policy_features(policy: ActorCritic, obs: np.ndarray) -> torch.Tensor:
+    """(N, 52) `PolicyFeatures` of (N, 14) float32 observations, with the module's bits: by
+    the C loops where built (`_inputs`), else in numpy."""
+    if _feature_loops is None:
+        return torch.from_numpy(policy.features.numpy(obs))
+    half = policy.features.half_size
+    return _inputs_in_c(half, policy.features.reach, obs, np.full(len(obs), -1))[1]
+
+
 def _inputs_in_c(half_size: float, reach: float, obs: np.ndarray,
                  prev: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
     """`_inputs` by the C loops: the bodies' distances between their two calls are torch's

@@ -95,8 +95,12 @@ def test_the_c_features_are_the_modules_features_bit_for_bit(half_size, monkeypa
             with monkeypatch.context() as patch:
                 patch.setattr(agent_module, "_feature_loops", None)
                 plain = agent_module._inputs(model, policy, obs, prev)
+                plain_policy = agent_module.policy_features(policy, obs)
+            assert plain_policy.numpy().tobytes() == expected.numpy().tobytes()
             assert plain[0].numpy().tobytes() == inputs.numpy().tobytes()
             assert plain[1].numpy().tobytes() == features.numpy().tobytes()
+            assert (agent_module.policy_features(policy, obs).numpy().tobytes()
+                    == expected.numpy().tobytes())
     with pytest.raises(ValueError, match="observations"):  # never a read past the rows
         agent_module._inputs_in_c(half_size, policy.features.reach, obs[:, :13], prev)
 
