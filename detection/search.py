@@ -20,9 +20,11 @@ on (its values are returns of c r). Trusted (`searched_actions`): the best move 
 response's own where its value is higher by more than `SearchConfig.margin`.
 
 Only the prey's senses are read: its observation, the belief and flag of its detector, its own
-response's networks and latent. Every draw comes from a generator seeded by the caller, one a
-searching detector and step, and every network call runs on chunks of MIN_ROWS to
-`CHUNK_ROWS` rows, so that a detector's search does not depend on the batch it ran in.
+response's networks and latent. Rollouts that coincide (one detector's, at the same positions,
+moving the same way) are stepped and valued once. Every draw comes from a generator seeded by
+the caller, one a searching detector and step, and every network call runs on chunks of
+MIN_ROWS to `CHUNK_ROWS` rows (the actor's and critic's a multiple of 4), so that a
+detector's search does not depend on the batch it ran in.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from detection.move_networks import MoveModels, offsets
 from detection.offline import OfflineContext
 from detection.planning import CLEARANCE_MARGIN, PARKED_AT, seen_in, seen_moves
 from learning.agent import policy_features
-from learning.networks import ActorCritic, pad_rows, run_layers
+from learning.networks import MIN_ROWS, ActorCritic, pad_rows, run_layers
 from sim.actions import N_ACTIONS, STANDBY
 from sim.config import WorldConfig
 from sim.physics import N_PREDATORS, PlanningWorld, plan_steps
@@ -68,8 +70,8 @@ CONTACT_TOLERANCE = 0.02
 """Two bodies whose centres end a rolled step closer than their radii and this (m) touched."""
 
 CHUNK_ROWS = 512
-"""The most rows of one network call (rows agree bit for bit from 4 to 700 of them,
-`learning.networks.MIN_ROWS`)."""
+"""The most rows of one network call, a multiple of 4 (rows agree bit for bit from 4 to 700
+of them, `learning.networks.MIN_ROWS`)."""
 
 BEARING_BINS = 8
 """`MoveTable`'s sectors of the direction from a predator to the prey."""
@@ -236,17 +238,18 @@ class Searcher:
         sensed = known = np.asarray(obs, dtype=np.float32)[owner]
         paths = [place[:, :2]]
         for step in range(self.config.depth):
-            prey = first if step == 0 else self._greedy(sensed, responses[owner], latents[owner])
+            prey = first if step == 0 else self._greedy(sensed, owner, responses, latents)
             moves = self._predator_moves(known, seen, kinds, owner, teams, draws[:, step],
                                          alike=step == 0)
-            after = _rolled_step(worlds, obstacles, place, prey, moves, seen, self.world)
-            total += self.config.gamma ** step * _rewards(after, seen, self.world)
-            known = _observation(after, place, known, seen, self.world)
-            in_sight = vision(after.reshape(-1, 1 + N_PREDATORS, 2), self.world)
-            sensed = _observation(after, place, known, seen & in_sight, self.world)
-            place = after
+            targets = target_velocities(prey, np.where(seen, moves, STANDBY), self.world)
+            # a row's step is a function of these: each distinct one is stepped once
+            one, like = alike_rows(owner, place, targets)
+            place, reward, known, sensed = (a[like] for a in _rolled_step(
+                [worlds[i] for i in one.tolist()], obstacles[one], place[one], targets[one],
+                seen[one], known[one], self.world))
+            total += self.config.gamma ** step * reward
             paths.append(place[:, :2])
-        leaf = self._leaf(sensed, responses[owner], latents[owner])
+        leaf = self._leaf(sensed, owner, responses, latents)
         total += self.config.gamma ** self.config.depth * leaf
         return Rollouts(total.reshape(n, N_ACTIONS, m).mean(axis=2),
                         np.stack(paths, axis=1).reshape(n, per, self.config.depth + 1, 2))
@@ -289,29 +292,45 @@ class Searcher:
             probs[rows] = teams[i].probabilities(obs[rows])
         return probs
 
-    def _networks(self, obs: np.ndarray, responses: np.ndarray, latents: np.ndarray,
-                  head: str) -> np.ndarray:
-        """(R, 5) logits ("actor") or (R, 1) values ("critic") of each row's response. The
-        responses share one world, so their features are computed once for every row (each
-        row's with the bits it has alone)."""
-        out = np.zeros((len(obs), N_ACTIONS if head == "actor" else 1))
-        x = torch.cat([policy_features(self.policies[0], obs),
-                       torch.from_numpy(latents.astype(np.float32))], dim=-1)
-        for j in np.unique(responses).tolist():
-            layers = getattr(self.policies[j], head)
-            mine = np.flatnonzero(responses == j)
-            for lo in range(0, len(mine), CHUNK_ROWS):
-                rows = mine[lo:lo + CHUNK_ROWS]
+    def _networks(self, obs: np.ndarray, owner: np.ndarray, responses: np.ndarray,
+                  latents: np.ndarray, head: str) -> np.ndarray:
+        """(R, 5) logits ("actor") or (R, 1) values ("critic") of the rows `obs` (R, 14), each
+        by the response (N,) of its detector `owner` (R,), under its latent (N, latent). Each
+        distinct row is run once. The responses share one world, so the features are computed
+        once for every row (each row's with the bits it has alone). Each call runs on a
+        multiple of 4 rows: the critic's one-output layer rounds the rows past the last
+        multiple of 4 otherwise than the others, so a row's value would depend on how many
+        rows shared its call."""
+        one, like = alike_rows(owner, obs)
+        grouped = np.argsort(responses[owner[one]], kind="stable")  # each response's together
+        one, like = one[grouped], np.argsort(grouped)[like]
+        mine = owner[one]
+        x = torch.cat([policy_features(self.policies[0], obs[one]),
+                       torch.from_numpy(latents[mine].astype(np.float32))], dim=-1)
+        held = responses[mine]
+        parts = []
+        for j, count in zip(*np.unique(held, return_counts=True), strict=True):
+            layers, lo = getattr(self.policies[j], head), np.searchsorted(held, j)
+            for a in range(lo, lo + count, CHUNK_ROWS):
+                n = min(CHUNK_ROWS, lo + count - a)
+                rows = pad_rows(x.index_select(0, torch.arange(a, a + n)), rows=_call_rows(n))
                 with torch.no_grad():
-                    out[rows] = run_layers(layers, pad_rows(x[rows]))[:len(rows)].numpy()
-        return out
+                    parts.append(run_layers(layers, rows)[:n])
+        return torch.cat(parts).numpy()[like]
 
-    def _greedy(self, obs: np.ndarray, responses: np.ndarray, latents: np.ndarray) -> np.ndarray:
-        return self._networks(obs, responses, latents, "actor").argmax(axis=1)
+    def _greedy(self, obs: np.ndarray, owner: np.ndarray, responses: np.ndarray,
+                latents: np.ndarray) -> np.ndarray:
+        return self._networks(obs, owner, responses, latents, "actor").argmax(axis=1)
 
-    def _leaf(self, obs: np.ndarray, responses: np.ndarray, latents: np.ndarray) -> np.ndarray:
-        scale = np.asarray(self.reward_scales, dtype=np.float64)[responses]
-        return self._networks(obs, responses, latents, "critic")[:, 0] / scale
+    def _leaf(self, obs: np.ndarray, owner: np.ndarray, responses: np.ndarray,
+              latents: np.ndarray) -> np.ndarray:
+        scale = np.asarray(self.reward_scales, dtype=np.float64)[responses[owner]]
+        return self._networks(obs, owner, responses, latents, "critic")[:, 0] / scale
+
+
+def _call_rows(n: int) -> int:
+    """The rows a network call of n rows runs on: a multiple of 4, at least MIN_ROWS."""
+    return max(MIN_ROWS, -(-n // 4) * 4)
 
 
 def searched_actions(values: np.ndarray, own: np.ndarray, margin: float) -> np.ndarray:
@@ -354,18 +373,44 @@ def _start(obs: np.ndarray, world: WorldConfig) -> tuple[np.ndarray, np.ndarray]
 
 
 def _rolled_step(worlds: Sequence[PlanningWorld], obstacles: np.ndarray, place: np.ndarray,
-                 prey: np.ndarray, moves: np.ndarray, seen: np.ndarray,
-                 world: WorldConfig) -> np.ndarray:
-    """(R, 8) the positions after one rolled step (the parked predators stand by): a row whose
-    moving bodies are all clear of contact moves them in straight lines, the others step in
-    their planning worlds."""
-    targets = target_velocities(prey, np.where(seen, moves, STANDBY), world)
+                 targets: np.ndarray, seen: np.ndarray, known: np.ndarray,
+                 world: WorldConfig) -> tuple[np.ndarray, ...]:
+    """One rolled step of R rows, from `place` (R, 8) at the target velocities `targets`
+    (R, 4, 2) (the parked predators stand by): a row whose moving bodies are all clear of
+    contact moves them in straight lines, the others step in their planning worlds. Returns
+    the positions after it (R, 8), the prey's reward (R,), and the observations (R, 14) with
+    every rolled predator shown (`known`, from the last) and with those in sight."""
     after = place + targets.reshape(len(place), -1) * world.dt
     touching = np.flatnonzero(~_clear(place, seen, obstacles, world))
     if len(touching):
         after[touching] = plan_steps([worlds[i] for i in touching.tolist()], place[touching],
                                      targets[touching])
-    return after
+    known = _observation(after, place, known, seen, world)
+    in_sight = vision(after.reshape(-1, 1 + N_PREDATORS, 2), world)
+    return (after, _rewards(after, seen, world), known,
+            _observation(after, place, known, seen & in_sight, world))
+
+
+def alike_rows(*columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct rows of arrays of R rows each, bit for bit: (K,) the first row of each and
+    (R,) which of them each row is, so that f(x)[i] == f(x[one])[like][i] for a function of
+    each row alone. Rows are told apart by a 64-bit hash of their bytes, checked against the
+    rows themselves (compared whole where two hashes collide)."""
+    parts = [np.ascontiguousarray(c).reshape(len(c), -1).view(np.uint8) for c in columns]
+    width = sum(p.shape[1] for p in parts)
+    key = np.zeros((len(parts[0]), -(-width // 8) * 8), dtype=np.uint8)
+    at = 0
+    for p in parts:
+        key[:, at:at + p.shape[1]], at = p, at + p.shape[1]
+    words = key.view(np.uint64)
+    odd = np.uint64(0x9E3779B97F4A7C15) * np.arange(1, 2 * words.shape[1], 2, dtype=np.uint64)
+    _, one, like = np.unique((words * odd).sum(axis=1, dtype=np.uint64), return_index=True,
+                             return_inverse=True)
+    like = like.reshape(-1)
+    if not (words[one][like] == words).all():
+        rows = np.ascontiguousarray(words).view(np.dtype((np.void, 8 * words.shape[1]))).ravel()
+        _, one, like = np.unique(rows, return_index=True, return_inverse=True)
+    return one, like.reshape(-1)
 
 
 def _clear(place: np.ndarray, seen: np.ndarray, obstacles: np.ndarray,

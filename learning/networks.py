@@ -202,7 +202,9 @@ runs on at least this many rows, the missing ones zeros (`pad_rows`): PyTorch's 
 round a row of a small batch otherwise than the same row in a wider batch (torch 2.13 on one
 thread: batches of 1 to 3 rows on this project's AVX2 machine, where 4 to 700 rows agree bit
 for bit; below 6 rows on another machine), so without it a world's numbers
-would depend on how many worlds share its batch."""
+would depend on how many worlds share its batch. A layer of one output (the critic's last,
+which only the search runs while playing) rounds the rows past the call's last multiple of 4
+otherwise than the rest, so its calls run on multiples of 4 rows."""
 
 
 def pad_rows(x: Tensor, dim: int = 0, rows: int = MIN_ROWS) -> Tensor:
