@@ -41,7 +41,7 @@ from detection.move_networks import MoveModels, offsets
 from detection.offline import OfflineContext
 from detection.planning import CLEARANCE_MARGIN, PARKED_AT, seen_in, seen_moves
 from learning.agent import policy_features
-from learning.networks import MIN_ROWS, ActorCritic, pad_rows, run_layers
+from learning.networks import ActorCritic, pad_rows, run_layers
 from sim.actions import N_ACTIONS, STANDBY
 from sim.config import WorldConfig
 from sim.physics import N_PREDATORS, PlanningWorld, plan_steps
@@ -232,8 +232,7 @@ class Searcher:
         first = np.tile(np.repeat(np.arange(N_ACTIONS), m), n)
         place, seen = _start(np.asarray(obs), self.world)
         place, seen = place[owner], seen[owner]
-        worlds = [planning[i] for i in owner.tolist()]
-        obstacles = np.stack([w.obstacles for w in planning])[owner]
+        obstacles = np.stack([w.obstacles for w in planning])  # (N, 2, 2)
         total = np.zeros(len(owner))
         sensed = known = np.asarray(obs, dtype=np.float32)[owner]
         paths = [place[:, :2]]
@@ -245,8 +244,8 @@ class Searcher:
             # a row's step is a function of these: each distinct one is stepped once
             one, like = alike_rows(owner, place, targets)
             place, reward, known, sensed = (a[like] for a in _rolled_step(
-                [worlds[i] for i in one.tolist()], obstacles[one], place[one], targets[one],
-                seen[one], known[one], self.world))
+                [planning[i] for i in owner[one].tolist()], obstacles[owner[one]], place[one],
+                targets[one], seen[one], known[one], self.world))
             total += self.config.gamma ** step * reward
             paths.append(place[:, :2])
         leaf = self._leaf(sensed, owner, responses, latents)
@@ -262,8 +261,7 @@ class Searcher:
         knows of (`obs`, in sight or not; `seen` (R, 3) the rolled ones). `alike`: a detector's
         rows are all at its start, so each of its team models runs once on them."""
         if alike:  # one row of each (detector, team model)
-            _, one, like = np.unique(owner * (len(self.move_models.networks) + 1) + kinds,
-                                     return_index=True, return_inverse=True)
+            one, like = alike_rows(owner, kinds)
             probs = self._move_probabilities(obs[one], seen[one], kinds[one], owner[one],
                                              teams)[like]
         else:
@@ -313,7 +311,7 @@ class Searcher:
             layers, lo = getattr(self.policies[j], head), np.searchsorted(held, j)
             for a in range(lo, lo + count, CHUNK_ROWS):
                 n = min(CHUNK_ROWS, lo + count - a)
-                rows = pad_rows(x.index_select(0, torch.arange(a, a + n)), rows=_call_rows(n))
+                rows = pad_rows(x.index_select(0, torch.arange(a, a + n)), multiple=4)
                 with torch.no_grad():
                     parts.append(run_layers(layers, rows)[:n])
         return torch.cat(parts).numpy()[like]
@@ -326,11 +324,6 @@ class Searcher:
               latents: np.ndarray) -> np.ndarray:
         scale = np.asarray(self.reward_scales, dtype=np.float64)[responses[owner]]
         return self._networks(obs, owner, responses, latents, "critic")[:, 0] / scale
-
-
-def _call_rows(n: int) -> int:
-    """The rows a network call of n rows runs on: a multiple of 4, at least MIN_ROWS."""
-    return max(MIN_ROWS, -(-n // 4) * 4)
 
 
 def searched_actions(values: np.ndarray, own: np.ndarray, margin: float) -> np.ndarray:
@@ -398,11 +391,8 @@ def alike_rows(*columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     rows themselves (compared whole where two hashes collide)."""
     parts = [np.ascontiguousarray(c).reshape(len(c), -1).view(np.uint8) for c in columns]
     width = sum(p.shape[1] for p in parts)
-    key = np.zeros((len(parts[0]), -(-width // 8) * 8), dtype=np.uint8)
-    at = 0
-    for p in parts:
-        key[:, at:at + p.shape[1]], at = p, at + p.shape[1]
-    words = key.view(np.uint64)
+    parts.append(np.zeros((len(parts[0]), -width % 8), dtype=np.uint8))  # whole 8-byte words
+    words = np.concatenate(parts, axis=1).view(np.uint64)
     odd = np.uint64(0x9E3779B97F4A7C15) * np.arange(1, 2 * words.shape[1], 2, dtype=np.uint64)
     _, one, like = np.unique((words * odd).sum(axis=1, dtype=np.uint64), return_index=True,
                              return_inverse=True)

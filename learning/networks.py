@@ -204,13 +204,15 @@ thread: batches of 1 to 3 rows on this project's AVX2 machine, where 4 to 700 ro
 for bit; below 6 rows on another machine), so without it a world's numbers
 would depend on how many worlds share its batch. A layer of one output (the critic's last,
 which only the search runs while playing) rounds the rows past the call's last multiple of 4
-otherwise than the rest, so its calls run on multiples of 4 rows."""
+otherwise than the rest, so its calls run on multiples of 4 rows (`pad_rows(multiple=4)`)."""
 
 
-def pad_rows(x: Tensor, dim: int = 0, rows: int = MIN_ROWS) -> Tensor:
-    """`x` with zero rows appended along `dim` up to `rows` of them (`x` itself if it has as
-    many): slice the call's output back to x's rows."""
+def pad_rows(x: Tensor, dim: int = 0, rows: int = MIN_ROWS, multiple: int = 1) -> Tensor:
+    """`x` with zero rows appended along `dim` up to `rows` of them and to a multiple of
+    `multiple` (`x` itself if it has as many; 4 for a network of one output, see MIN_ROWS):
+    slice the call's output back to x's rows."""
     n = x.shape[dim]
+    rows = max(rows, -(-n // multiple) * multiple)
     if n >= rows:
         return x
     shape = list(x.shape)

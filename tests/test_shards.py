@@ -70,6 +70,9 @@ def test_pad_rows_appends_zero_rows_up_to_the_minimum_and_leaves_wider_batches_a
     wide = torch.ones(MIN_ROWS + 1, 3)
     assert pad_rows(wide) is wide
     assert pad_rows(torch.ones(1, 2, 3), 1).shape == (1, MIN_ROWS, 3)
+    ten = pad_rows(torch.ones(10, 3), multiple=4)  # and to a multiple, for one-output layers
+    assert ten.shape == (12, 3) and (ten[10:] == 0).all() and (ten[:10] == 1).all()
+    assert pad_rows(torch.ones(3, 3), multiple=4).shape == (MIN_ROWS, 3)
 
 
 def _action_logits(model, obs, actions):
